@@ -1,0 +1,199 @@
+//! Observed data: values, the channel of each, and how they were made (β per group, noise level).
+//!
+//! JSON holds everything. CSV holds `channel,value` rows after one comment line
+//! `# pisces-meta: {json}` carrying the metadata.
+
+use crate::{Error, OutputLayout};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// How a data set was made; all fields optional for data from elsewhere.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetMeta {
+    /// Scale β_c of each noise group (mean absolute noise-free output), used by relative noise.
+    #[serde(default)]
+    pub beta: BTreeMap<String, f64>,
+    /// The relative noise level γ used to make synthetic data.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_level: Option<f64>,
+    /// The seed of the synthetic noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Parameter values the data were made at.
+    #[serde(default)]
+    pub nominal: BTreeMap<String, f64>,
+    /// Free text: where the data come from.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub description: String,
+}
+
+/// Observed values with the channel of each.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Dataset {
+    pub values: Vec<f64>,
+    pub channels: Vec<String>,
+    #[serde(default)]
+    pub meta: DatasetMeta,
+}
+
+impl Dataset {
+    /// A data set; rejects unequal lengths and non-finite values.
+    pub fn new(values: Vec<f64>, channels: Vec<String>, meta: DatasetMeta) -> Result<Self, String> {
+        let d = Dataset { values, channels, meta };
+        d.validate()?;
+        Ok(d)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.values.len() != self.channels.len() {
+            return Err(format!("{} values but {} channels", self.values.len(), self.channels.len()));
+        }
+        if self.values.is_empty() {
+            return Err("no values".into());
+        }
+        if let Some(i) = self.values.iter().position(|v| !v.is_finite()) {
+            return Err(format!("value {} (channel `{}`) is {}", i + 1, self.channels[i], self.values[i]));
+        }
+        for (g, b) in &self.meta.beta {
+            if !(b.is_finite() && *b > 0.0) {
+                return Err(format!("meta.beta.{g} = {b} must be finite and > 0"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of observations.
+    pub fn len(&self) -> usize {
+        self.values.len()
+    }
+    /// True when there are no observations.
+    pub fn is_empty(&self) -> bool {
+        self.values.is_empty()
+    }
+
+    /// Read JSON or CSV (by extension: `.csv` is CSV, anything else JSON).
+    pub fn read(path: &Path) -> Result<Self, Error> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        let d = if is_csv {
+            Self::from_csv(&text).map_err(|r| Error::data(path, r))?
+        } else {
+            // serde_json rejects NaN literals, so a NaN shows up as a parse error naming the line.
+            serde_json::from_str::<Dataset>(&text).map_err(|e| Error::data(path, e.to_string()))?
+        };
+        d.validate().map_err(|r| Error::data(path, r))?;
+        Ok(d)
+    }
+
+    /// Write JSON or CSV (by extension).
+    pub fn write(&self, path: &Path) -> Result<(), Error> {
+        let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        let text = if is_csv { self.to_csv() } else { serde_json::to_string_pretty(self).expect("dataset serialises") + "\n" };
+        std::fs::write(path, text).map_err(|source| Error::Io { path: path.into(), source })
+    }
+
+    /// CSV text: metadata comment line, header, `channel,value` rows.
+    pub fn to_csv(&self) -> String {
+        let mut s = format!("# pisces-meta: {}\nchannel,value\n", serde_json::to_string(&self.meta).expect("meta serialises"));
+        for (c, v) in self.channels.iter().zip(&self.values) {
+            s.push_str(&format!("{c},{v:e}\n"));
+        }
+        s
+    }
+
+    fn from_csv(text: &str) -> Result<Self, String> {
+        let mut meta = DatasetMeta::default();
+        let mut body = String::new();
+        for line in text.lines() {
+            if let Some(rest) = line.strip_prefix('#') {
+                if let Some(json) = rest.trim().strip_prefix("pisces-meta:") {
+                    meta = serde_json::from_str(json.trim()).map_err(|e| format!("metadata line: {e}"))?;
+                }
+            } else {
+                body.push_str(line);
+                body.push('\n');
+            }
+        }
+        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(body.as_bytes());
+        let headers = rdr.headers().map_err(|e| e.to_string())?.clone();
+        let ci = headers.iter().position(|h| h == "channel").ok_or("CSV needs a `channel` column")?;
+        let vi = headers.iter().position(|h| h == "value").ok_or("CSV needs a `value` column")?;
+        let (mut values, mut channels) = (Vec::new(), Vec::new());
+        for (row, rec) in rdr.records().enumerate() {
+            let rec = rec.map_err(|e| format!("row {}: {e}", row + 1))?;
+            let v: f64 = rec
+                .get(vi)
+                .unwrap_or("")
+                .parse()
+                .map_err(|e| format!("row {}: value `{}`: {e}", row + 1, rec.get(vi).unwrap_or("")))?;
+            values.push(v);
+            channels.push(rec.get(ci).unwrap_or("").to_string());
+        }
+        Ok(Dataset { values, channels, meta })
+    }
+
+    /// Check that the data fit a model's outputs: same length, same channel at every position.
+    pub fn check_layout(&self, layout: &OutputLayout, file: &Path) -> Result<(), Error> {
+        if self.len() != layout.len() {
+            return Err(Error::data(
+                file,
+                format!(
+                    "{} values, but the model produces {} outputs (channels {})",
+                    self.len(),
+                    layout.len(),
+                    layout.distinct().join(", ")
+                ),
+            ));
+        }
+        if let Some(i) = (0..self.len()).find(|&i| self.channels[i] != layout.channels[i]) {
+            return Err(Error::data(
+                file,
+                format!(
+                    "value {} has channel `{}`, but the model's output {} is `{}`",
+                    i + 1,
+                    self.channels[i],
+                    i + 1,
+                    layout.channels[i]
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Dataset {
+        let mut meta = DatasetMeta::default();
+        meta.beta.insert("all".into(), 0.25);
+        meta.noise_level = Some(0.1);
+        Dataset::new(vec![1.5, -2.0e-3, 3.25], vec!["vx".into(), "vy".into(), "vx".into()], meta).unwrap()
+    }
+
+    #[test]
+    fn csv_and_json_round_trip() {
+        let dir = std::env::temp_dir().join(format!("pisces-ds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let d = sample();
+        for name in ["d.csv", "d.json"] {
+            let p = dir.join(name);
+            d.write(&p).unwrap();
+            assert_eq!(Dataset::read(&p).unwrap(), d, "{name}");
+        }
+    }
+
+    #[test]
+    fn bad_data_is_named() {
+        let e = Dataset::from_csv("channel,value\nvx,1\nvy,NaN\n").map(|d| d.validate());
+        assert!(matches!(e, Ok(Err(ref m)) if m.contains("value 2")), "{e:?}");
+        let d = sample();
+        let layout = OutputLayout { channels: vec!["vx".into(), "vx".into(), "vx".into()] };
+        let e = d.check_layout(&layout, Path::new("x.json")).unwrap_err().to_string();
+        assert!(e.contains("x.json") && e.contains("value 2") && e.contains("`vy`"), "{e}");
+    }
+}

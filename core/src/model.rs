@@ -1,0 +1,96 @@
+//! The forward model seam: parameters in, named output channels out.
+
+use std::fmt::Debug;
+use std::path::{Path, PathBuf};
+
+/// Why a model could not be built or evaluated.
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum ModelError {
+    /// The configuration is inconsistent (field named, reason given).
+    #[error("invalid model configuration: field `{field}`: {reason}")]
+    Config { field: String, reason: String },
+    /// A parameter vector of the wrong length reached the model.
+    #[error("model expects {expected} parameters, got {got}")]
+    Dimension { expected: usize, got: usize },
+    /// The simulation failed for these parameters (diverged, left its valid range, ...).
+    #[error("model evaluation failed: {0}")]
+    Evaluation(String),
+}
+
+impl ModelError {
+    /// Shorthand for a configuration error on `field`.
+    pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        ModelError::Config { field: field.into(), reason: reason.into() }
+    }
+}
+
+/// The channel name of every output, in output order (e.g. `vx, vy, vx, vy, ...`).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct OutputLayout {
+    pub channels: Vec<String>,
+}
+
+impl OutputLayout {
+    /// Number of outputs.
+    pub fn len(&self) -> usize {
+        self.channels.len()
+    }
+    /// True when the model has no outputs.
+    pub fn is_empty(&self) -> bool {
+        self.channels.is_empty()
+    }
+    /// Distinct channel names in order of first appearance.
+    pub fn distinct(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for c in &self.channels {
+            if !out.contains(c) {
+                out.push(c.clone());
+            }
+        }
+        out
+    }
+}
+
+/// A simulator: named parameters in, one value per output channel out.
+///
+/// Implementations are immutable after construction and may be evaluated from many
+/// threads at once. A failed run returns `Err` (never panics, never returns NaN on purpose);
+/// the posterior turns both errors and non-finite outputs into log-likelihood −∞.
+pub trait ForwardModel: Send + Sync + Debug {
+    /// Names of the inferred parameters, in the order `evaluate` takes them.
+    fn param_names(&self) -> Vec<String>;
+    /// Channel of every output.
+    fn layout(&self) -> OutputLayout;
+    /// Run the model.
+    fn evaluate(&self, params: &[f64]) -> Result<Vec<f64>, ModelError>;
+    /// The nominal ("true") parameter values from the configuration, if the model has them
+    /// (used to make synthetic data).
+    fn nominal(&self) -> Option<Vec<f64>> {
+        None
+    }
+}
+
+/// Where relative paths in a configuration are resolved.
+#[derive(Debug, Clone, Default)]
+pub struct BuildContext {
+    pub base_dir: PathBuf,
+}
+
+impl BuildContext {
+    /// Context resolving paths relative to the directory of `config_file`.
+    pub fn for_file(config_file: &Path) -> Self {
+        let base_dir = config_file.parent().map(Path::to_path_buf).unwrap_or_default();
+        BuildContext { base_dir }
+    }
+    /// Resolve a path written in the configuration.
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() { p.to_path_buf() } else { self.base_dir.join(p) }
+    }
+}
+
+/// The `[model]` table of a configuration: `type = "..."` picks the implementation
+/// (registered with `#[typetag::serde(name = "...")]`), `build` validates and constructs it.
+#[typetag::serde(tag = "type")]
+pub trait ModelConfig: Debug + Send + Sync {
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn ForwardModel>, ModelError>;
+}

@@ -1,0 +1,256 @@
+//! Noise models: the log-likelihood of data given predictions, with σ per channel group.
+
+use crate::{Dataset, Error};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The log-likelihood of observed data given model predictions and noise parameters.
+pub trait NoiseModel: Send + Sync + std::fmt::Debug {
+    /// Names of the noise parameters it estimates (possibly none), in vector order.
+    fn param_names(&self) -> Vec<String>;
+    /// ln p(data | predictions, noise parameters). −∞ for non-positive σ.
+    fn ln_likelihood(&self, data: &[f64], predictions: &[f64], noise: &[f64]) -> f64;
+}
+
+/// How outputs are grouped for noise: `"all"` (one group named `all`), `"per_channel"`
+/// (a group per channel, named after it), or a table `{ group = ["channel", ...] }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Groups {
+    Named(String),
+    Explicit(BTreeMap<String, Vec<String>>),
+}
+
+impl Default for Groups {
+    fn default() -> Self {
+        Groups::Named("all".into())
+    }
+}
+
+impl Groups {
+    /// Group names and the group index of every output, given the outputs' channels.
+    pub fn assign(&self, channels: &[String]) -> Result<(Vec<String>, Vec<usize>), Error> {
+        match self {
+            Groups::Named(s) if s == "all" => Ok((vec!["all".into()], vec![0; channels.len()])),
+            Groups::Named(s) if s == "per_channel" => {
+                let mut names: Vec<String> = Vec::new();
+                let idx = channels
+                    .iter()
+                    .map(|c| match names.iter().position(|n| n == c) {
+                        Some(i) => i,
+                        None => {
+                            names.push(c.clone());
+                            names.len() - 1
+                        }
+                    })
+                    .collect();
+                Ok((names, idx))
+            }
+            Groups::Named(s) => Err(Error::config(
+                "noise.groups",
+                format!("`{s}` is not a grouping; use \"all\", \"per_channel\" or a table {{ group = [channels] }}"),
+            )),
+            Groups::Explicit(map) => {
+                let names: Vec<String> = map.keys().cloned().collect();
+                let mut idx = Vec::with_capacity(channels.len());
+                for c in channels {
+                    let hits: Vec<usize> =
+                        map.values().enumerate().filter(|(_, cs)| cs.contains(c)).map(|(i, _)| i).collect();
+                    match hits.as_slice() {
+                        [i] => idx.push(*i),
+                        [] => return Err(Error::config("noise.groups", format!("channel `{c}` is in no group"))),
+                        _ => return Err(Error::config("noise.groups", format!("channel `{c}` is in several groups"))),
+                    }
+                }
+                Ok((names, idx))
+            }
+        }
+    }
+}
+
+/// The `[noise]` table of a configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum NoiseConfig {
+    /// Gaussian with known σ per group: `sigma = 0.1` (all groups) or `sigma = { vx = 0.1, vy = 0.2 }`.
+    GaussianKnown {
+        sigma: Sigma,
+        #[serde(default)]
+        groups: Groups,
+    },
+    /// Gaussian with σ estimated per group: parameters `sigma` (one group) or `sigma_GROUP`.
+    Gaussian {
+        #[serde(default)]
+        groups: Groups,
+    },
+    /// Relative Gaussian σ_c = s_c·β_c, β_c from the data set's metadata, s_c estimated:
+    /// parameters `s` (one group) or `s_GROUP`.
+    Relative {
+        #[serde(default)]
+        groups: Groups,
+    },
+}
+
+/// A known σ: one value for every group, or one per group.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Sigma {
+    All(f64),
+    PerGroup(BTreeMap<String, f64>),
+}
+
+impl NoiseConfig {
+    /// The grouping of outputs.
+    pub fn groups(&self) -> &Groups {
+        match self {
+            NoiseConfig::GaussianKnown { groups, .. }
+            | NoiseConfig::Gaussian { groups }
+            | NoiseConfig::Relative { groups } => groups,
+        }
+    }
+
+    /// Bind to a data set (its channels and β metadata).
+    pub fn build(&self, data: &Dataset) -> Result<GaussianNoise, Error> {
+        let (names, group_of) = self.groups().assign(&data.channels)?;
+        let param = |base: &str| -> Vec<String> {
+            if names.len() == 1 && names[0] == "all" {
+                vec![base.to_string()]
+            } else {
+                names.iter().map(|g| format!("{base}_{g}")).collect()
+            }
+        };
+        let scale = match self {
+            NoiseConfig::GaussianKnown { sigma, .. } => {
+                let s: Vec<f64> = match sigma {
+                    Sigma::All(v) => vec![*v; names.len()],
+                    Sigma::PerGroup(map) => names
+                        .iter()
+                        .map(|g| {
+                            map.get(g).copied().ok_or_else(|| Error::config(format!("noise.sigma.{g}"), "missing"))
+                        })
+                        .collect::<Result<_, _>>()?,
+                };
+                if let Some(v) = s.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+                    return Err(Error::config("noise.sigma", format!("must be finite and > 0, got {v}")));
+                }
+                Scale::Known(s)
+            }
+            NoiseConfig::Gaussian { .. } => Scale::Estimated { names: param("sigma"), beta: vec![1.0; names.len()] },
+            NoiseConfig::Relative { .. } => {
+                let beta = names
+                    .iter()
+                    .map(|g| {
+                        data.meta.beta.get(g).copied().ok_or_else(|| {
+                            Error::config(
+                                "noise.groups",
+                                format!(
+                                    "relative noise needs β for group `{g}` in the data set's meta.beta (it has: {})",
+                                    data.meta.beta.keys().cloned().collect::<Vec<_>>().join(", ")
+                                ),
+                            )
+                        })
+                    })
+                    .collect::<Result<_, _>>()?;
+                Scale::Estimated { names: param("s"), beta }
+            }
+        };
+        Ok(GaussianNoise { group_of, n_groups: names.len(), scale })
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Scale {
+    Known(Vec<f64>),
+    /// σ_g = parameter_g · beta_g.
+    Estimated { names: Vec<String>, beta: Vec<f64> },
+}
+
+/// Independent Gaussian noise with one σ per group of outputs.
+#[derive(Debug, Clone)]
+pub struct GaussianNoise {
+    group_of: Vec<usize>,
+    n_groups: usize,
+    scale: Scale,
+}
+
+impl NoiseModel for GaussianNoise {
+    fn param_names(&self) -> Vec<String> {
+        match &self.scale {
+            Scale::Known(_) => Vec::new(),
+            Scale::Estimated { names, .. } => names.clone(),
+        }
+    }
+
+    fn ln_likelihood(&self, data: &[f64], predictions: &[f64], noise: &[f64]) -> f64 {
+        let mut sigma = [0.0f64; 16];
+        let mut heap;
+        let sigma: &mut [f64] = if self.n_groups <= 16 {
+            &mut sigma[..self.n_groups]
+        } else {
+            heap = vec![0.0; self.n_groups];
+            &mut heap
+        };
+        match &self.scale {
+            Scale::Known(s) => sigma.copy_from_slice(s),
+            Scale::Estimated { beta, .. } => {
+                for ((s, p), b) in sigma.iter_mut().zip(noise).zip(beta) {
+                    *s = p * b;
+                }
+            }
+        }
+        if sigma.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
+            return f64::NEG_INFINITY;
+        }
+        let ln_2pi = (2.0 * std::f64::consts::PI).ln();
+        let mut total = 0.0;
+        for ((d, g), &k) in data.iter().zip(predictions).zip(&self.group_of) {
+            let s = sigma[k];
+            let z = (d - g) / s;
+            total += z * z + ln_2pi + 2.0 * s.ln();
+        }
+        -0.5 * total
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::DatasetMeta;
+
+    fn data() -> Dataset {
+        let mut meta = DatasetMeta::default();
+        meta.beta.insert("tail".into(), 2.0);
+        meta.beta.insert("head".into(), 0.5);
+        Dataset::new(vec![1.0, 0.0, 2.0, 1.0], vec!["tail".into(), "head".into(), "tail".into(), "head".into()], meta)
+            .unwrap()
+    }
+
+    #[test]
+    fn relative_per_channel_matches_hand_computation() {
+        let d = data();
+        let cfg = NoiseConfig::Relative { groups: Groups::Named("per_channel".into()) };
+        let n = cfg.build(&d).unwrap();
+        assert_eq!(n.param_names(), vec!["s_tail", "s_head"]);
+        let pred = [0.5, 0.5, 2.5, 0.0];
+        let (st, sh) = (0.1 * 2.0, 0.2 * 0.5);
+        let lp = |x: f64, s: f64| -0.5 * (x * x / (s * s) + (2.0 * std::f64::consts::PI * s * s).ln());
+        let want = lp(0.5, st) + lp(-0.5, sh) + lp(-0.5, st) + lp(1.0, sh);
+        let got = n.ln_likelihood(&d.values, &pred, &[0.1, 0.2]);
+        assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        assert_eq!(n.ln_likelihood(&d.values, &pred, &[0.0, 0.2]), f64::NEG_INFINITY);
+    }
+
+    #[test]
+    fn groups_and_missing_beta_are_checked() {
+        let d = data();
+        let cfg = NoiseConfig::Relative { groups: Groups::Named("all".into()) };
+        let e = cfg.build(&d).unwrap_err().to_string();
+        assert!(e.contains("meta.beta") && e.contains("`all`"), "{e}");
+        let mut map = BTreeMap::new();
+        map.insert("t".to_string(), vec!["tail".to_string()]);
+        let e = NoiseConfig::Gaussian { groups: Groups::Explicit(map) }.build(&d).unwrap_err().to_string();
+        assert!(e.contains("`head` is in no group"), "{e}");
+        let known = NoiseConfig::GaussianKnown { sigma: Sigma::All(0.5), groups: Groups::default() }.build(&d).unwrap();
+        assert!(known.param_names().is_empty());
+    }
+}

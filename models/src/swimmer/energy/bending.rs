@@ -1,0 +1,157 @@
+//! Bending energy `K · h · Σ (κ_i − ζ_i(t))²` over point triples (spec §3), with the
+//! discrete curvature `κ = 4 (a × b) / |a|³`, `a = P+ − P−`, `b = P+ − 2P + P−`.
+
+use super::{EnergyTerm, Gradient, Points};
+use std::fmt::Debug;
+
+/// Triples handled per call of [`CurvatureTarget::fill`] (a stack buffer: no allocation).
+const CHUNK: usize = 32;
+
+/// Preferred curvature of each triple of a [`Bending`] term as a function of time.
+/// A new beat form is a new implementation of this trait.
+pub trait CurvatureTarget: Send + Sync + Debug {
+    /// Write the preferred curvature of triples `first .. first + out.len()` at time `t`.
+    fn fill(&self, t: f64, first: usize, out: &mut [f64]);
+}
+
+/// The same preferred curvature everywhere, at all times (the head: `1/H_r`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConstantCurvature(pub f64);
+
+impl CurvatureTarget for ConstantCurvature {
+    fn fill(&self, _t: f64, _first: usize, out: &mut [f64]) {
+        out.fill(self.0);
+    }
+}
+
+/// The spec's beat form: second s-derivative of `ŷ = a (1 − s) sin(ηs − ωt + φ)`,
+/// `ζ̂(s, t) = −a [ 2η cos(ηs − ωt + φ) + (1 − s) η² sin(ηs − ωt + φ) ]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TravelingWave {
+    /// Amplitude `a`.
+    pub amplitude: f64,
+    /// Wavenumber `η`.
+    pub wavenumber: f64,
+    /// Angular frequency `ω` (sign included).
+    pub omega: f64,
+    /// Phase `φ` (π mirrors the beat in y).
+    pub phase: f64,
+}
+
+impl TravelingWave {
+    /// `ζ̂(s, t)` evaluated directly.
+    pub fn curvature(&self, s: f64, t: f64) -> f64 {
+        let (a, eta) = (self.amplitude, self.wavenumber);
+        let arg = eta * s - self.omega * t + self.phase;
+        -a * (2.0 * eta * arg.cos() + (1.0 - s) * eta * eta * arg.sin())
+    }
+    /// The wave sampled at fixed arc lengths `s`: `ζ̂_k(t) = A_k cos ωt + B_k sin ωt`,
+    /// so a time step costs one sine and cosine instead of one per point.
+    pub fn on_grid(&self, s: &[f64]) -> WaveOnGrid {
+        let (a, eta) = (self.amplitude, self.wavenumber);
+        let mut ca = Vec::with_capacity(s.len());
+        let mut cb = Vec::with_capacity(s.len());
+        for &sk in s {
+            let psi = eta * sk + self.phase;
+            let (sp, cp) = psi.sin_cos();
+            let w = (1.0 - sk) * eta * eta;
+            ca.push(-a * (2.0 * eta * cp + w * sp));
+            cb.push(-a * (2.0 * eta * sp - w * cp));
+        }
+        WaveOnGrid { omega: self.omega, ca, cb }
+    }
+}
+
+/// A [`TravelingWave`] bound to the arc lengths of a bending term's triples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WaveOnGrid {
+    omega: f64,
+    ca: Vec<f64>,
+    cb: Vec<f64>,
+}
+
+impl CurvatureTarget for WaveOnGrid {
+    fn fill(&self, t: f64, first: usize, out: &mut [f64]) {
+        let (s, c) = (self.omega * t).sin_cos();
+        let n = out.len();
+        let (ca, cb) = (&self.ca[first..first + n], &self.cb[first..first + n]);
+        for ((o, &a), &b) in out.iter_mut().zip(ca).zip(cb) {
+            *o = a * c + b * s;
+        }
+    }
+}
+
+/// Discrete curvature at `P` from its neighbours (`P−` the lower index).
+pub fn curvature(pm: [f64; 2], p: [f64; 2], pp: [f64; 2]) -> f64 {
+    let (ax, ay) = (pp[0] - pm[0], pp[1] - pm[1]);
+    let (bx, by) = (pp[0] - 2.0 * p[0] + pm[0], pp[1] - 2.0 * p[1] + pm[1]);
+    let a2 = ax * ax + ay * ay;
+    4.0 * (ax * by - ay * bx) / (a2 * a2.sqrt())
+}
+
+/// Bending energy over point triples `[P−, P, P+]`.
+#[derive(Debug)]
+pub struct Bending {
+    name: String,
+    triples: Vec<[usize; 3]>,
+    /// Stiffness times the spacing h.
+    weight: f64,
+    target: Box<dyn CurvatureTarget>,
+}
+
+impl Bending {
+    /// `E = weight · Σ_i (κ_i − ζ_i(t))²`, `weight = K · h`.
+    pub fn new(name: impl Into<String>, triples: Vec<[usize; 3]>, weight: f64, target: Box<dyn CurvatureTarget>) -> Self {
+        Bending { name: name.into(), triples, weight, target }
+    }
+}
+
+impl EnergyTerm for Bending {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn energy(&self, p: Points<'_>, t: f64) -> f64 {
+        let mut zeta = [0.0; CHUNK];
+        let mut e = 0.0;
+        for (c, chunk) in self.triples.chunks(CHUNK).enumerate() {
+            let zeta = &mut zeta[..chunk.len()];
+            self.target.fill(t, c * CHUNK, zeta);
+            for (&[m, i, q], &z) in chunk.iter().zip(zeta.iter()) {
+                let k = curvature([p.x[m], p.y[m]], [p.x[i], p.y[i]], [p.x[q], p.y[q]]);
+                e += (k - z) * (k - z);
+            }
+        }
+        self.weight * e
+    }
+
+    fn add_gradient(&self, p: Points<'_>, t: f64, g: &mut Gradient<'_>) {
+        let mut zeta = [0.0; CHUNK];
+        for (c, chunk) in self.triples.chunks(CHUNK).enumerate() {
+            let zeta = &mut zeta[..chunk.len()];
+            self.target.fill(t, c * CHUNK, zeta);
+            for (&[m, i, q], &z) in chunk.iter().zip(zeta.iter()) {
+                let (xm, ym, xi, yi, xq, yq) = (p.x[m], p.y[m], p.x[i], p.y[i], p.x[q], p.y[q]);
+                let (ax, ay) = (xq - xm, yq - ym);
+                let (bx, by) = (xq - 2.0 * xi + xm, yq - 2.0 * yi + ym);
+                let a2 = ax * ax + ay * ay;
+                let inv_a2 = 1.0 / a2;
+                let inv_a3 = inv_a2 * inv_a2.sqrt();
+                let cross = ax * by - ay * bx;
+                let kappa = 4.0 * cross * inv_a3;
+                // dE/dκ, then κ's partial derivatives in a and b.
+                let de = 2.0 * self.weight * (kappa - z);
+                let s = de * 4.0 * inv_a3;
+                let r = 3.0 * cross * inv_a2;
+                let dax = s * (by - r * ax);
+                let day = s * (-bx - r * ay);
+                let dbx = s * (-ay);
+                let dby = s * ax;
+                // a = P+ − P−, b = P+ − 2P + P−.
+                g.add(q, dax + dbx, day + dby);
+                g.add(i, -2.0 * dbx, -2.0 * dby);
+                g.add(m, dbx - dax, dby - day);
+            }
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! The sampler seam: plain-data state plus a step. The driver owns everything around it.
+
+use pisces_core::{EvalCounts, Posterior};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// Why a sampler could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SamplerError {
+    /// Options out of range (field named).
+    #[error("sampler option `{field}`: {reason}")]
+    Options { field: String, reason: String },
+    /// The run cannot go on (e.g. every sample has zero likelihood).
+    #[error("{0}")]
+    Failed(String),
+    /// Checkpoint missing, corrupt, or from another configuration.
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint { path: String, reason: String },
+    /// Reading or writing the run directory failed.
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+}
+
+impl SamplerError {
+    /// Shorthand for an options error.
+    pub fn options(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        SamplerError::Options { field: field.into(), reason: reason.into() }
+    }
+}
+
+/// A set of samples with their log-likelihoods and log-priors, kept apart.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SampleSet {
+    pub samples: Vec<Vec<f64>>,
+    pub ln_likelihood: Vec<f64>,
+    pub ln_prior: Vec<f64>,
+}
+
+/// A log-evidence estimate with its standard error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LogEvidence {
+    pub value: f64,
+    pub std_error: f64,
+}
+
+/// What a finished run hands to its caller.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunResult {
+    /// Sampler name (`tmcmc`, `metropolis`).
+    pub sampler: String,
+    /// Parameter names, in sample order.
+    pub names: Vec<String>,
+    /// Equally weighted posterior samples.
+    pub posterior: SampleSet,
+    /// The sampler's own log-evidence estimate, if it makes one (TMCMC).
+    pub log_evidence: Option<LogEvidence>,
+    /// One diagnostics record per step (TMCMC stage, Metropolis block), as JSON.
+    pub steps: Vec<serde_json::Value>,
+    /// Whole-run diagnostics (e.g. split R-hat and ESS per parameter).
+    pub diagnostics: serde_json::Value,
+    /// Likelihood evaluations and failures over the whole run.
+    pub counts: EvalCounts,
+}
+
+/// Progress inside one step (e.g. a TMCMC stage's chains), for a progress bar or log lines.
+pub trait Progress: Sync {
+    /// A step begins: `label` (e.g. "stage 3, q = 0.012"), `total` work units.
+    fn begin(&self, label: &str, total: u64);
+    /// `n` more units done.
+    fn advance(&self, n: u64);
+    /// The step ended; `summary` is one line about it.
+    fn end(&self, summary: &str);
+}
+
+/// A `Progress` that shows nothing.
+pub struct Silent;
+
+impl Progress for Silent {
+    fn begin(&self, _: &str, _: u64) {}
+    fn advance(&self, _: u64) {}
+    fn end(&self, _: &str) {}
+}
+
+/// A sampler: `init` makes the first state, `step` advances it, `is_finished` stops the
+/// driver, `finish` turns the last state into a result. State must serialise exactly
+/// (it is the checkpoint), and a step must be a pure function of (options, state), so that
+/// a resumed run reproduces an uninterrupted one bit for bit.
+pub trait Sampler: Sync {
+    type State: Clone + Serialize + DeserializeOwned + Send + Sync;
+    type Diagnostics: Clone + Serialize + DeserializeOwned + Send + Sync;
+
+    /// Short name, stored in checkpoints and results.
+    fn name(&self) -> &'static str;
+    /// The first state (e.g. prior samples and their likelihoods).
+    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<Self::State, SamplerError>;
+    /// One step (a TMCMC stage, a block of Metropolis iterations).
+    fn step(
+        &self,
+        post: &Posterior,
+        state: Self::State,
+        progress: &dyn Progress,
+    ) -> Result<(Self::State, Self::Diagnostics), SamplerError>;
+    /// Whether the run is complete.
+    fn is_finished(&self, state: &Self::State) -> bool;
+    /// The current samples (written as each step's sample file).
+    fn snapshot(&self, state: &Self::State) -> SampleSet;
+    /// The result of a finished run.
+    fn finish(
+        &self,
+        post: &Posterior,
+        state: &Self::State,
+        diagnostics: &[Self::Diagnostics],
+    ) -> Result<RunResult, SamplerError>;
+}

@@ -1,0 +1,10 @@
+//! Pisces: Bayesian uncertainty quantification for expensive simulators.
+//!
+//! A thin facade over the workspace crates plus the command line's modules.
+
+pub use pisces_core as core;
+pub use pisces_models as models;
+pub use pisces_samplers as samplers;
+
+pub mod cli;
+pub mod plot;

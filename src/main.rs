@@ -1,0 +1,50 @@
+//! The `pisces` command line: parse, dispatch, map errors to exit codes.
+//!
+//! Exit codes: 0 success, 1 a run that failed at runtime, 2 bad input (config, data,
+//! arguments), the message naming the file and field.
+
+use clap::{Parser, Subcommand};
+use pisces::cli;
+use std::process::ExitCode;
+
+// Link the model crate so its typetag registrations exist.
+use pisces_models as _;
+
+#[derive(Parser)]
+#[command(name = "pisces", version, about = "Bayesian uncertainty quantification for expensive simulators", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Sample a posterior (TMCMC or Metropolis) described by a TOML file.
+    Run(cli::run::Args),
+    /// Compare finished runs by their evidence: Bayes factors, model probabilities.
+    Compare(cli::compare::Args),
+    /// Run the micro-swimmer model once and write observations, trajectories and pictures.
+    Simulate(cli::simulate::Args),
+    /// Make a synthetic data set from a model configuration at its nominal parameters.
+    Synth(cli::synth::Args),
+    /// Corner plot and per-stage diagnostics of a run directory.
+    Plot(cli::plot::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(a) => cli::run::run(a),
+        Command::Compare(a) => cli::compare::run(a),
+        Command::Simulate(a) => cli::simulate::run(a),
+        Command::Synth(a) => cli::synth::run(a),
+        Command::Plot(a) => cli::plot::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            ExitCode::from(cli::exit_code(&err))
+        }
+    }
+}
