@@ -13,6 +13,10 @@ use pisces_models as _;
 #[derive(Parser)]
 #[command(name = "pisces", version, about = "Bayesian uncertainty quantification for expensive simulators", long_about = None)]
 struct Cli {
+    /// Worker threads for parallel likelihood evaluations (the rayon pool) [default: all
+    /// cores, or RAYON_NUM_THREADS]. Results do not depend on it.
+    #[arg(long, short = 'j', global = true, value_name = "N")]
+    threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
 }
@@ -33,6 +37,16 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("error: --threads: must be at least 1");
+            return ExitCode::from(2);
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: --threads {n}: cannot start the thread pool: {e}");
+            return ExitCode::from(1);
+        }
+    }
     let result = match cli.command {
         Command::Run(a) => cli::run::run(a),
         Command::Compare(a) => cli::compare::run(a),

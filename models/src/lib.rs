@@ -2,3 +2,4 @@
 //! analytic posteriors.
 
 pub mod swimmer;
+pub mod toy;

@@ -1,7 +1,28 @@
 //! Pisces samplers: TMCMC with its evidence estimate, adaptive Metropolis, bridge
 //! sampling from posterior samples, and model comparison. They know nothing about models:
 //! they see a [`pisces_core::Posterior`].
+//!
+//! - [`driver::run`]: the loop around any [`Sampler`] (observers, checkpoint/resume);
+//! - [`config::SamplerConfig`]: the `[sampler]` table, dispatching to
+//!   [`tmcmc::Tmcmc`] or [`metropolis::Metropolis`];
+//! - [`evidence::bridge_sampling`]: a second log-evidence estimate from posterior samples;
+//! - [`compare::compare`]: Bayes factors and posterior model probabilities;
+//! - [`diagnostics`]: ESS, split R-hat, weight statistics.
 
+pub mod compare;
+pub mod config;
+pub mod diagnostics;
+pub mod driver;
+pub mod evidence;
+pub(crate) mod linalg;
+pub mod metropolis;
 pub mod sampler;
+pub mod tmcmc;
 
+pub use compare::{Candidate, Comparison, compare};
+pub use config::SamplerConfig;
+pub use driver::{Checkpointing, Observer};
+pub use evidence::bridge_sampling;
+pub use metropolis::{Metropolis, MetropolisOptions};
 pub use sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError, Silent};
+pub use tmcmc::{Tmcmc, TmcmcOptions};

@@ -1,10 +1,195 @@
-//! `pisces compare` (not yet implemented).
+//! `pisces compare`: Bayes factors and posterior model probabilities of finished runs,
+//! from the log-evidence in each run directory's `summary.json`.
+
+use super::bad_input;
+use super::output::{self, SUMMARY};
+use super::summary::Summary;
+use anyhow::Context as _;
+use pisces_samplers::{Candidate, LogEvidence, SamplerError, compare};
+use std::path::{Path, PathBuf};
+
+/// Which log-evidence estimate to compare.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Estimate {
+    /// `tmcmc` if every run has it, else `bridge` if every run has that.
+    Auto,
+    /// TMCMC's own estimate (product of the stages' mean weights).
+    Tmcmc,
+    /// Bridge sampling from the posterior samples (`pisces run --bridge`).
+    Bridge,
+}
 
 /// Options of `pisces compare`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Run directories of `pisces run`, one per model (each with a summary.json).
+    #[arg(value_name = "RUN_DIR", required = true, num_args = 1..)]
+    pub runs: Vec<PathBuf>,
+    /// Prior model probabilities, one per run in the order given, comma-separated
+    /// (normalised to sum 1) [default: equal].
+    #[arg(long, value_name = "P1,P2,...", value_delimiter = ',', conflicts_with = "prior")]
+    pub prior_prob: Vec<f64>,
+    /// Prior probability of one model by name, NAME=P (repeatable; NAME is the run
+    /// directory's name, or the one given with --names); models not named share what is left.
+    #[arg(long, value_name = "NAME=P")]
+    pub prior: Vec<String>,
+    /// Names of the models, comma-separated, in the order of the runs [default: the run
+    /// directories' names].
+    #[arg(long, value_name = "N1,N2,...", value_delimiter = ',')]
+    pub names: Vec<String>,
+    /// The log-evidence estimate to use.
+    #[arg(long, value_enum, default_value_t = Estimate::Auto)]
+    pub evidence: Estimate,
+    /// Also write the comparison as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
+    let path = dir.join(SUMMARY);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        bad_input(format!("{}: {e} (is {} a finished `pisces run` directory?)", path.display(), dir.display()))
+    })?;
+    serde_json::from_str(&text).map_err(|e| bad_input(format!("{}: not a Pisces summary: {e}", path.display())))
+}
+
+fn model_names(args: &Args) -> anyhow::Result<Vec<String>> {
+    if !args.names.is_empty() {
+        if args.names.len() != args.runs.len() {
+            return Err(bad_input(format!("--names: {} names for {} runs", args.names.len(), args.runs.len())));
+        }
+        return Ok(args.names.clone());
+    }
+    Ok(args
+        .runs
+        .iter()
+        .map(|r| {
+            output::absolute(r).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| r.display().to_string())
+        })
+        .collect())
+}
+
+/// Prior model probabilities from `--prior-prob` or `--prior`, normalised.
+fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
+    let n = names.len();
+    let check = |what: &str, p: f64| -> anyhow::Result<()> {
+        if p.is_finite() && p >= 0.0 {
+            Ok(())
+        } else {
+            Err(bad_input(format!("{what}: a prior probability must be finite and >= 0, got {p}")))
+        }
+    };
+    let raw: Vec<f64> = if !args.prior_prob.is_empty() {
+        if args.prior_prob.len() != n {
+            return Err(bad_input(format!("--prior-prob: {} values for {n} runs", args.prior_prob.len())));
+        }
+        for &p in &args.prior_prob {
+            check("--prior-prob", p)?;
+        }
+        args.prior_prob.clone()
+    } else if !args.prior.is_empty() {
+        let mut given: Vec<Option<f64>> = vec![None; n];
+        for s in &args.prior {
+            let (name, p) = s
+                .split_once('=')
+                .ok_or_else(|| bad_input(format!("--prior `{s}`: write NAME=P, e.g. --prior {}=0.5", names[0])))?;
+            let p: f64 = p.trim().parse().map_err(|e| bad_input(format!("--prior `{s}`: {e}")))?;
+            check(&format!("--prior `{s}`"), p)?;
+            let i = names.iter().position(|m| m == name.trim()).ok_or_else(|| {
+                bad_input(format!("--prior `{s}`: no model named `{}`; the models are {}", name.trim(), names.join(", ")))
+            })?;
+            if given[i].is_some() {
+                return Err(bad_input(format!("--prior: model `{}` given twice", names[i])));
+            }
+            given[i] = Some(p);
+        }
+        let sum: f64 = given.iter().flatten().sum();
+        let rest = given.iter().filter(|g| g.is_none()).count();
+        if rest > 0 && sum > 1.0 {
+            return Err(bad_input(format!("--prior: the probabilities given sum to {sum} > 1, leaving nothing for the other models")));
+        }
+        let share = if rest > 0 { (1.0 - sum) / rest as f64 } else { 0.0 };
+        given.into_iter().map(|g| g.unwrap_or(share)).collect()
+    } else {
+        vec![1.0; n]
+    };
+    let total: f64 = raw.iter().sum();
+    if !(total > 0.0) {
+        return Err(bad_input("prior model probabilities: at least one must be > 0"));
+    }
+    Ok(raw.into_iter().map(|p| p / total).collect())
+}
+
+fn method(args: &Args, summaries: &[(PathBuf, Summary)]) -> anyhow::Result<&'static str> {
+    let all = |m: &str| summaries.iter().all(|(_, s)| s.log_evidence.contains_key(m));
+    let missing = |m: &str| {
+        summaries
+            .iter()
+            .filter(|(_, s)| !s.log_evidence.contains_key(m))
+            .map(|(d, _)| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    match args.evidence {
+        Estimate::Tmcmc | Estimate::Bridge => {
+            let m = if args.evidence == Estimate::Tmcmc { "tmcmc" } else { "bridge" };
+            if all(m) {
+                Ok(m)
+            } else {
+                Err(bad_input(format!("--evidence {m}: no `{m}` log-evidence in the summary.json of {}", missing(m))))
+            }
+        }
+        Estimate::Auto => {
+            for m in ["tmcmc", "bridge"] {
+                if all(m) {
+                    return Ok(m);
+                }
+            }
+            Err(bad_input(format!(
+                "no log-evidence estimate common to every run (tmcmc missing in {}; bridge missing in {}); \
+                 run TMCMC, or `pisces run --bridge`",
+                missing("tmcmc"),
+                missing("bridge")
+            )))
+        }
+    }
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`pisces compare` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let names = model_names(&args)?;
+    if let Some(i) = (0..names.len()).find(|&i| names[..i].contains(&names[i])) {
+        return Err(bad_input(format!("model name `{}` appears twice; give distinct names with --names", names[i])));
+    }
+    let priors = priors(&args, &names)?;
+    let summaries: Vec<(PathBuf, Summary)> =
+        args.runs.iter().map(|d| read_summary(d).map(|s| (d.clone(), s))).collect::<anyhow::Result<_>>()?;
+    let method = method(&args, &summaries)?;
+    let candidates: Vec<Candidate> = summaries
+        .iter()
+        .zip(&names)
+        .zip(&priors)
+        .map(|(((_, s), name), &p)| Candidate {
+            name: name.clone(),
+            log_evidence: LogEvidence::from(s.log_evidence[method]),
+            prior_probability: p,
+        })
+        .collect();
+    let cmp = compare(&candidates).map_err(|e| match e {
+        SamplerError::Options { .. } => bad_input(e.to_string()),
+        other => anyhow::Error::new(other),
+    })?;
+    println!("log-evidence estimate used: {method}");
+    // TODO: print `{cmp}` once `Comparison: Display` lands in pisces-samplers.
+    println!("{}", serde_json::to_string_pretty(&cmp).unwrap_or_default());
+    if let Some(path) = &args.json {
+        let value = serde_json::json!({
+            "evidence_method": method,
+            "runs": args.runs.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
+            "comparison": cmp,
+        });
+        output::write_atomic(path, output::json_text(&value).as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }

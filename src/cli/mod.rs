@@ -1,9 +1,17 @@
 //! One module per subcommand; each has `Args` (clap) and `run(Args)`.
+//!
+//! Shared pieces: [`config`] (loading a configuration with `--set` overrides, errors
+//! naming file and field), [`output`] (the run directory's files), [`summary`]
+//! (statistics in `summary.json`), [`progress`] (progress bar or plain lines).
 
 pub mod compare;
+pub mod config;
+pub mod output;
 pub mod plot;
+pub mod progress;
 pub mod run;
 pub mod simulate;
+pub mod summary;
 pub mod synth;
 
 use std::fmt;

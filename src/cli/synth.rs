@@ -1,10 +1,198 @@
-//! `pisces synth` (not yet implemented).
+//! `pisces synth`: a synthetic data set from a model configuration at its nominal parameters.
+//!
+//! `D_k = ξ_k + γ β_c ε_k`: ξ the noise-free outputs at the nominal parameters, γ the noise
+//! level (`--noise`), β_c the mean absolute noise-free output of the group `c` that output k
+//! belongs to (grouping from the configuration's `[noise] groups`, default one group `all`),
+//! ε standard normal draws from the stream `pisces_core::rng::stream(seed, 0, 0)`, in output
+//! order. The data set records β per group, γ, the seed and the nominal parameters, so that
+//! `[noise] type = "relative"` can use β and a reader can tell how the data were made.
+
+use super::bad_input;
+use anyhow::Context;
+use pisces_core::config::{apply_overrides, read_table};
+use pisces_core::{BuildContext, Dataset, DatasetMeta, ForwardModel, ModelConfig, NoiseConfig, Univariate};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 /// Options of `pisces synth`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Configuration file (TOML) with a `[model]` table whose model has nominal values;
+    /// its `[noise] groups` (if any) decides the channel groups β is computed for.
+    pub config: PathBuf,
+    /// Relative noise level γ (0.01 is 1%): σ_c = γ β_c.
+    #[arg(long, allow_hyphen_values = true)]
+    pub noise: f64,
+    /// Seed of the noise (stream (seed, 0, 0)).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output file, `.json` or `.csv`. Default: the configuration's `[data] file`
+    /// (resolved relative to the configuration file).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override a configuration field before building, e.g. `--set model.T=4` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Free-text description stored in the data set (default: names the command).
+    #[arg(long)]
+    pub description: Option<String>,
+    /// Do not print the summary line.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// What `synth` made, for callers that want more than the file.
+#[derive(Debug, Clone)]
+pub struct Synthetic {
+    /// The data set as written.
+    pub dataset: Dataset,
+    /// The noise-free outputs ξ.
+    pub clean: Vec<f64>,
+}
+
+/// Build the model of `config` (after `sets`), evaluate it at its nominal parameters and add
+/// relative noise. Errors in the input are bad input (exit code 2); a failing model run is a
+/// runtime error (exit code 1).
+pub fn synthesize(config: &Path, sets: &[String], noise: f64, seed: u64, description: &str) -> anyhow::Result<Synthetic> {
+    if !(noise.is_finite() && noise > 0.0) {
+        return Err(bad_input(format!("--noise must be a finite number > 0 (0.01 is 1%), got {noise}")));
+    }
+    let mut table = read_table(config).map_err(|e| bad_input(e.to_string()))?;
+    apply_overrides(&mut table, sets).map_err(|e| bad_input(format!("--set: {e}")))?;
+    let model_value = table
+        .get("model")
+        .cloned()
+        .ok_or_else(|| bad_input(format!("{}: no [model] table (synth needs a forward model)", config.display())))?;
+    let model_cfg: Box<dyn ModelConfig> = model_value
+        .try_into()
+        .map_err(|e: toml::de::Error| bad_input(format!("{}: [model]: {}", config.display(), e.message())))?;
+    let noise_cfg: Option<NoiseConfig> = match table.get("noise").cloned() {
+        None => None,
+        Some(v) => Some(
+            v.try_into()
+                .map_err(|e: toml::de::Error| bad_input(format!("{}: [noise]: {}", config.display(), e.message())))?,
+        ),
+    };
+    let groups = noise_cfg.as_ref().map(|n| n.groups().clone()).unwrap_or_default();
+
+    let ctx = BuildContext::for_file(config);
+    let model: Box<dyn ForwardModel> =
+        model_cfg.build(&ctx).map_err(|e| bad_input(format!("{}: {e}", config.display())))?;
+    let names = model.param_names();
+    let nominal = model.nominal().ok_or_else(|| {
+        bad_input(format!("{}: the model has no nominal parameter values to make data at", config.display()))
+    })?;
+    if nominal.len() != names.len() {
+        return Err(bad_input(format!(
+            "{}: the model gives {} nominal values for {} parameters",
+            config.display(),
+            nominal.len(),
+            names.len()
+        )));
+    }
+    let layout = model.layout();
+    let clean = model
+        .evaluate(&nominal)
+        .with_context(|| format!("evaluating the model of {} at its nominal parameters", config.display()))?;
+    if clean.len() != layout.len() {
+        anyhow::bail!("the model returned {} outputs but its layout has {}", clean.len(), layout.len());
+    }
+    if let Some(i) = clean.iter().position(|v| !v.is_finite()) {
+        anyhow::bail!("noise-free output {} (channel `{}`) is {}", i + 1, layout.channels[i], clean[i]);
+    }
+
+    let (group_names, group_of) =
+        groups.assign(&layout.channels).map_err(|e| bad_input(format!("{}: {e}", config.display())))?;
+    let beta = group_beta(&clean, &group_of, group_names.len());
+    for (g, b) in group_names.iter().zip(&beta) {
+        if !(b.is_finite() && *b > 0.0) {
+            return Err(bad_input(format!(
+                "{}: noise group `{g}` has mean absolute output {b}; relative noise needs it > 0",
+                config.display()
+            )));
+        }
+    }
+
+    let mut rng = pisces_core::rng::stream(seed, 0, 0);
+    let std_normal = Univariate::Normal { mean: 0.0, sd: 1.0 };
+    let values: Vec<f64> =
+        clean.iter().zip(&group_of).map(|(xi, &g)| xi + noise * beta[g] * std_normal.sample(&mut rng)).collect();
+
+    let meta = DatasetMeta {
+        beta: group_names.iter().cloned().zip(beta.iter().copied()).collect(),
+        noise_level: Some(noise),
+        seed: Some(seed),
+        nominal: names.iter().cloned().zip(nominal.iter().copied()).collect::<BTreeMap<_, _>>(),
+        description: description.to_string(),
+    };
+    let dataset = Dataset::new(values, layout.channels, meta).map_err(|e| anyhow::anyhow!("synthetic data: {e}"))?;
+    Ok(Synthetic { dataset, clean })
+}
+
+/// Mean absolute value of the outputs in each group.
+fn group_beta(clean: &[f64], group_of: &[usize], n_groups: usize) -> Vec<f64> {
+    let mut sum = vec![0.0; n_groups];
+    let mut count = vec![0usize; n_groups];
+    for (v, &g) in clean.iter().zip(group_of) {
+        sum[g] += v.abs();
+        count[g] += 1;
+    }
+    sum.iter().zip(&count).map(|(s, &n)| if n == 0 { f64::NAN } else { s / n as f64 }).collect()
+}
+
+/// The `[data] file` of a configuration, resolved relative to it.
+fn data_file_of(config: &Path, sets: &[String]) -> anyhow::Result<PathBuf> {
+    let mut table = read_table(config).map_err(|e| bad_input(e.to_string()))?;
+    apply_overrides(&mut table, sets).map_err(|e| bad_input(format!("--set: {e}")))?;
+    let file = table
+        .get("data")
+        .and_then(|d| d.get("file"))
+        .and_then(|f| f.as_str())
+        .ok_or_else(|| bad_input(format!("{}: no --out given and no [data] file in the configuration", config.display())))?;
+    Ok(BuildContext::for_file(config).resolve(Path::new(file)))
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`pisces synth` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let out = match &args.out {
+        Some(p) => p.clone(),
+        None => data_file_of(&args.config, &args.sets)?,
+    };
+    let description = args.description.clone().unwrap_or_else(|| {
+        let mut d = format!("pisces synth {} --noise {} --seed {}", args.config.display(), args.noise, args.seed);
+        for s in &args.sets {
+            d.push_str(&format!(" --set {s}"));
+        }
+        d
+    });
+    let syn = synthesize(&args.config, &args.sets, args.noise, args.seed, &description)?;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    syn.dataset.write(&out)?;
+    if !args.quiet {
+        let beta: Vec<String> = syn.dataset.meta.beta.iter().map(|(g, b)| format!("β_{g} = {b:.6}")).collect();
+        let nominal: Vec<String> = syn.dataset.meta.nominal.iter().map(|(n, v)| format!("{n} = {v}")).collect();
+        eprintln!(
+            "wrote {} ({} values; nominal {}; {}; noise {}%, seed {})",
+            out.display(),
+            syn.dataset.len(),
+            nominal.join(", "),
+            beta.join(", "),
+            args.noise * 100.0,
+            args.seed
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn beta_is_mean_absolute_value_per_group() {
+        let b = group_beta(&[1.0, -2.0, 3.0, -4.0], &[0, 1, 0, 1], 2);
+        assert_eq!(b, vec![2.0, 3.0]);
+    }
 }

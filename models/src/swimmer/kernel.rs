@@ -1,0 +1,174 @@
+//! The fluid kernel: regularized 2-D Brinkmanlets (spec §1, `docs/kernel.md`).
+//!
+//! `Brinkmanlet::new(alpha, delta)` validates and builds the kernel for one (α, δ);
+//! `FluidKernel::velocities` is the hot loop of the swimmer model.
+
+mod bessel;
+pub mod exact;
+pub mod table;
+
+use pisces_core::ModelError;
+
+/// A 2-D fluid: velocity (and pressure) of regularized point forces. Forces passed in are
+/// already multiplied by the quadrature weight ds. Points are structure-of-arrays.
+pub trait FluidKernel: Send + Sync + std::fmt::Debug {
+    /// Radial coefficients (H1(r), H2(r)) of S(x) = H1(|x|) I + H2(|x|) x xᵀ.
+    fn coefficients(&self, r: f64) -> (f64, f64);
+    /// u_i = Σ_j S(x_i − x_j) f_j for every point i, self term j = i included; overwrites u, v.
+    fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]);
+    /// Velocity at target points (tx, ty) from sources (x, y) with forces (fx, fy); overwrites u, v.
+    #[allow(clippy::too_many_arguments)]
+    fn velocities_at(
+        &self,
+        tx: &[f64],
+        ty: &[f64],
+        x: &[f64],
+        y: &[f64],
+        fx: &[f64],
+        fy: &[f64],
+        u: &mut [f64],
+        v: &mut [f64],
+    );
+    /// Pressure at targets: p(x) = Σ_j G'(r)/r · (f_j · (x − X_j)),
+    /// G'(r) = (1 − δ³/R³)/(2π r), R² = r²+δ² (independent of α). Overwrites p.
+    #[allow(clippy::too_many_arguments)]
+    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]);
+}
+
+fn check_lengths(n: usize, lens: &[usize]) {
+    for &l in lens {
+        assert_eq!(l, n, "fluid kernel: slice lengths differ");
+    }
+}
+
+/// Pressure of regularized point forces (shared by both kernels).
+#[allow(clippy::too_many_arguments)]
+fn pressure_impl(delta: f64, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
+    check_lengths(tx.len(), &[ty.len(), p.len()]);
+    check_lengths(x.len(), &[y.len(), fx.len(), fy.len()]);
+    let inv_d2 = 1.0 / (delta * delta);
+    for i in 0..tx.len() {
+        let mut acc = 0.0;
+        for j in 0..x.len() {
+            let dx = tx[i] - x[j];
+            let dy = ty[i] - y[j];
+            let s = dx * dx + dy * dy;
+            // G'(r)/r = (1 − δ³/R³)/(2π r²), finite at r = 0 (limit 3/(4π δ²))
+            let q = s * inv_d2;
+            let g = if q > 1e-300 { -(-1.5 * q.ln_1p()).exp_m1() / (2.0 * std::f64::consts::PI * s) } else { 1.5 * inv_d2 / (2.0 * std::f64::consts::PI) };
+            acc += g * (fx[j] * dx + fy[j] * dy);
+        }
+        p[i] = acc;
+    }
+}
+
+/// Generic (scalar) velocities from a coefficient function.
+#[allow(clippy::too_many_arguments)]
+fn velocities_at_generic<F: Fn(f64) -> (f64, f64)>(
+    coef: F,
+    tx: &[f64],
+    ty: &[f64],
+    x: &[f64],
+    y: &[f64],
+    fx: &[f64],
+    fy: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+) {
+    check_lengths(tx.len(), &[ty.len(), u.len(), v.len()]);
+    check_lengths(x.len(), &[y.len(), fx.len(), fy.len()]);
+    for i in 0..tx.len() {
+        let (mut ui, mut vi) = (0.0, 0.0);
+        for j in 0..x.len() {
+            let dx = tx[i] - x[j];
+            let dy = ty[i] - y[j];
+            let (h1, h2) = coef((dx * dx + dy * dy).sqrt());
+            let fd = fx[j] * dx + fy[j] * dy;
+            ui += h1 * fx[j] + h2 * fd * dx;
+            vi += h1 * fy[j] + h2 * fd * dy;
+        }
+        u[i] = ui;
+        v[i] = vi;
+    }
+}
+
+fn validate(alpha: f64, delta: f64) -> Result<(), ModelError> {
+    if !alpha.is_finite() || !(0.0..=1e3).contains(&alpha) {
+        return Err(ModelError::config("alpha", format!("must be finite and in [0, 1000], got {alpha}")));
+    }
+    if !delta.is_finite() || !(delta > 0.0 && delta <= 1.0) {
+        return Err(ModelError::config("delta", format!("must be in (0, 1], got {delta}")));
+    }
+    Ok(())
+}
+
+/// The closed-form regularized Stokeslet (α = 0, spec §1), blob φ_δ.
+#[derive(Debug, Clone)]
+pub struct Stokeslet {
+    delta: f64,
+}
+
+impl Stokeslet {
+    /// Validates δ ∈ (0, 1].
+    pub fn new(delta: f64) -> Result<Self, ModelError> {
+        validate(0.0, delta)?;
+        Ok(Stokeslet { delta })
+    }
+    pub fn delta(&self) -> f64 {
+        self.delta
+    }
+}
+
+impl FluidKernel for Stokeslet {
+    fn coefficients(&self, r: f64) -> (f64, f64) {
+        exact::stokes(self.delta, r)
+    }
+    fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+        velocities_at_generic(|r| exact::stokes(self.delta, r), x, y, x, y, fx, fy, u, v)
+    }
+    fn velocities_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+        velocities_at_generic(|r| exact::stokes(self.delta, r), tx, ty, x, y, fx, fy, u, v)
+    }
+    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
+        pressure_impl(self.delta, tx, ty, x, y, fx, fy, p)
+    }
+}
+
+/// The regularized Brinkmanlet with blob φ_δ(r) = 3δ³/(2π(r²+δ²)^{5/2}); alpha = 0 gives
+/// the regularized Stokeslet. H1 has its α → 0 divergent constant removed
+/// ([`exact::h1_shift`]), so it is continuous in α and equals the Stokeslet's at α = 0.
+#[derive(Debug, Clone)]
+pub struct Brinkmanlet {
+    alpha: f64,
+    delta: f64,
+    exact: exact::Exact,
+}
+
+impl Brinkmanlet {
+    /// Validates (alpha finite in [0, 1e3], delta in (0, 1]) and sets the kernel up.
+    pub fn new(alpha: f64, delta: f64) -> Result<Self, ModelError> {
+        validate(alpha, delta)?;
+        Ok(Brinkmanlet { alpha, delta, exact: exact::Exact::new(alpha, delta) })
+    }
+    pub fn alpha(&self) -> f64 {
+        self.alpha
+    }
+    pub fn delta(&self) -> f64 {
+        self.delta
+    }
+}
+
+impl FluidKernel for Brinkmanlet {
+    fn coefficients(&self, r: f64) -> (f64, f64) {
+        self.exact.coefficients(r)
+    }
+    fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+        velocities_at_generic(|r| self.exact.coefficients(r), x, y, x, y, fx, fy, u, v)
+    }
+    fn velocities_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+        velocities_at_generic(|r| self.exact.coefficients(r), tx, ty, x, y, fx, fy, u, v)
+    }
+    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
+        pressure_impl(self.delta, tx, ty, x, y, fx, fy, p)
+    }
+}

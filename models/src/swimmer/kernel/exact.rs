@@ -158,6 +158,11 @@ pub fn radial_integrals(alpha: f64, delta: f64, r: f64) -> (f64, f64) {
     let mut hi = base * 4_194_304.0; // 2^22: the tail beyond is < 1e-19 of the integral
     hi = hi.min(r + 745.0 * w);
     let mut e = vec![delta];
+    let mut p = delta;
+    while p > delta * 1e-8 && p > r {
+        p *= 0.5;
+        e.push(p);
+    }
     let mut p = base;
     while p < hi {
         p *= 2.0;

@@ -1,0 +1,403 @@
+//! Adaptive random-walk Metropolis: several chains from prior draws, each with a Gaussian
+//! proposal adapted during burn-in and frozen afterwards, so that the kept draws come
+//! from a valid (time-homogeneous) Markov chain.
+//!
+//! Adaptation (Haario et al. 2001, with the global scale of Andrieu & Thoms 2008,
+//! Algorithm 4): the proposal covariance is λ·(2.38²/d)·C, where C is the covariance of
+//! the chain's history (the prior covariance for the first `max(20, 2d)` iterations) and
+//! ln λ follows a Robbins–Monro recursion ln λ ← ln λ + t^{-0.6}·(α − α*) towards the
+//! target acceptance α*. At the end of burn-in the proposal is fixed.
+//!
+//! Each step runs `block` iterations of every chain (the unit of checkpointing); chain c
+//! in block b draws from `stream(seed, b, c)`, so results do not depend on threads.
+
+use crate::diagnostics::param_diagnostics;
+use crate::linalg::{Cholesky, mean_cov};
+use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError};
+use pisces_core::rng::{STAGE_STREAM, Stream, stream};
+use pisces_core::Posterior;
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Stage key of the streams used to pick starting points.
+const INIT_STAGE: u64 = u64::MAX - 1;
+
+/// Options of the `metropolis` sampler (`[sampler] type = "metropolis"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetropolisOptions {
+    /// Number of independent chains, each started from a prior draw.
+    pub chains: usize,
+    /// Iterations per chain after burn-in (before thinning).
+    pub iterations: usize,
+    /// Iterations per chain during which the proposal adapts; these are discarded.
+    pub burn_in: usize,
+    /// Keep every `thin`-th draw after burn-in.
+    pub thin: usize,
+    /// Iterations per chain in one step (the unit of checkpoints and progress).
+    pub block: usize,
+    /// Acceptance rate the proposal scale adapts towards during burn-in.
+    pub target_acceptance: f64,
+    /// Seed of every random stream of the run.
+    pub seed: u64,
+}
+
+impl Default for MetropolisOptions {
+    fn default() -> Self {
+        MetropolisOptions {
+            chains: 4,
+            iterations: 10_000,
+            burn_in: 5_000,
+            thin: 1,
+            block: 1_000,
+            target_acceptance: 0.234,
+            seed: 1,
+        }
+    }
+}
+
+impl MetropolisOptions {
+    /// Check ranges; errors name the field.
+    pub fn validate(&self) -> Result<(), SamplerError> {
+        if self.chains < 1 {
+            return Err(SamplerError::options("chains", "must be at least 1"));
+        }
+        if self.iterations < 1 {
+            return Err(SamplerError::options("iterations", "must be at least 1"));
+        }
+        if self.thin < 1 {
+            return Err(SamplerError::options("thin", "must be at least 1"));
+        }
+        if self.thin > self.iterations {
+            return Err(SamplerError::options(
+                "thin",
+                format!("{} is more than `iterations` = {}: no draw would be kept", self.thin, self.iterations),
+            ));
+        }
+        if self.block < 1 {
+            return Err(SamplerError::options("block", "must be at least 1"));
+        }
+        if !(self.target_acceptance > 0.0 && self.target_acceptance < 1.0) {
+            return Err(SamplerError::options(
+                "target_acceptance",
+                format!("must be in (0, 1), got {}", self.target_acceptance),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The adaptive Metropolis sampler.
+#[derive(Debug, Clone)]
+pub struct Metropolis {
+    pub options: MetropolisOptions,
+}
+
+impl Metropolis {
+    /// A sampler with these options (validated).
+    pub fn new(options: MetropolisOptions) -> Result<Self, SamplerError> {
+        options.validate()?;
+        Ok(Metropolis { options })
+    }
+}
+
+/// One chain: position, adaptation statistics, and kept draws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChainState {
+    pub x: Vec<f64>,
+    pub ln_l: f64,
+    pub ln_p: f64,
+    /// Running mean of the history (burn-in only).
+    pub hist_mean: Vec<f64>,
+    /// Running sum of squared deviations (row-major d×d, Welford).
+    pub hist_m2: Vec<f64>,
+    /// History length.
+    pub hist_n: u64,
+    /// ln λ, the adapted global scale.
+    pub ln_scale: f64,
+    /// Cholesky factor of the current proposal covariance (frozen after burn-in).
+    pub chol: Vec<f64>,
+    /// Accepted and proposed moves after burn-in.
+    pub accepted: u64,
+    pub proposed: u64,
+    /// Kept (thinned) draws after burn-in.
+    pub draws: Vec<Vec<f64>>,
+    pub draws_ln_l: Vec<f64>,
+    pub draws_ln_p: Vec<f64>,
+}
+
+/// The state between blocks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetropolisState {
+    /// Blocks done.
+    pub block: usize,
+    /// Iterations done per chain (burn-in included).
+    pub iteration: usize,
+    /// Prior covariance (row-major), the adaptation's starting point.
+    pub prior_cov: Vec<f64>,
+    pub chains: Vec<ChainState>,
+}
+
+/// What one block reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetropolisBlock {
+    /// Block index (0, 1, …).
+    pub block: usize,
+    /// Iterations per chain done after this block (burn-in included).
+    pub iteration: usize,
+    /// Whether the block lay (partly) in burn-in.
+    pub burn_in: bool,
+    /// Acceptance rate of each chain in this block.
+    pub acceptance: Vec<f64>,
+    /// λ·2.38²/d of each chain at the end of the block.
+    pub scale: Vec<f64>,
+    /// Likelihood evaluations during the block.
+    pub evaluations: u64,
+    /// Failed evaluations during the block.
+    pub failures: u64,
+}
+
+fn proposal_cov(ch: &ChainState, prior_cov: &[f64], d: usize) -> Vec<f64> {
+    let s = ch.ln_scale.exp() * 2.38 * 2.38 / d as f64;
+    let use_hist = ch.hist_n as usize >= (2 * d).max(20);
+    (0..d * d)
+        .map(|k| s * if use_hist { ch.hist_m2[k] / (ch.hist_n as f64 - 1.0) } else { prior_cov[k] })
+        .collect()
+}
+
+fn factor(cov: &[f64], d: usize, x: &[f64]) -> Vec<f64> {
+    let scale = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    Cholesky::new_regularised(cov, d, scale).l
+}
+
+fn push_history(ch: &mut ChainState, d: usize) {
+    ch.hist_n += 1;
+    let n = ch.hist_n as f64;
+    let delta: Vec<f64> = (0..d).map(|k| ch.x[k] - ch.hist_mean[k]).collect();
+    for k in 0..d {
+        ch.hist_mean[k] += delta[k] / n;
+    }
+    for i in 0..d {
+        for j in 0..d {
+            ch.hist_m2[i * d + j] += delta[i] * (ch.x[j] - ch.hist_mean[j]);
+        }
+    }
+}
+
+struct BlockOut {
+    accepted: u64,
+    proposed: u64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_block(
+    o: &MetropolisOptions,
+    post: &Posterior,
+    prior_cov: &[f64],
+    ch: &mut ChainState,
+    start_iter: usize,
+    iters: usize,
+    rng: &mut Stream,
+    progress: &dyn Progress,
+) -> BlockOut {
+    let d = post.dim();
+    let mut out = BlockOut { accepted: 0, proposed: 0 };
+    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + ll };
+    for it in start_iter..start_iter + iters {
+        let adapting = it < o.burn_in;
+        let chol = Cholesky { dim: d, l: ch.chol.clone(), jitter: 0.0 };
+        let y = chol.sample(&ch.x, rng);
+        let u: f64 = rng.random();
+        let mut alpha = 0.0;
+        let mut moved = false;
+        if post.in_support(&y) {
+            let lpy = post.ln_prior(&y);
+            if lpy > f64::NEG_INFINITY {
+                let lly = post.ln_likelihood(&y);
+                let log_alpha = target(lly, lpy) - target(ch.ln_l, ch.ln_p);
+                alpha = if log_alpha >= 0.0 { 1.0 } else { log_alpha.exp() };
+                if u.ln() < log_alpha {
+                    ch.x = y;
+                    ch.ln_l = lly;
+                    ch.ln_p = lpy;
+                    out.accepted += 1;
+                    moved = true;
+                }
+            }
+        }
+        out.proposed += 1;
+        if adapting {
+            push_history(ch, d);
+            let t = (it + 1) as f64;
+            ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
+            ch.ln_scale = ch.ln_scale.clamp(-30.0, 30.0);
+            ch.chol = factor(&proposal_cov(ch, prior_cov, d), d, &ch.x);
+        } else {
+            ch.accepted += u64::from(moved);
+            ch.proposed += 1;
+            let k = it - o.burn_in;
+            if (k + 1) % o.thin == 0 {
+                ch.draws.push(ch.x.clone());
+                ch.draws_ln_l.push(ch.ln_l);
+                ch.draws_ln_p.push(ch.ln_p);
+            }
+        }
+        if (it + 1) % 100 == 0 {
+            progress.advance(100);
+        }
+    }
+    out
+}
+
+impl Sampler for Metropolis {
+    type State = MetropolisState;
+    type Diagnostics = MetropolisBlock;
+
+    fn name(&self) -> &'static str {
+        "metropolis"
+    }
+
+    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<MetropolisState, SamplerError> {
+        let o = &self.options;
+        let d = post.dim();
+        // Prior covariance from prior draws (no likelihood evaluations).
+        let mut rng = stream(o.seed, INIT_STAGE, STAGE_STREAM);
+        let m = (100 * (d + 1)).max(500);
+        let draws: Vec<Vec<f64>> = (0..m).map(|_| post.sample_prior(&mut rng)).collect();
+        let (_, prior_cov) = mean_cov(&draws);
+        progress.begin("metropolis: starting points", o.chains as u64);
+        let starts: Vec<Result<(Vec<f64>, f64, f64), SamplerError>> = (0..o.chains)
+            .into_par_iter()
+            .map(|c| {
+                let mut rng = stream(o.seed, INIT_STAGE, c as u64);
+                for _ in 0..100 {
+                    let x = post.sample_prior(&mut rng);
+                    let lp = post.ln_prior(&x);
+                    if lp == f64::NEG_INFINITY {
+                        continue;
+                    }
+                    let ll = post.ln_likelihood(&x);
+                    if ll > f64::NEG_INFINITY {
+                        progress.advance(1);
+                        return Ok((x, ll, lp));
+                    }
+                }
+                Err(SamplerError::Failed(format!(
+                    "chain {c}: 100 prior draws all had zero likelihood (failed evaluations?); first failure: {}",
+                    post.first_failure().unwrap_or_else(|| "none".into())
+                )))
+            })
+            .collect();
+        progress.end("metropolis: chains started");
+        let mut chains = Vec::with_capacity(o.chains);
+        for s in starts {
+            let (x, ln_l, ln_p) = s?;
+            let ln_scale = (0.1f64).ln() * 2.0;
+            let mut ch = ChainState {
+                x,
+                ln_l,
+                ln_p,
+                hist_mean: vec![0.0; d],
+                hist_m2: vec![0.0; d * d],
+                hist_n: 0,
+                ln_scale,
+                chol: vec![],
+                accepted: 0,
+                proposed: 0,
+                draws: vec![],
+                draws_ln_l: vec![],
+                draws_ln_p: vec![],
+            };
+            ch.chol = factor(&proposal_cov(&ch, &prior_cov, d), d, &ch.x);
+            chains.push(ch);
+        }
+        Ok(MetropolisState { block: 0, iteration: 0, prior_cov, chains })
+    }
+
+    fn step(
+        &self,
+        post: &Posterior,
+        mut st: MetropolisState,
+        progress: &dyn Progress,
+    ) -> Result<(MetropolisState, MetropolisBlock), SamplerError> {
+        let o = &self.options;
+        let total = o.burn_in + o.iterations;
+        let iters = o.block.min(total - st.iteration);
+        let before = post.counts();
+        let start = st.iteration;
+        progress.begin(
+            &format!("block {} (iterations {}–{} of {total})", st.block, start + 1, start + iters),
+            (iters * o.chains) as u64,
+        );
+        let prior_cov = st.prior_cov.clone();
+        let block = st.block as u64;
+        let outs: Vec<BlockOut> = st
+            .chains
+            .par_iter_mut()
+            .enumerate()
+            .map(|(c, ch)| {
+                let mut rng = stream(o.seed, block, c as u64);
+                run_block(o, post, &prior_cov, ch, start, iters, &mut rng, progress)
+            })
+            .collect();
+        let spent = post.counts() - before;
+        st.iteration += iters;
+        let diag = MetropolisBlock {
+            block: st.block,
+            iteration: st.iteration,
+            burn_in: start < o.burn_in,
+            acceptance: outs.iter().map(|b| b.accepted as f64 / b.proposed.max(1) as f64).collect(),
+            scale: st.chains.iter().map(|c| c.ln_scale.exp() * 2.38 * 2.38 / post.dim() as f64).collect(),
+            evaluations: spent.evaluations,
+            failures: spent.failures,
+        };
+        st.block += 1;
+        let mean_acc = diag.acceptance.iter().sum::<f64>() / diag.acceptance.len() as f64;
+        progress.end(&format!(
+            "block {}: {} iterations per chain done, acceptance {mean_acc:.3}{}",
+            diag.block,
+            st.iteration,
+            if diag.burn_in { " (burn-in)" } else { "" }
+        ));
+        Ok((st, diag))
+    }
+
+    fn is_finished(&self, st: &MetropolisState) -> bool {
+        st.iteration >= self.options.burn_in + self.options.iterations
+    }
+
+    fn snapshot(&self, st: &MetropolisState) -> SampleSet {
+        let mut s = SampleSet::default();
+        for ch in &st.chains {
+            s.samples.extend(ch.draws.iter().cloned());
+            s.ln_likelihood.extend(&ch.draws_ln_l);
+            s.ln_prior.extend(&ch.draws_ln_p);
+        }
+        s
+    }
+
+    fn finish(&self, post: &Posterior, st: &MetropolisState, blocks: &[MetropolisBlock]) -> Result<RunResult, SamplerError> {
+        let chains: Vec<Vec<Vec<f64>>> = st.chains.iter().map(|c| c.draws.clone()).collect();
+        let params = param_diagnostics(post.names(), &chains);
+        let acceptance: Vec<f64> =
+            st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect();
+        let diagnostics = serde_json::json!({
+            "chains": st.chains.len(),
+            "draws_per_chain": st.chains.first().map_or(0, |c| c.draws.len()),
+            "acceptance": acceptance,
+            "parameters": params,
+            "max_rhat": params.iter().map(|p| p.rhat).fold(f64::NAN, f64::max),
+            "min_ess": params.iter().map(|p| p.ess).fold(f64::NAN, f64::min),
+        });
+        Ok(RunResult {
+            sampler: self.name().into(),
+            names: post.names().to_vec(),
+            posterior: self.snapshot(st),
+            log_evidence: None,
+            steps: blocks.iter().map(|b| serde_json::to_value(b).unwrap_or(serde_json::Value::Null)).collect(),
+            diagnostics,
+            counts: post.counts(),
+        })
+    }
+}

@@ -1,0 +1,634 @@
+//! Transitional Markov chain Monte Carlo (Ching & Chen 2007), with the log-evidence and
+//! a standard error for it.
+//!
+//! Stage 0 holds N prior samples and their log-likelihoods. Stage j → j+1:
+//!
+//! 1. choose q_{j+1} > q_j so that the plausibility weights w_k = L_k^{q_{j+1} − q_j}
+//!    have the target coefficient of variation (bisection on the increment; capped at
+//!    q = 1; a failed evaluation, ln L = −∞, has weight 0);
+//! 2. S_j = mean w (log-sum-exp); ln Z = Σ_j ln S_j;
+//! 3. proposal covariance b²·Σ_j, Σ_j the weighted sample covariance (jittered if it is
+//!    not positive definite);
+//! 4. resample N indices ∝ w (multinomial) giving counts n_k; from each distinct sample
+//!    run a random-walk Metropolis chain of length n_k (split into pieces of at most
+//!    `max_chain_length`) targeting f_{j+1} ∝ prior × L^{q_{j+1}}; every chain state is a
+//!    sample of stage j+1. Proposals outside the prior support are rejected unevaluated.
+//!
+//! The run stops when q = 1: the samples of that stage are the posterior.
+//!
+//! Random streams: stage j+1's resampling uses `stream(seed, j+1, STAGE_STREAM)` and its
+//! chain c uses `stream(seed, j+1, c)` (chains are numbered in the order of their starting
+//! sample); the prior draws of stage 0 use `stream(seed, 0, STAGE_STREAM)`. Results are
+//! therefore the same for any number of threads.
+//!
+//! # Standard error of the log-evidence
+//!
+//! ln Ẑ = Σ_j ln Ŝ_j. To first order, ln Ẑ − ln Z ≈ Σ_j Σ_i d_{j,i} with
+//! d_{j,i} = (w_{j,i}/w̄_j − 1)/N the centred, normalised weight of sample i at stage j.
+//! The d's are correlated within a stage (chain states and resampling duplicates share a
+//! parent) and across stages (a sample's descendants inherit its position, because the
+//! short chains move little). Samples with different stage-0 ancestors ("Eve" indices,
+//! Lee & Whiteley 2018) descend through different, conditionally independent chains, so
+//! we treat each Eve lineage e as one cluster and sum its terms over all stages:
+//! U_e = Σ_j Σ_{i: E(i) = e} d_{j,i}. The cluster-robust (sandwich) variance is
+//!
+//! var(ln Ẑ) ≈ N/(N−1) · Σ_e U_e²,
+//!
+//! the same clustering idea as Chan & Lai (2013), but built from the per-stage terms
+//! rather than the final weights, so multinomial resampling noise only enters where it
+//! matters (through the weights of later stages) and the estimate is never negative.
+//! In the limit of chains that do not move it reduces to the importance-sampling variance
+//! of (1/N) Σ L_e over the prior draws; with perfectly mixing chains, to the sum of
+//! per-stage variances Σ_j CoV_j²/N. The naive per-stage sum (`std_error_iid`) and a
+//! per-stage clustering by parent (`std_error_parent`) are reported beside it in the
+//! run's diagnostics. See `docs/evidence.md` for the derivation and measured coverage.
+
+use crate::diagnostics::weight_stats;
+use crate::linalg::{Cholesky, weighted_mean_cov};
+use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use pisces_core::rng::{STAGE_STREAM, Stream, stream};
+use pisces_core::{EvalCounts, Posterior};
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Options of the `tmcmc` sampler (`[sampler] type = "tmcmc"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TmcmcOptions {
+    /// Samples per stage (N); the paper uses 2000.
+    pub samples: usize,
+    /// Target coefficient of variation of the plausibility weights when choosing the next
+    /// exponent (1.0 as in Ching & Chen; smaller means more, gentler stages).
+    pub target_cov: f64,
+    /// Scale b of the proposal covariance b²·Σ (Σ the weighted sample covariance); 0.2 as
+    /// in Ching & Chen.
+    pub scale: f64,
+    /// Extra Metropolis steps at the start of each chain before its states are kept.
+    pub burn_in: usize,
+    /// Longest chain: a sample chosen more often starts several chains (1 gives BASIS-like
+    /// one-step chains). Unset: no limit.
+    pub max_chain_length: Option<usize>,
+    /// Most tempering stages; a run that has not reached q = 1 after this many stages
+    /// fails (its per-stage samples are still written).
+    pub max_stages: usize,
+    /// Seed of every random stream of the run.
+    pub seed: u64,
+}
+
+impl Default for TmcmcOptions {
+    fn default() -> Self {
+        TmcmcOptions {
+            samples: 2000,
+            target_cov: 1.0,
+            scale: 0.2,
+            burn_in: 0,
+            max_chain_length: None,
+            max_stages: 100,
+            seed: 1,
+        }
+    }
+}
+
+impl TmcmcOptions {
+    /// Check ranges; errors name the field.
+    pub fn validate(&self) -> Result<(), SamplerError> {
+        if self.samples < 2 {
+            return Err(SamplerError::options("samples", format!("must be at least 2, got {}", self.samples)));
+        }
+        if self.samples > u32::MAX as usize {
+            return Err(SamplerError::options("samples", "too large"));
+        }
+        if !(self.target_cov.is_finite() && self.target_cov > 0.0) {
+            return Err(SamplerError::options("target_cov", format!("must be finite and > 0, got {}", self.target_cov)));
+        }
+        if !(self.scale.is_finite() && self.scale > 0.0) {
+            return Err(SamplerError::options("scale", format!("must be finite and > 0, got {}", self.scale)));
+        }
+        if self.max_chain_length == Some(0) {
+            return Err(SamplerError::options("max_chain_length", "must be at least 1 (leave it out for no limit)"));
+        }
+        if self.max_stages < 1 {
+            return Err(SamplerError::options("max_stages", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// The TMCMC sampler.
+#[derive(Debug, Clone)]
+pub struct Tmcmc {
+    pub options: TmcmcOptions,
+}
+
+impl Tmcmc {
+    /// A sampler with these options (validated).
+    pub fn new(options: TmcmcOptions) -> Result<Self, SamplerError> {
+        options.validate()?;
+        Ok(Tmcmc { options })
+    }
+}
+
+/// The state between stages: plain data, the checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcState {
+    /// Index j of the current stage (0 = prior samples).
+    pub stage: usize,
+    /// Its exponent q_j.
+    pub q: f64,
+    pub samples: Vec<Vec<f64>>,
+    pub ln_likelihood: Vec<f64>,
+    pub ln_prior: Vec<f64>,
+    /// Stage-0 ancestor of each sample.
+    pub eve: Vec<u32>,
+    /// Previous-stage sample each sample's chain started from.
+    pub parent: Vec<u32>,
+    /// ln S_j of every completed stage.
+    pub ln_s: Vec<f64>,
+    /// Σ_j Σ_{i: E(i)=e} d_{j,i} for each Eve index e (see the module docs).
+    pub influence: Vec<f64>,
+    /// Σ_j Σ_i d_{j,i}²: the variance as if all samples were independent.
+    pub var_iid: f64,
+    /// Σ_j Σ_parents (Σ_{i in parent} d_{j,i})²: clustered by parent, stage by stage.
+    pub var_parent: f64,
+    /// Evaluations of stage 0 (the prior samples).
+    pub init_counts: EvalCounts,
+}
+
+/// What one stage reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcStage {
+    /// Index of the stage produced (1, 2, …).
+    pub stage: usize,
+    /// Exponent of the previous stage.
+    pub q_previous: f64,
+    /// Exponent of this stage.
+    pub q: f64,
+    /// ln S of the weights from the previous stage to this one.
+    pub ln_s: f64,
+    /// Running log-evidence Σ ln S.
+    pub log_evidence: f64,
+    /// Coefficient of variation the weights reached.
+    pub weight_cov: f64,
+    /// Kish effective sample size of the weights.
+    pub weight_ess: f64,
+    /// Distinct samples chosen by the resampling.
+    pub distinct: usize,
+    /// Chains run (distinct samples, more if chains were split).
+    pub chains: usize,
+    /// Accepted / proposed Metropolis moves.
+    pub acceptance: f64,
+    /// Proposals outside the prior support (rejected without evaluation).
+    pub out_of_support: u64,
+    /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
+    pub proposal_jitter: f64,
+    /// Distinct stage-0 ancestors among this stage's samples.
+    pub eve_lineages: usize,
+    /// Likelihood evaluations during the stage.
+    pub evaluations: u64,
+    /// Failed evaluations during the stage.
+    pub failures: u64,
+}
+
+/// Choose the next exponent: the largest q' ∈ (q, 1] with CoV(L^{q'−q}) ≤ `target_cov`
+/// (bisection on the increment after bracketing by halving; the CoV is non-decreasing in
+/// the increment). Samples with ln L = −∞ get weight 0; if they alone already push the
+/// CoV above the target (more than a fraction target²/(1+target²) failed), the CoV is
+/// taken over the finite samples only. Returns 1 when the whole remaining step fits.
+pub fn next_exponent(ln_l: &[f64], q: f64, target_cov: f64) -> Result<f64, SamplerError> {
+    if ln_l.iter().any(|v| *v == f64::INFINITY) {
+        return Err(SamplerError::Failed("a log-likelihood is +inf".into()));
+    }
+    let max = ln_l.iter().copied().filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return Err(SamplerError::Failed(
+            "every sample has zero likelihood (all evaluations failed or gave ln L = -inf)".into(),
+        ));
+    }
+    let n_finite = ln_l.iter().filter(|v| v.is_finite()).count();
+    let p0 = 1.0 - n_finite as f64 / ln_l.len() as f64;
+    let finite_only = p0 > 0.0 && (p0 / (1.0 - p0)).sqrt() >= target_cov;
+    let cov = |dq: f64| -> f64 {
+        let (mut s1, mut s2, mut n) = (0.0, 0.0, 0.0);
+        for &l in ln_l {
+            if l.is_finite() {
+                let w = (dq * (l - max)).exp();
+                s1 += w;
+                s2 += w * w;
+                n += 1.0;
+            } else if !finite_only {
+                n += 1.0;
+            }
+        }
+        let m = s1 / n;
+        (s2 / n - m * m).max(0.0).sqrt() / m
+    };
+    let room = 1.0 - q;
+    if room <= 0.0 || cov(room) <= target_cov {
+        return Ok(1.0);
+    }
+    // Bracket: halve until the CoV is at or below the target.
+    let mut hi = room;
+    let mut lo;
+    loop {
+        lo = 0.5 * hi;
+        if lo == 0.0 {
+            return Err(SamplerError::Failed("cannot find a tempering increment (likelihoods overflow)".into()));
+        }
+        if cov(lo) <= target_cov {
+            break;
+        }
+        hi = lo;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if cov(mid) > target_cov { hi = mid } else { lo = mid }
+    }
+    let next = q + lo;
+    Ok(if next >= 1.0 { 1.0 } else { next })
+}
+
+/// Multinomial resampling: `n` draws with probabilities ∝ `weights` (non-negative, at
+/// least one positive); returns the count of each index.
+pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<usize> {
+    let mut cum = Vec::with_capacity(weights.len());
+    let mut total = 0.0;
+    for &w in weights {
+        total += w.max(0.0);
+        cum.push(total);
+    }
+    let last_positive = weights.iter().rposition(|w| *w > 0.0).unwrap_or(weights.len() - 1);
+    let mut counts = vec![0usize; weights.len()];
+    for _ in 0..n {
+        let u = rng.random::<f64>() * total;
+        let idx = cum.partition_point(|c| *c <= u).min(last_positive);
+        counts[idx] += 1;
+    }
+    counts
+}
+
+struct ChainOut {
+    samples: Vec<Vec<f64>>,
+    ln_l: Vec<f64>,
+    ln_p: Vec<f64>,
+    accepted: u64,
+    proposed: u64,
+    outside: u64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_chain(
+    post: &Posterior,
+    chol: &Cholesky,
+    q: f64,
+    start: (&[f64], f64, f64),
+    burn_in: usize,
+    length: usize,
+    rng: &mut Stream,
+) -> ChainOut {
+    let (mut x, mut ll, mut lp) = (start.0.to_vec(), start.1, start.2);
+    let mut out = ChainOut {
+        samples: Vec::with_capacity(length),
+        ln_l: Vec::with_capacity(length),
+        ln_p: Vec::with_capacity(length),
+        accepted: 0,
+        proposed: 0,
+        outside: 0,
+    };
+    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    for it in 0..burn_in + length {
+        let y = chol.sample(&x, rng);
+        let u: f64 = rng.random();
+        out.proposed += 1;
+        if post.in_support(&y) {
+            let lpy = post.ln_prior(&y);
+            if lpy > f64::NEG_INFINITY {
+                let lly = post.ln_likelihood(&y);
+                let log_alpha = target(lly, lpy) - target(ll, lp);
+                if u.ln() < log_alpha {
+                    x = y;
+                    ll = lly;
+                    lp = lpy;
+                    out.accepted += 1;
+                }
+            } else {
+                out.outside += 1;
+            }
+        } else {
+            out.outside += 1;
+        }
+        if it >= burn_in {
+            out.samples.push(x.clone());
+            out.ln_l.push(ll);
+            out.ln_p.push(lp);
+        }
+    }
+    out
+}
+
+impl Sampler for Tmcmc {
+    type State = TmcmcState;
+    type Diagnostics = TmcmcStage;
+
+    fn name(&self) -> &'static str {
+        "tmcmc"
+    }
+
+    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
+        let n = self.options.samples;
+        let before = post.counts();
+        let mut rng = stream(self.options.seed, 0, STAGE_STREAM);
+        let samples: Vec<Vec<f64>> = (0..n).map(|_| post.sample_prior(&mut rng)).collect();
+        let ln_prior: Vec<f64> = samples.iter().map(|s| post.ln_prior(s)).collect();
+        progress.begin("stage 0: prior samples", n as u64);
+        let ln_likelihood: Vec<f64> = samples
+            .par_iter()
+            .map(|s| {
+                let v = post.ln_likelihood(s);
+                progress.advance(1);
+                v
+            })
+            .collect();
+        let init_counts = post.counts() - before;
+        progress.end(&format!(
+            "stage 0: {n} prior samples, {} failed evaluations",
+            init_counts.failures
+        ));
+        Ok(TmcmcState {
+            stage: 0,
+            q: 0.0,
+            samples,
+            ln_likelihood,
+            ln_prior,
+            eve: (0..n as u32).collect(),
+            parent: (0..n as u32).collect(),
+            ln_s: vec![],
+            influence: vec![0.0; n],
+            var_iid: 0.0,
+            var_parent: 0.0,
+            init_counts,
+        })
+    }
+
+    fn step(
+        &self,
+        post: &Posterior,
+        mut st: TmcmcState,
+        progress: &dyn Progress,
+    ) -> Result<(TmcmcState, TmcmcStage), SamplerError> {
+        let o = &self.options;
+        let n = st.samples.len();
+        let d = post.dim();
+        let before = post.counts();
+        let next_stage = st.stage + 1;
+        let q_next = next_exponent(&st.ln_likelihood, st.q, o.target_cov)?;
+        let dq = q_next - st.q;
+        let ln_w: Vec<f64> =
+            st.ln_likelihood.iter().map(|&l| if l == f64::NEG_INFINITY { l } else { dq * l }).collect();
+        let ws = weight_stats(&ln_w);
+        let ln_s = ws.ln_mean;
+        // Normalised weights w/w̄ and the evidence-error terms.
+        let rel: Vec<f64> = ln_w.iter().map(|&l| (l - ln_s).exp()).collect();
+        let mut parent_sum = vec![0.0; st.influence.len().max(n)];
+        for i in 0..n {
+            let di = (rel[i] - 1.0) / n as f64;
+            st.influence[st.eve[i] as usize] += di;
+            st.var_iid += di * di;
+            parent_sum[st.parent[i] as usize] += di;
+        }
+        st.var_parent += parent_sum.iter().map(|v| v * v).sum::<f64>();
+
+        // Proposal covariance b²·Σ.
+        let (_, mut cov) = weighted_mean_cov(&st.samples, &rel);
+        for v in &mut cov {
+            *v *= o.scale * o.scale;
+        }
+        let scale = st.samples.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+        let chol = Cholesky::new_regularised(&cov, d, scale);
+
+        // Resampling and chain starts.
+        let mut rng = stream(o.seed, next_stage as u64, STAGE_STREAM);
+        let counts = multinomial_counts(&rel, n, &mut rng);
+        let distinct = counts.iter().filter(|c| **c > 0).count();
+        let max_len = o.max_chain_length.unwrap_or(usize::MAX);
+        let mut chains: Vec<(usize, usize)> = Vec::with_capacity(distinct);
+        for (k, &c) in counts.iter().enumerate() {
+            let mut left = c;
+            while left > 0 {
+                let len = left.min(max_len);
+                chains.push((k, len));
+                left -= len;
+            }
+        }
+        progress.begin(&format!("stage {next_stage}, q = {q_next:.4e}"), n as u64);
+        let outs: Vec<ChainOut> = chains
+            .par_iter()
+            .enumerate()
+            .map(|(c, &(k, len))| {
+                let mut rng = stream(o.seed, next_stage as u64, c as u64);
+                let out = run_chain(
+                    post,
+                    &chol,
+                    q_next,
+                    (&st.samples[k], st.ln_likelihood[k], st.ln_prior[k]),
+                    o.burn_in,
+                    len,
+                    &mut rng,
+                );
+                progress.advance(len as u64);
+                out
+            })
+            .collect();
+
+        let mut samples = Vec::with_capacity(n);
+        let mut ln_likelihood = Vec::with_capacity(n);
+        let mut ln_prior = Vec::with_capacity(n);
+        let mut eve = Vec::with_capacity(n);
+        let mut parent = Vec::with_capacity(n);
+        let (mut acc, mut prop, mut outside) = (0u64, 0u64, 0u64);
+        for (out, &(k, _)) in outs.into_iter().zip(&chains) {
+            acc += out.accepted;
+            prop += out.proposed;
+            outside += out.outside;
+            for _ in 0..out.samples.len() {
+                eve.push(st.eve[k]);
+                parent.push(k as u32);
+            }
+            samples.extend(out.samples);
+            ln_likelihood.extend(out.ln_l);
+            ln_prior.extend(out.ln_p);
+        }
+        let spent = post.counts() - before;
+        let mut lineages = eve.clone();
+        lineages.sort_unstable();
+        lineages.dedup();
+        st.ln_s.push(ln_s);
+        let log_evidence: f64 = st.ln_s.iter().sum();
+        let diag = TmcmcStage {
+            stage: next_stage,
+            q_previous: st.q,
+            q: q_next,
+            ln_s,
+            log_evidence,
+            weight_cov: ws.cov,
+            weight_ess: ws.ess,
+            distinct,
+            chains: chains.len(),
+            acceptance: if prop > 0 { acc as f64 / prop as f64 } else { 0.0 },
+            out_of_support: outside,
+            proposal_jitter: chol.jitter,
+            eve_lineages: lineages.len(),
+            evaluations: spent.evaluations,
+            failures: spent.failures,
+        };
+        progress.end(&format!(
+            "stage {next_stage}: q = {q_next:.4e}, acceptance {:.3}, {distinct} distinct, ln Z so far {log_evidence:.4}",
+            diag.acceptance
+        ));
+        let st = TmcmcState {
+            stage: next_stage,
+            q: q_next,
+            samples,
+            ln_likelihood,
+            ln_prior,
+            eve,
+            parent,
+            ..st
+        };
+        Ok((st, diag))
+    }
+
+    fn is_finished(&self, st: &TmcmcState) -> bool {
+        st.q >= 1.0 || st.stage >= self.options.max_stages
+    }
+
+    fn snapshot(&self, st: &TmcmcState) -> SampleSet {
+        SampleSet { samples: st.samples.clone(), ln_likelihood: st.ln_likelihood.clone(), ln_prior: st.ln_prior.clone() }
+    }
+
+    fn finish(&self, post: &Posterior, st: &TmcmcState, stages: &[TmcmcStage]) -> Result<RunResult, SamplerError> {
+        if st.q < 1.0 {
+            return Err(SamplerError::Failed(format!(
+                "TMCMC reached max_stages = {} at q = {:.4e} < 1: the samples are not from the posterior; \
+                 raise `max_stages` or `target_cov`",
+                self.options.max_stages, st.q
+            )));
+        }
+        let ev = evidence_of(st);
+        let diagnostics = serde_json::json!({
+            "stages": st.stage,
+            "log_evidence": ev.value,
+            "std_error": ev.std_error,
+            "std_error_iid": st.var_iid.sqrt(),
+            "std_error_parent": st.var_parent.sqrt(),
+            "std_error_method": "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)",
+            "eve_lineages": stages.last().map_or(st.samples.len(), |s| s.eve_lineages),
+            "prior_stage": { "evaluations": st.init_counts.evaluations, "failures": st.init_counts.failures },
+            "acceptance_mean": if stages.is_empty() { 0.0 } else {
+                stages.iter().map(|s| s.acceptance).sum::<f64>() / stages.len() as f64 },
+        });
+        Ok(RunResult {
+            sampler: self.name().into(),
+            names: post.names().to_vec(),
+            posterior: self.snapshot(st),
+            log_evidence: Some(ev),
+            steps: stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect(),
+            diagnostics,
+            counts: post.counts(),
+        })
+    }
+}
+
+/// The log-evidence and its standard error from a state (any stage: the partial sum).
+pub fn evidence_of(st: &TmcmcState) -> LogEvidence {
+    let n = st.influence.len() as f64;
+    let var: f64 = st.influence.iter().map(|u| u * u).sum::<f64>() * if n > 1.0 { n / (n - 1.0) } else { 1.0 };
+    LogEvidence { value: st.ln_s.iter().sum(), std_error: var.sqrt() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cov_at(ln_l: &[f64], dq: f64) -> f64 {
+        let lw: Vec<f64> = ln_l.iter().map(|&l| if l == f64::NEG_INFINITY { l } else { dq * l }).collect();
+        weight_stats(&lw).cov
+    }
+
+    #[test]
+    fn exponent_hits_target_cov() {
+        let mut rng = stream(5, 0, 0);
+        let ln_l: Vec<f64> = (0..1000).map(|_| -5000.0 * rng.random::<f64>().powi(2)).collect();
+        let q1 = next_exponent(&ln_l, 0.0, 1.0).unwrap();
+        assert!(q1 > 0.0 && q1 < 1.0);
+        assert!((cov_at(&ln_l, q1) - 1.0).abs() < 1e-9, "{}", cov_at(&ln_l, q1));
+        let q2 = next_exponent(&ln_l, q1, 0.5).unwrap();
+        assert!((cov_at(&ln_l, q2 - q1) - 0.5).abs() < 1e-9);
+        // Tiny increments for very peaked likelihoods.
+        let peaked: Vec<f64> = ln_l.iter().map(|l| l * 1e9).collect();
+        let q = next_exponent(&peaked, 0.0, 1.0).unwrap();
+        assert!(q > 0.0 && q < 1e-8 && (cov_at(&peaked, q) - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn exponent_capped_and_degenerate_cases() {
+        // Flat likelihood: one step to q = 1.
+        assert_eq!(next_exponent(&[-3.0; 50], 0.0, 1.0).unwrap(), 1.0);
+        // Gentle likelihood: capped at 1.
+        let gentle: Vec<f64> = (0..100).map(|i| -0.001 * i as f64).collect();
+        assert_eq!(next_exponent(&gentle, 0.3, 1.0).unwrap(), 1.0);
+        // A few failed samples: target still met, counting them as weight 0.
+        let mut l: Vec<f64> = (0..100).map(|i| -(i as f64)).collect();
+        l[3] = f64::NEG_INFINITY;
+        l[50] = f64::NEG_INFINITY;
+        let q = next_exponent(&l, 0.0, 1.0).unwrap();
+        assert!((cov_at(&l, q) - 1.0).abs() < 1e-9);
+        // Most samples failed: CoV over the finite ones.
+        let mut m = vec![f64::NEG_INFINITY; 100];
+        for (i, v) in m.iter_mut().enumerate().take(30) {
+            *v = -10.0 * i as f64;
+        }
+        let q = next_exponent(&m, 0.0, 1.0).unwrap();
+        let fin: Vec<f64> = m[..30].to_vec();
+        assert!(q > 0.0 && (cov_at(&fin, q) - 1.0).abs() < 1e-9);
+        assert!(next_exponent(&[f64::NEG_INFINITY; 10], 0.0, 1.0).is_err());
+        assert_eq!(next_exponent(&[-1.0, -2.0], 1.0, 1.0).unwrap(), 1.0);
+    }
+
+    /// Counts sum to N; over R replications the mean count of index k is N·p_k within
+    /// 5 standard errors (sd of a count is sqrt(N p (1−p)), of its mean that / sqrt(R)).
+    #[test]
+    fn resampling_counts_sum_to_n_and_are_unbiased() {
+        let w = [0.1, 0.0, 2.0, 0.5, 1.4, 0.0];
+        let total: f64 = w.iter().sum();
+        let (n, reps) = (200, 400);
+        let mut sums = [0.0f64; 6];
+        for r in 0..reps {
+            let c = multinomial_counts(&w, n, &mut stream(9, r, STAGE_STREAM));
+            assert_eq!(c.iter().sum::<usize>(), n);
+            assert_eq!(c[1] + c[5], 0);
+            for k in 0..6 {
+                sums[k] += c[k] as f64;
+            }
+        }
+        for k in 0..6 {
+            let p = w[k] / total;
+            let mean = sums[k] / reps as f64;
+            let se = (n as f64 * p * (1.0 - p) / reps as f64).sqrt();
+            assert!((mean - n as f64 * p).abs() <= 5.0 * se + 1e-12, "k {k}: {mean} vs {}", n as f64 * p);
+        }
+    }
+
+    #[test]
+    fn options_validate_names_fields() {
+        let e = TmcmcOptions { samples: 1, ..Default::default() }.validate().unwrap_err();
+        assert!(e.to_string().contains("`samples`"), "{e}");
+        let e = TmcmcOptions { max_chain_length: Some(0), ..Default::default() }.validate().unwrap_err();
+        assert!(e.to_string().contains("max_chain_length"));
+        assert!(TmcmcOptions { scale: -1.0, ..Default::default() }.validate().is_err());
+        assert!(TmcmcOptions { target_cov: f64::NAN, ..Default::default() }.validate().is_err());
+    }
+}

@@ -1,0 +1,232 @@
+//! Loading a run configuration: the TOML file, `--set` overrides, the problem tables
+//! (`[model]`, `[noise]`, `[data]` or `[target]`, `[prior.*]`) and the command line's own
+//! tables (`[sampler]`, `[evidence]`), with errors that name the file and the field.
+//!
+//! Besides the tables, a configuration may hold a top-level `base_dir = "DIR"`: the
+//! directory relative paths in it (data file, design matrix, ...) are resolved against,
+//! itself relative to the configuration file's directory. `pisces run` writes it into
+//! the run directory's `config.toml`, so that the copy finds the original data.
+
+use super::bad_input;
+use pisces_core::config::{apply_overrides, read_table};
+use pisces_core::{BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, Problem, ProblemConfig, TargetConfig, Univariate};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// `--set` options, for every subcommand that reads a configuration (`#[command(flatten)]`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct Overrides {
+    /// Override a configuration field, e.g. `--set sampler.samples=500` or
+    /// `--set prior.alpha.high=2.5` (repeatable; the value is read as TOML: a number,
+    /// `true`, `"text"`, `[1, 2]`, else taken as a plain string).
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// The top-level key naming the directory relative paths resolve against.
+pub const BASE_DIR_KEY: &str = "base_dir";
+/// Tables of the problem (deserialized into [`ProblemConfig`]).
+pub const PROBLEM_TABLES: &[&str] = &["model", "noise", "data", "target", "prior"];
+/// Tables read by the command line itself.
+pub const CLI_TABLES: &[&str] = &["sampler", "evidence"];
+
+/// `[evidence]`: extra evidence estimates made after sampling.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvidenceConfig {
+    /// Also estimate ln Z by bridge sampling from the posterior samples (`--bridge`).
+    #[serde(default)]
+    pub bridge: bool,
+}
+
+/// A configuration file after `--set` overrides.
+#[derive(Debug, Clone)]
+pub struct LoadedConfig {
+    /// The file, as given.
+    pub file: PathBuf,
+    /// Every table after overrides, without `base_dir`.
+    pub table: toml::Table,
+    /// Where relative paths are resolved (absolute, normalised).
+    pub base_dir: PathBuf,
+}
+
+/// Turn a core error met while reading `file` into a bad-input error naming the file.
+pub fn core_error(file: &Path, err: Error) -> anyhow::Error {
+    let f = file.display().to_string();
+    match err {
+        Error::Io { path, source } if path == file => bad_input(format!("cannot read configuration file {f}: {source}")),
+        Error::Io { path, source } => bad_input(format!("{f}: cannot read {}: {source}", path.display())),
+        Error::Config { field, reason } if field == f => bad_input(format!("{f}: {reason}")),
+        other => bad_input(format!("{f}: {other}")),
+    }
+}
+
+fn one_line(e: impl std::fmt::Display) -> String {
+    e.to_string().lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+}
+
+impl LoadedConfig {
+    /// Read `file` and apply `sets`.
+    pub fn load(file: &Path, sets: &[String]) -> anyhow::Result<Self> {
+        let mut table = read_table(file).map_err(|e| core_error(file, e))?;
+        apply_overrides(&mut table, sets).map_err(|e| match e {
+            Error::Config { field, reason } => {
+                bad_input(format!("{}: --set `{field}`: {reason}", file.display()))
+            }
+            other => core_error(file, other),
+        })?;
+        let file_dir = super::output::absolute(file).parent().map(Path::to_path_buf).unwrap_or_default();
+        let base_dir = match table.remove(BASE_DIR_KEY) {
+            None => file_dir,
+            Some(toml::Value::String(s)) => super::output::absolute(&file_dir.join(s)),
+            Some(_) => {
+                return Err(bad_input(format!(
+                    "{}: `{BASE_DIR_KEY}`: must be a string (a directory, relative to the configuration file)",
+                    file.display()
+                )));
+            }
+        };
+        for key in table.keys() {
+            if !PROBLEM_TABLES.contains(&key.as_str()) && !CLI_TABLES.contains(&key.as_str()) {
+                let mut known: Vec<&str> = PROBLEM_TABLES.iter().chain(CLI_TABLES).copied().collect();
+                known.push(BASE_DIR_KEY);
+                return Err(bad_input(format!(
+                    "{}: `{key}`: unknown table or key; a configuration has {}",
+                    file.display(),
+                    known.join(", ")
+                )));
+            }
+        }
+        Ok(LoadedConfig { file: file.to_path_buf(), table, base_dir })
+    }
+
+    /// The build context (relative paths against `base_dir`).
+    pub fn context(&self) -> BuildContext {
+        BuildContext { base_dir: self.base_dir.clone() }
+    }
+
+    /// Deserialize one value; the error names the file and the table.
+    fn value<T: DeserializeOwned>(&self, field: &str, v: &toml::Value) -> anyhow::Result<T> {
+        v.clone().try_into::<T>().map_err(|e| bad_input(format!("{}: [{field}]: {}", self.file.display(), one_line(e))))
+    }
+
+    /// Deserialize the table `name`, if present.
+    pub fn section<T: DeserializeOwned>(&self, name: &str) -> anyhow::Result<Option<T>> {
+        match self.table.get(name) {
+            None => Ok(None),
+            Some(v @ toml::Value::Table(_)) => self.value(name, v).map(Some),
+            Some(_) => Err(bad_input(format!("{}: `{name}`: must be a table ([{name}])", self.file.display()))),
+        }
+    }
+
+    /// The problem half of the configuration, each table deserialized on its own so that
+    /// messages name it.
+    pub fn problem_config(&self) -> anyhow::Result<ProblemConfig> {
+        let model: Option<Box<dyn ModelConfig>> = self.section("model")?;
+        let noise: Option<NoiseConfig> = self.section("noise")?;
+        let data: Option<DataConfig> = self.section("data")?;
+        let target: Option<Box<dyn TargetConfig>> = self.section("target")?;
+        let mut prior = BTreeMap::new();
+        match self.table.get("prior") {
+            None => {}
+            Some(toml::Value::Table(t)) => {
+                for (name, v) in t {
+                    if !v.is_table() {
+                        return Err(bad_input(format!(
+                            "{}: `prior.{name}`: must be a table, e.g. [prior.{name}] type = \"uniform\", low = 0, high = 1",
+                            self.file.display()
+                        )));
+                    }
+                    let u: Univariate = self.value(&format!("prior.{name}"), v)?;
+                    prior.insert(name.clone(), u);
+                }
+            }
+            Some(_) => {
+                return Err(bad_input(format!(
+                    "{}: `prior`: must hold one table per parameter, [prior.NAME]",
+                    self.file.display()
+                )));
+            }
+        }
+        Ok(ProblemConfig { model, noise, data, target, prior })
+    }
+
+    /// Build the posterior; every failure is bad input naming the file.
+    pub fn build_problem(&self) -> anyhow::Result<Problem> {
+        let pc = self.problem_config()?;
+        let problem = pc.build(&self.context()).map_err(|e| core_error(&self.file, e))?;
+        check_names(&self.file, problem.posterior.names())?;
+        Ok(problem)
+    }
+
+    /// The configuration as TOML text, with `base_dir` written relative to `dir` (the
+    /// directory the text will be saved in) and `extra` tables replacing the file's.
+    pub fn text_for(&self, dir: &Path, extra: &[(&str, toml::Value)]) -> String {
+        let mut t = self.table.clone();
+        for (k, v) in extra {
+            t.insert((*k).to_string(), v.clone());
+        }
+        let dir = super::output::absolute(dir);
+        let rel = super::output::relative_path(&dir, &self.base_dir).unwrap_or_else(|| self.base_dir.clone());
+        let rel = rel.to_string_lossy().replace('\\', "/");
+        t.insert(BASE_DIR_KEY.to_string(), toml::Value::String(rel));
+        let body = toml::to_string(&t).expect("a TOML table serialises");
+        format!(
+            "# Effective configuration of a `pisces run` (after --set, --seed, --bridge).\n\
+             # Redo the run with `pisces run` on this file; `base_dir` is the directory\n\
+             # relative paths are resolved against, relative to this file.\n\n{body}"
+        )
+    }
+}
+
+/// Parameter names become CSV column names: they must be distinct from each other and
+/// from the two extra columns.
+fn check_names(file: &Path, names: &[String]) -> anyhow::Result<()> {
+    for (i, n) in names.iter().enumerate() {
+        if n == "ln_likelihood" || n == "ln_prior" {
+            return Err(bad_input(format!(
+                "{}: parameter `{n}`: the name is reserved for a column of samples.csv; rename it",
+                file.display()
+            )));
+        }
+        if names[..i].contains(n) {
+            return Err(bad_input(format!("{}: parameter `{n}` is named twice", file.display())));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn messages_name_file_and_field() {
+        let dir = std::env::temp_dir().join(format!("pisces-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = write(&dir, "a.toml", "[prior.x]\ntype = \"uniform\"\nlo = 1\nhigh = 2\n");
+        let c = LoadedConfig::load(&p, &[]).unwrap();
+        let e = format!("{:#}", c.problem_config().unwrap_err());
+        assert!(e.contains("a.toml") && e.contains("prior.x") && e.contains("lo"), "{e}");
+
+        let p = write(&dir, "b.toml", "[modle]\ntype = \"x\"\n");
+        let e = format!("{:#}", LoadedConfig::load(&p, &[]).unwrap_err());
+        assert!(e.contains("b.toml") && e.contains("modle"), "{e}");
+
+        let p = write(&dir, "c.toml", "[sampler]\ntype = \"tmcmc\"\n");
+        let c = LoadedConfig::load(&p, &["sampler.samples=5".into(), "base_dir=\"sub\"".into()]).unwrap();
+        assert_eq!(c.table["sampler"]["samples"].as_integer(), Some(5));
+        assert_eq!(c.base_dir, super::super::output::absolute(&dir.join("sub")));
+        let text = c.text_for(&dir.join("runs/x"), &[]);
+        assert!(text.contains("base_dir = \"../../sub\""), "{text}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,200 @@
+//! The run directory: file names, sample CSV files, atomic writes.
+//!
+//! ```text
+//! DIR/config.toml        effective configuration (after --set, --seed, --bridge)
+//! DIR/samples.csv        posterior samples
+//! DIR/stages/stage_NNN.csv  the samples after step NNN (1-based)
+//! DIR/summary.json       statistics, evidence, diagnostics (reproducible)
+//! DIR/timing.json        wall-clock times, threads (not reproducible)
+//! ```
+//! plus the sampler driver's checkpoint files while a run is unfinished.
+
+use pisces_samplers::SampleSet;
+use std::fmt::Write as _;
+use std::io;
+use std::path::{Path, PathBuf};
+
+/// Effective configuration.
+pub const CONFIG: &str = "config.toml";
+/// Posterior samples.
+pub const SAMPLES: &str = "samples.csv";
+/// Statistics and diagnostics; written last, so its presence marks a finished run.
+pub const SUMMARY: &str = "summary.json";
+/// Wall-clock information (not reproducible).
+pub const TIMING: &str = "timing.json";
+/// Directory of per-step sample files.
+pub const STAGES: &str = "stages";
+
+/// The file of step `index` (0-based, as the driver's observer counts): `stages/stage_001.csv` for 0.
+pub fn stage_file(dir: &Path, index: usize) -> PathBuf {
+    dir.join(STAGES).join(format!("stage_{:03}.csv", index + 1))
+}
+
+/// Shortest text that parses back to the same `f64`: plain decimal for moderate
+/// magnitudes, exponent notation otherwise; `inf`, `-inf`, `NaN` for the rest.
+pub fn fmt_f64(x: f64) -> String {
+    if x.is_nan() {
+        "NaN".to_string()
+    } else if x.is_infinite() {
+        if x > 0.0 { "inf".to_string() } else { "-inf".to_string() }
+    } else if x == 0.0 || (1e-5..1e16).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// CSV text of a sample set: a column per parameter, then `ln_likelihood`, `ln_prior`.
+pub fn samples_csv(names: &[String], set: &SampleSet) -> String {
+    let mut s = String::with_capacity(set.samples.len() * (names.len() + 2) * 20);
+    for n in names {
+        s.push_str(&csv_field(n));
+        s.push(',');
+    }
+    s.push_str("ln_likelihood,ln_prior\n");
+    for ((theta, ll), lp) in set.samples.iter().zip(&set.ln_likelihood).zip(&set.ln_prior) {
+        for v in theta {
+            let _ = write!(s, "{},", fmt_f64(*v));
+        }
+        let _ = writeln!(s, "{},{}", fmt_f64(*ll), fmt_f64(*lp));
+    }
+    s
+}
+
+fn csv_field(name: &str) -> String {
+    if name.contains([',', '"', '\n', '\r']) { format!("\"{}\"", name.replace('"', "\"\"")) } else { name.to_string() }
+}
+
+/// Read a sample CSV written by [`samples_csv`]: parameter names and the samples.
+pub fn read_samples_csv(path: &Path) -> Result<(Vec<String>, SampleSet), String> {
+    let mut rdr = csv::Reader::from_path(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let headers: Vec<String> =
+        rdr.headers().map_err(|e| format!("{}: {e}", path.display()))?.iter().map(str::to_string).collect();
+    let n = headers.len();
+    if n < 2 || headers[n - 2] != "ln_likelihood" || headers[n - 1] != "ln_prior" {
+        return Err(format!("{}: the last two columns must be `ln_likelihood,ln_prior`", path.display()));
+    }
+    let mut set = SampleSet::default();
+    for (row, rec) in rdr.records().enumerate() {
+        let rec = rec.map_err(|e| format!("{}: row {}: {e}", path.display(), row + 1))?;
+        let vals: Vec<f64> = rec
+            .iter()
+            .map(|f| f.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{}: row {}: {e}", path.display(), row + 1))?;
+        if vals.len() != n {
+            return Err(format!("{}: row {} has {} fields, expected {n}", path.display(), row + 1, vals.len()));
+        }
+        set.samples.push(vals[..n - 2].to_vec());
+        set.ln_likelihood.push(vals[n - 2]);
+        set.ln_prior.push(vals[n - 1]);
+    }
+    Ok((headers[..n - 2].to_vec(), set))
+}
+
+/// Write a file atomically: a temporary file beside it, then a rename, so that a killed
+/// run never leaves a half-written file under the final name.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> io::Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, contents)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// `serde_json` pretty text plus a final newline.
+pub fn json_text<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string_pretty(v).expect("JSON serialisation of plain data") + "\n"
+}
+
+/// The result files `pisces run` writes (not the checkpoint), in the order they are removed
+/// by `--force`.
+pub fn result_files(dir: &Path) -> Vec<PathBuf> {
+    [SUMMARY, SAMPLES, TIMING, CONFIG].iter().map(|f| dir.join(f)).collect()
+}
+
+/// Relative path from directory `from` to `to` (both absolute and normalised); `None`
+/// when they share no root (e.g. different Windows drives).
+pub fn relative_path(from: &Path, to: &Path) -> Option<PathBuf> {
+    use std::path::Component;
+    let a: Vec<Component> = from.components().collect();
+    let b: Vec<Component> = to.components().collect();
+    if a.first() != b.first() {
+        return None;
+    }
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut p = PathBuf::new();
+    for _ in common..a.len() {
+        p.push("..");
+    }
+    for c in &b[common..] {
+        p.push(c.as_os_str());
+    }
+    if p.as_os_str().is_empty() {
+        p.push(".");
+    }
+    Some(p)
+}
+
+/// Make a path absolute and lexically normalised (`.` and `..` removed) without touching
+/// the file system beyond the current directory.
+pub fn absolute(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let abs = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf())
+    };
+    let mut out = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn floats_round_trip() {
+        for x in [0.0, -0.0, 1.0, 0.1, 1.0 / 3.0, 1e-300, -2.5e-7, 123456.789, 6.02e23, f64::MAX, f64::MIN_POSITIVE] {
+            let s = fmt_f64(x);
+            assert_eq!(s.parse::<f64>().unwrap().to_bits(), x.to_bits(), "{x} -> {s}");
+        }
+        assert_eq!(fmt_f64(f64::NEG_INFINITY), "-inf");
+        assert_eq!("-inf".parse::<f64>().unwrap(), f64::NEG_INFINITY);
+        assert_eq!(fmt_f64(0.25), "0.25");
+        assert_eq!(fmt_f64(1e-7), "1e-7");
+    }
+
+    #[test]
+    fn csv_round_trip() {
+        let set = SampleSet {
+            samples: vec![vec![1.0, -0.1], vec![1.0 / 3.0, 2e-9]],
+            ln_likelihood: vec![-1.5, f64::NEG_INFINITY],
+            ln_prior: vec![0.0, -0.7],
+        };
+        let names = vec!["a".to_string(), "b".to_string()];
+        let dir = std::env::temp_dir().join(format!("pisces-out-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("s.csv");
+        write_atomic(&p, samples_csv(&names, &set).as_bytes()).unwrap();
+        let (n2, s2) = read_samples_csv(&p).unwrap();
+        assert_eq!(n2, names);
+        assert_eq!(s2, set);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn relative_paths() {
+        assert_eq!(relative_path(Path::new("/a/b/runs/x"), Path::new("/a/b/ex")).unwrap(), PathBuf::from("../../ex"));
+        assert_eq!(relative_path(Path::new("/a"), Path::new("/a")).unwrap(), PathBuf::from("."));
+        assert_eq!(absolute(Path::new("/a/./b/../c")), PathBuf::from("/a/c"));
+    }
+}

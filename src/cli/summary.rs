@@ -1,0 +1,291 @@
+//! Posterior summary statistics (`summary.json`) and the table `pisces run` prints.
+//!
+//! Everything here is a pure function of the samples, computed sequentially in sample
+//! order, so the same samples give byte-identical JSON whatever the thread count.
+
+use pisces_core::EvalCounts;
+use pisces_samplers::LogEvidence;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+/// Format version written as `format` in `summary.json`.
+pub const FORMAT: &str = "pisces-summary-1";
+
+/// Serialise an `f64` as a JSON number when finite and as `null` otherwise; read `null` back
+/// as NaN. JSON has no NaN or infinity, and a summary must round-trip.
+pub mod nullable_f64 {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() { s.serialize_f64(*v) } else { s.serialize_none() }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
+/// One parameter's marginal statistics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamSummary {
+    pub name: String,
+    #[serde(with = "nullable_f64")]
+    pub mean: f64,
+    /// Sample standard deviation (n − 1 denominator).
+    #[serde(with = "nullable_f64")]
+    pub sd: f64,
+    /// Coefficient of variation in percent, sd/|mean|·100 (`null` when the mean is 0).
+    #[serde(with = "nullable_f64")]
+    pub cov_percent: f64,
+    /// 5 %, 50 % and 95 % quantiles (linear interpolation between order statistics).
+    #[serde(with = "nullable_f64")]
+    pub q05: f64,
+    #[serde(with = "nullable_f64")]
+    pub q50: f64,
+    #[serde(with = "nullable_f64")]
+    pub q95: f64,
+}
+
+/// A log-evidence estimate as stored in `summary.json` (non-finite values as `null`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvidenceEntry {
+    #[serde(with = "nullable_f64")]
+    pub value: f64,
+    #[serde(with = "nullable_f64")]
+    pub std_error: f64,
+}
+
+impl From<LogEvidence> for EvidenceEntry {
+    fn from(e: LogEvidence) -> Self {
+        EvidenceEntry { value: e.value, std_error: e.std_error }
+    }
+}
+
+impl From<EvidenceEntry> for LogEvidence {
+    fn from(e: EvidenceEntry) -> Self {
+        LogEvidence { value: e.value, std_error: e.std_error }
+    }
+}
+
+/// Pearson correlation matrix; entries with a zero-variance parameter are `null`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Correlation {
+    pub names: Vec<String>,
+    pub matrix: Vec<Vec<Option<f64>>>,
+}
+
+/// The content of `summary.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Summary {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// `tmcmc` or `metropolis`.
+    pub sampler: String,
+    /// The sampler's seed (also in `config.toml`).
+    pub seed: u64,
+    /// Number of posterior samples in `samples.csv`.
+    pub n_samples: usize,
+    /// Number of steps (TMCMC stages, Metropolis blocks): files in `stages/`.
+    pub n_steps: usize,
+    /// Per-parameter statistics, in parameter order.
+    pub parameters: Vec<ParamSummary>,
+    pub correlation: Correlation,
+    /// Log-evidence estimates by method: `tmcmc` (the sampler's own), `bridge` (bridge
+    /// sampling from the posterior samples, when asked for). Empty when there is none.
+    pub log_evidence: BTreeMap<String, EvidenceEntry>,
+    /// Likelihood evaluations and failed evaluations over the whole run.
+    pub evaluations: EvalCounts,
+    /// The sampler's per-step diagnostics (one object per step).
+    pub steps: Vec<serde_json::Value>,
+    /// The sampler's whole-run diagnostics.
+    pub diagnostics: serde_json::Value,
+}
+
+/// Arithmetic mean, summed in order.
+pub fn mean(xs: &[f64]) -> f64 {
+    xs.iter().sum::<f64>() / xs.len() as f64
+}
+
+/// Sample standard deviation (two-pass, n − 1); 0 for a single value.
+pub fn sd(xs: &[f64]) -> f64 {
+    if xs.len() < 2 {
+        return 0.0;
+    }
+    let m = mean(xs);
+    (xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
+}
+
+/// Quantile `p` of already sorted values, linear interpolation between order statistics
+/// (`h = (n − 1)p`, the R/NumPy default).
+pub fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
+    match sorted.len() {
+        0 => f64::NAN,
+        1 => sorted[0],
+        n => {
+            let h = (n - 1) as f64 * p;
+            let lo = h.floor() as usize;
+            let hi = (lo + 1).min(n - 1);
+            sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+        }
+    }
+}
+
+/// Statistics of one parameter's values.
+pub fn param_summary(name: &str, xs: &[f64]) -> ParamSummary {
+    let m = mean(xs);
+    let s = sd(xs);
+    let mut sorted = xs.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let cov = if m != 0.0 { s / m.abs() * 100.0 } else { f64::NAN };
+    ParamSummary {
+        name: name.to_string(),
+        mean: m,
+        sd: s,
+        cov_percent: cov,
+        q05: quantile_sorted(&sorted, 0.05),
+        q50: quantile_sorted(&sorted, 0.50),
+        q95: quantile_sorted(&sorted, 0.95),
+    }
+}
+
+/// Pearson correlation matrix of the columns.
+pub fn correlation(names: &[String], columns: &[Vec<f64>]) -> Correlation {
+    let means: Vec<f64> = columns.iter().map(|c| mean(c)).collect();
+    let d = columns.len();
+    let mut cov = vec![vec![0.0; d]; d];
+    for i in 0..d {
+        for j in i..d {
+            let c: f64 = columns[i].iter().zip(&columns[j]).map(|(a, b)| (a - means[i]) * (b - means[j])).sum();
+            cov[i][j] = c;
+            cov[j][i] = c;
+        }
+    }
+    let matrix = (0..d)
+        .map(|i| {
+            (0..d)
+                .map(|j| {
+                    let denom = (cov[i][i] * cov[j][j]).sqrt();
+                    if i == j && cov[i][i] > 0.0 {
+                        Some(1.0)
+                    } else if denom > 0.0 && denom.is_finite() {
+                        Some((cov[i][j] / denom).clamp(-1.0, 1.0))
+                    } else {
+                        None
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    Correlation { names: names.to_vec(), matrix }
+}
+
+/// Columns (one per parameter) of row-major samples.
+pub fn columns(samples: &[Vec<f64>], dim: usize) -> Vec<Vec<f64>> {
+    (0..dim).map(|k| samples.iter().map(|s| s[k]).collect()).collect()
+}
+
+/// Format like C's `%.{sig}g`: fixed notation for moderate magnitudes, exponent otherwise.
+pub fn fmt_g(x: f64, sig: usize) -> String {
+    if !x.is_finite() {
+        return if x.is_nan() { "-".to_string() } else { format!("{x}") };
+    }
+    if x == 0.0 {
+        return "0".to_string();
+    }
+    let e = x.abs().log10().floor() as i32;
+    if (-4..sig as i32).contains(&e) {
+        let decimals = (sig as i32 - 1 - e).max(0) as usize;
+        format!("{x:.decimals$}")
+    } else {
+        format!("{:.*e}", sig.saturating_sub(1), x)
+    }
+}
+
+/// The table printed at the end of `pisces run`.
+pub fn table(s: &Summary) -> String {
+    let w = s.parameters.iter().map(|p| p.name.len()).max().unwrap_or(0).max("parameter".len());
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<w$}  {:>12}  {:>12}  {:>9}  {:>12}  {:>12}  {:>12}",
+        "parameter", "mean", "sd", "CoV %", "q05", "q50", "q95"
+    );
+    for p in &s.parameters {
+        let _ = writeln!(
+            out,
+            "{:<w$}  {:>12}  {:>12}  {:>9}  {:>12}  {:>12}  {:>12}",
+            p.name,
+            fmt_g(p.mean, 6),
+            fmt_g(p.sd, 6),
+            fmt_g(p.cov_percent, 4),
+            fmt_g(p.q05, 6),
+            fmt_g(p.q50, 6),
+            fmt_g(p.q95, 6)
+        );
+    }
+    if s.log_evidence.is_empty() {
+        let _ = writeln!(out, "log-evidence: none (the {} sampler makes no estimate; use --bridge)", s.sampler);
+    }
+    for (method, e) in &s.log_evidence {
+        let _ = writeln!(out, "log-evidence ({method}): {} ± {}", fmt_g(e.value, 8), fmt_g(e.std_error, 3));
+    }
+    let _ = writeln!(
+        out,
+        "samples: {}, steps: {}, likelihood evaluations: {}, failed evaluations: {}",
+        s.n_samples, s.n_steps, s.evaluations.evaluations, s.evaluations.failures
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_match_numpy_linear() {
+        let xs: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(quantile_sorted(&xs, 0.5), 5.5);
+        assert!((quantile_sorted(&xs, 0.05) - 1.45).abs() < 1e-12);
+        assert!((quantile_sorted(&xs, 0.95) - 9.55).abs() < 1e-12);
+    }
+
+    #[test]
+    fn moments_and_correlation() {
+        let a = vec![1.0, 2.0, 3.0, 4.0];
+        let b = vec![2.0, 4.0, 6.0, 8.0];
+        let c = vec![1.0, 1.0, 1.0, 1.0];
+        let p = param_summary("a", &a);
+        assert_eq!(p.mean, 2.5);
+        assert!((p.sd - (5.0f64 / 3.0).sqrt()).abs() < 1e-15);
+        assert!((p.cov_percent - p.sd / 2.5 * 100.0).abs() < 1e-12);
+        let names: Vec<String> = ["a", "b", "c"].iter().map(|s| s.to_string()).collect();
+        let r = correlation(&names, &[a, b, c]);
+        assert_eq!(r.matrix[0][0], Some(1.0));
+        assert!((r.matrix[0][1].unwrap() - 1.0).abs() < 1e-12);
+        assert_eq!(r.matrix[0][2], None);
+        assert_eq!(r.matrix[2][2], None);
+    }
+
+    #[test]
+    fn non_finite_round_trips_as_null() {
+        let e = EvidenceEntry { value: -3.5, std_error: f64::NAN };
+        let s = serde_json::to_string(&e).unwrap();
+        assert_eq!(s, r#"{"value":-3.5,"std_error":null}"#);
+        let back: EvidenceEntry = serde_json::from_str(&s).unwrap();
+        assert!(back.std_error.is_nan());
+    }
+
+    #[test]
+    fn g_format() {
+        assert_eq!(fmt_g(1.0, 6), "1.00000");
+        assert_eq!(fmt_g(0.0123456789, 6), "0.0123457");
+        assert_eq!(fmt_g(1.5e-7, 3), "1.50e-7");
+        assert_eq!(fmt_g(123456789.0, 6), "1.23457e8");
+        assert_eq!(fmt_g(f64::NAN, 6), "-");
+    }
+}
