@@ -29,12 +29,14 @@ fn explore_coverage() {
         let mut errs = vec![];
         let mut ses = vec![];
         let mut rows = vec![];
+        let mut accs = vec![];
         for seed in 0..reps {
             let r = run(&p, TmcmcOptions { seed, ..base.clone() });
             let ev = r.log_evidence.unwrap();
             errs.push(ev.value - truth);
             ses.push(ev.std_error);
             let dg = &r.diagnostics;
+            accs.push(dg["acceptance_mean"].as_f64().unwrap());
             rows.push((dg["std_error_iid"].as_f64().unwrap(), dg["std_error_parent"].as_f64().unwrap(), dg["stages"].as_u64().unwrap(), dg["eve_lineages"].as_u64().unwrap()));
         }
         let n = reps as f64;
@@ -48,8 +50,8 @@ fn explore_coverage() {
         let cover_par = errs.iter().zip(&rows).filter(|(e, r)| e.abs() <= 2.0 * r.1).count();
         let max_abs = errs.iter().fold(0.0f64, |a, e| a.max(e.abs()));
         println!(
-            "d={d}: truth {truth:.4} mean err {mean_err:.4} sd err {sd_err:.4} max|err| {max_abs:.4} | eve se {rms_se:.4} cover {cover}/{reps} | iid se {rms_iid:.4} cover {cover_iid} | parent se {rms_par:.4} cover {cover_par} | stages {} lineages {}",
-            rows[0].2, rows[0].3
+            "d={d}: truth {truth:.4} mean err {mean_err:.4} sd err {sd_err:.4} max|err| {max_abs:.4} | eve se {rms_se:.4} cover {cover}/{reps} | iid se {rms_iid:.4} cover {cover_iid} | parent se {rms_par:.4} cover {cover_par} | stages {} lineages {} acc {:.3}",
+            rows[0].2, rows[0].3, accs.iter().sum::<f64>() / n
         );
     }
 }

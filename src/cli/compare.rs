@@ -180,8 +180,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         other => anyhow::Error::new(other),
     })?;
     println!("log-evidence estimate used: {method}");
-    // TODO: print `{cmp}` once `Comparison: Display` lands in pisces-samplers.
-    println!("{}", serde_json::to_string_pretty(&cmp).unwrap_or_default());
+    println!("{cmp}");
     if let Some(path) = &args.json {
         let value = serde_json::json!({
             "evidence_method": method,

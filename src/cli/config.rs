@@ -107,9 +107,36 @@ impl LoadedConfig {
         BuildContext { base_dir: self.base_dir.clone() }
     }
 
-    /// Deserialize one value; the error names the file and the table.
+    /// Deserialize one table; the error names the file, the table and, where the parser
+    /// points at one, the key.
     fn value<T: DeserializeOwned>(&self, field: &str, v: &toml::Value) -> anyhow::Result<T> {
-        v.clone().try_into::<T>().map_err(|e| bad_input(format!("{}: [{field}]: {}", self.file.display(), one_line(e))))
+        let err = match v.clone().try_into::<T>() {
+            Ok(t) => return Ok(t),
+            Err(e) => e,
+        };
+        // Deserialize the table's text again: that error carries a span, hence the key.
+        let mut key = None;
+        let mut message = one_line(&err);
+        if let toml::Value::Table(t) = v
+            && let Ok(text) = toml::to_string(t)
+            && let Err(e) = toml::from_str::<T>(&text)
+        {
+            message = one_line(e.message());
+            if let Some(span) = e.span() {
+                let start = text[..span.start.min(text.len())].rfind('\n').map_or(0, |i| i + 1);
+                let line = text[start..].lines().next().unwrap_or("");
+                if let Some((k, _)) = line.split_once('=')
+                    && !line.trim_start().starts_with('[')
+                {
+                    key = Some(k.trim().trim_matches('"').to_string());
+                }
+            }
+        }
+        let at = match key {
+            Some(k) => format!("`{field}.{k}`"),
+            None => format!("[{field}]"),
+        };
+        Err(bad_input(format!("{}: {at}: {message}", self.file.display())))
     }
 
     /// Deserialize the table `name`, if present.
@@ -156,7 +183,19 @@ impl LoadedConfig {
     /// Build the posterior; every failure is bad input naming the file.
     pub fn build_problem(&self) -> anyhow::Result<Problem> {
         let pc = self.problem_config()?;
-        let problem = pc.build(&self.context()).map_err(|e| core_error(&self.file, e))?;
+        let section = if pc.target.is_some() { "target" } else { "model" };
+        let data_file = pc.data.as_ref().map(|d| self.context().resolve(&d.file));
+        let problem = pc.build(&self.context()).map_err(|e| match e {
+            Error::Model(pisces_core::ModelError::Config { field, reason }) => {
+                bad_input(format!("{}: `{section}.{field}`: {reason}", self.file.display()))
+            }
+            Error::Io { path, source } if Some(&path) == data_file.as_ref() => bad_input(format!(
+                "{}: `data.file`: cannot read data file {}: {source}",
+                self.file.display(),
+                path.display()
+            )),
+            other => core_error(&self.file, other),
+        })?;
         check_names(&self.file, problem.posterior.names())?;
         Ok(problem)
     }

@@ -113,15 +113,16 @@ pub fn result_files(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// Relative path from directory `from` to `to` (both absolute and normalised); `None`
-/// when they share no root (e.g. different Windows drives).
+/// when they share nothing below the root (then the absolute path reads better).
 pub fn relative_path(from: &Path, to: &Path) -> Option<PathBuf> {
     use std::path::Component;
     let a: Vec<Component> = from.components().collect();
     let b: Vec<Component> = to.components().collect();
-    if a.first() != b.first() {
+    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let root = a.iter().take_while(|c| matches!(c, Component::Prefix(_) | Component::RootDir)).count();
+    if common <= root && !(a.len() == root && b.len() == root) {
         return None;
     }
-    let common = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
     let mut p = PathBuf::new();
     for _ in common..a.len() {
         p.push("..");
@@ -195,6 +196,7 @@ mod tests {
     fn relative_paths() {
         assert_eq!(relative_path(Path::new("/a/b/runs/x"), Path::new("/a/b/ex")).unwrap(), PathBuf::from("../../ex"));
         assert_eq!(relative_path(Path::new("/a"), Path::new("/a")).unwrap(), PathBuf::from("."));
+        assert_eq!(relative_path(Path::new("/tmp/x"), Path::new("/work/ex")), None);
         assert_eq!(absolute(Path::new("/a/./b/../c")), PathBuf::from("/a/c"));
     }
 }

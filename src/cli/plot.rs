@@ -1,10 +1,533 @@
-//! `pisces plot` (not yet implemented).
+//! `pisces plot`: pictures and tables of finished (or unfinished) run directories.
+//!
+//! Pictures (default), for each run directory, in `RUN_DIR/plots/` or `--out`:
+//!
+//! - `corner.png`, `corner.svg`: the corner plot of the posterior samples (`samples.csv`;
+//!   for an unfinished run, the latest `stages/stage_NNN.csv`), see [`crate::plot::corner`];
+//!   nominal values come from the data set's metadata (`pisces synth` records them);
+//! - `stages.png`, `stages.svg`: per-stage q_j, acceptance rate and ln S_j
+//!   (from `summary.json`), see [`crate::plot::stages`];
+//! - with `--all-stages`, `corner_stage_NNN.*` for every stage.
+//!
+//! `--table` prints instead the paper-style table of all given runs: posterior mean and
+//! CoV % of every parameter, beside the values a reference file reports
+//! (`--reference examples/paper/paper_results.toml`, matched by run directory name), plus
+//! log-evidence, correlations, stage and evaluation counts and wall-clock time.
+
+use super::bad_input;
+use super::config::LoadedConfig;
+use super::output::{self, SAMPLES, STAGES, SUMMARY, TIMING};
+use super::summary::{Summary, fmt_g};
+use crate::plot::corner::{self, CornerData, CornerOptions, pretty_name};
+use crate::plot::stages::{self, StagePlot};
+use anyhow::Context as _;
+use pisces_core::{DataConfig, Dataset, NoiseConfig};
+use pisces_samplers::SampleSet;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
 /// Options of `pisces plot`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Run directories written by `pisces run`.
+    #[arg(value_name = "RUN_DIR", required = true)]
+    pub run_dirs: Vec<PathBuf>,
+    /// Where the pictures go [default: RUN_DIR/plots]; with several run directories,
+    /// DIR/<run directory name>.
+    #[arg(long, short, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Corner plot of stage N (`stages/stage_NNN.csv`) instead of the posterior.
+    #[arg(long, value_name = "N")]
+    pub stage: Option<usize>,
+    /// Also draw a corner plot of every stage (`corner_stage_NNN.png`, `.svg`).
+    #[arg(long)]
+    pub all_stages: bool,
+    /// Histogram bins on the corner plot's diagonal.
+    #[arg(long, default_value_t = 30)]
+    pub bins: usize,
+    /// Print the paper-style table of the runs (mean and CoV % per parameter) instead of
+    /// drawing.
+    #[arg(long)]
+    pub table: bool,
+    /// With --table: reported values to print beside ours (TOML: one table per run
+    /// directory name, e.g. `[e1_01] alpha = { mean = 1.0035, cov = 0.436 }`).
+    #[arg(long, value_name = "FILE")]
+    pub reference: Option<PathBuf>,
+    /// With --table: write Markdown tables instead of plain text.
+    #[arg(long)]
+    pub markdown: bool,
+}
+
+/// A run directory's contents as far as plotting needs them.
+pub struct RunData {
+    pub dir: PathBuf,
+    pub names: Vec<String>,
+    /// The posterior (or latest stage) samples.
+    pub samples: SampleSet,
+    /// Which file they came from.
+    pub samples_file: PathBuf,
+    pub summary: Option<Summary>,
+    /// Nominal value of each parameter, where the data set records it.
+    pub nominal: Vec<Option<f64>>,
+    /// `timing.json`, when present.
+    pub timing: Option<serde_json::Value>,
+}
+
+/// Stage files `stages/stage_NNN.csv` of a run, in stage order.
+pub fn stage_files(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<(usize, PathBuf)> = std::fs::read_dir(dir.join(STAGES))
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter_map(|p| {
+            let n = p.file_name()?.to_str()?.strip_prefix("stage_")?.strip_suffix(".csv")?.parse().ok()?;
+            Some((n, p))
+        })
+        .collect();
+    files.sort();
+    files.into_iter().map(|(_, p)| p).collect()
+}
+
+fn read_samples(path: &Path) -> anyhow::Result<(Vec<String>, SampleSet)> {
+    output::read_samples_csv(path).map_err(bad_input)
+}
+
+/// Nominal parameter values from the data set the run's configuration names: model
+/// parameters from `meta.nominal`; relative-noise parameters `s`, `s_GROUP` are the noise
+/// level γ; estimated absolute σ (`sigma`, `sigma_GROUP`) is γ·β of the group.
+pub fn nominal_values(run_dir: &Path, names: &[String]) -> anyhow::Result<Vec<Option<f64>>> {
+    let cfg = LoadedConfig::load(&run_dir.join(output::CONFIG), &[])?;
+    let Some(data) = cfg.section::<DataConfig>("data")? else {
+        return Ok(vec![None; names.len()]);
+    };
+    let ds = Dataset::read(&cfg.context().resolve(&data.file))?;
+    let noise: Option<NoiseConfig> = cfg.section("noise")?;
+    let gamma = ds.meta.noise_level;
+    Ok(names
+        .iter()
+        .map(|n| {
+            if let Some(v) = ds.meta.nominal.get(n) {
+                return Some(*v);
+            }
+            match &noise {
+                Some(NoiseConfig::Relative { .. }) if n == "s" || n.starts_with("s_") => gamma,
+                Some(NoiseConfig::Gaussian { .. }) if n == "sigma" => {
+                    Some(gamma? * ds.meta.beta.get("all").copied()?)
+                }
+                Some(NoiseConfig::Gaussian { .. }) if n.starts_with("sigma_") => {
+                    Some(gamma? * ds.meta.beta.get(&n["sigma_".len()..]).copied()?)
+                }
+                _ => None,
+            }
+        })
+        .collect())
+}
+
+/// Read a run directory: posterior samples (or the latest stage), summary, nominal values.
+pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
+    if !dir.is_dir() {
+        return Err(bad_input(format!("{}: not a run directory (no such directory)", dir.display())));
+    }
+    let samples_file = if dir.join(SAMPLES).exists() {
+        dir.join(SAMPLES)
+    } else {
+        stage_files(dir).pop().ok_or_else(|| {
+            bad_input(format!("{}: no {SAMPLES} and no stages/stage_NNN.csv: not a run directory", dir.display()))
+        })?
+    };
+    let (names, samples) = read_samples(&samples_file)?;
+    let summary = if dir.join(SUMMARY).exists() {
+        let text = std::fs::read_to_string(dir.join(SUMMARY)).with_context(|| format!("reading {}", dir.join(SUMMARY).display()))?;
+        Some(
+            serde_json::from_str::<Summary>(&text)
+                .map_err(|e| bad_input(format!("{}: {e}", dir.join(SUMMARY).display())))?,
+        )
+    } else {
+        None
+    };
+    let nominal = match nominal_values(dir, &names) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("note: {}: no nominal values ({e:#})", dir.display());
+            vec![None; names.len()]
+        }
+    };
+    let timing = std::fs::read_to_string(dir.join(TIMING)).ok().and_then(|t| serde_json::from_str(&t).ok());
+    Ok(RunData { dir: dir.to_path_buf(), names, samples, samples_file, summary, nominal, timing })
+}
+
+fn run_name(dir: &Path) -> String {
+    output::absolute(dir).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| dir.display().to_string())
+}
+
+fn corner_data(run: &RunData, names: &[String], set: &SampleSet, what: &str) -> CornerData {
+    CornerData {
+        names: names.to_vec(),
+        samples: set.samples.clone(),
+        ln_likelihood: set.ln_likelihood.clone(),
+        nominal: if names == run.names.as_slice() { run.nominal.clone() } else { vec![None; names.len()] },
+        title: format!("{} — {what}, {} samples", run_name(&run.dir), set.samples.len()),
+    }
+}
+
+fn draw_run(run: &RunData, out: &Path, args: &Args) -> anyhow::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let opts = CornerOptions { bins: args.bins.max(1), ..CornerOptions::default() };
+    let mut written = Vec::new();
+    let stages_list = stage_files(&run.dir);
+    let n_stages = stages_list.len();
+    match args.stage {
+        Some(n) => {
+            let f = output::stage_file(&run.dir, n.checked_sub(1).ok_or_else(|| bad_input("--stage counts from 1"))?);
+            if !f.exists() {
+                return Err(bad_input(format!("--stage {n}: {} does not exist ({n_stages} stages)", f.display())));
+            }
+            let (names, set) = read_samples(&f)?;
+            let data = corner_data(run, &names, &set, &format!("stage {n} of {n_stages}"));
+            written.extend(corner::write_corner(&out.join(format!("corner_stage_{n:03}")), &data, &opts)?);
+        }
+        None => {
+            let what = if run.samples_file.ends_with(SAMPLES) {
+                format!("posterior (stage {n_stages})")
+            } else {
+                format!("unfinished run, latest stage {n_stages}")
+            };
+            let data = corner_data(run, &run.names, &run.samples, &what);
+            written.extend(corner::write_corner(&out.join("corner"), &data, &opts)?);
+        }
+    }
+    if args.all_stages {
+        for (i, f) in stages_list.iter().enumerate() {
+            let (names, set) = read_samples(f)?;
+            let data = corner_data(run, &names, &set, &format!("stage {} of {n_stages}", i + 1));
+            written.extend(corner::write_corner(&out.join(format!("corner_stage_{:03}", i + 1)), &data, &opts)?);
+        }
+    }
+    match &run.summary {
+        Some(s) => {
+            let plot = StagePlot {
+                title: format!("{} — {} per-stage diagnostics", run_name(&run.dir), s.sampler),
+                series: stages::from_steps(&s.steps),
+            };
+            if plot.series.is_empty() {
+                eprintln!("note: {}: no per-step q, acceptance or ln S to plot", run.dir.display());
+            } else {
+                written.extend(stages::write_stages(&out.join("stages"), &plot)?);
+            }
+        }
+        None => eprintln!("note: {}: no {SUMMARY} (unfinished run): no stage diagnostics plot", run.dir.display()),
+    }
+    Ok(written)
+}
+
+/// A reported value: mean and CoV in percent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reported {
+    pub mean: f64,
+    pub cov: f64,
+}
+
+/// One run's reported values.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ReferenceEntry {
+    pub label: Option<String>,
+    pub note: Option<String>,
+    pub values: BTreeMap<String, Reported>,
+}
+
+/// Read a reference file: `[NAME]` tables with optional `label`, `note` and
+/// `PARAM = { mean = .., cov = .. }` entries.
+pub fn read_reference(path: &Path) -> anyhow::Result<BTreeMap<String, ReferenceEntry>> {
+    let t = pisces_core::config::read_table(path).map_err(|e| bad_input(e.to_string()))?;
+    let mut out = BTreeMap::new();
+    for (name, v) in t {
+        let tab = v.as_table().ok_or_else(|| bad_input(format!("{}: `{name}` must be a table", path.display())))?;
+        let mut e = ReferenceEntry::default();
+        for (k, v) in tab {
+            match (k.as_str(), v) {
+                ("label", toml::Value::String(s)) => e.label = Some(s.clone()),
+                ("note", toml::Value::String(s)) => e.note = Some(s.clone()),
+                (_, toml::Value::Table(p)) => {
+                    let num = |f: &str| {
+                        p.get(f).and_then(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64))).ok_or_else(|| {
+                            bad_input(format!("{}: `{name}.{k}.{f}` must be a number", path.display()))
+                        })
+                    };
+                    e.values.insert(k.clone(), Reported { mean: num("mean")?, cov: num("cov")? });
+                }
+                _ => {
+                    return Err(bad_input(format!(
+                        "{}: `{name}.{k}`: expected label = \"..\", note = \"..\" or {k} = {{ mean = .., cov = .. }}",
+                        path.display()
+                    )));
+                }
+            }
+        }
+        out.insert(name, e);
+    }
+    Ok(out)
+}
+
+fn is_noise(name: &str) -> bool {
+    name == "s" || name.starts_with("s_") || name == "sigma" || name.starts_with("sigma_")
+}
+
+/// Correlations worth reporting: every noise parameter with every model parameter, and
+/// every pair of model parameters.
+fn correlations(s: &Summary) -> Vec<(String, String, Option<f64>)> {
+    let names = &s.correlation.names;
+    let mut out = Vec::new();
+    for i in 0..names.len() {
+        for j in i + 1..names.len() {
+            let (a, b) = (&names[i], &names[j]);
+            if is_noise(a) && is_noise(b) {
+                continue;
+            }
+            out.push((a.clone(), b.clone(), s.correlation.matrix[i][j]));
+        }
+    }
+    out
+}
+
+fn fmt_opt(v: Option<f64>, sig: usize) -> String {
+    v.map(|x| fmt_g(x, sig)).unwrap_or_else(|| "-".into())
+}
+
+fn fmt_duration(secs: f64) -> String {
+    if !secs.is_finite() {
+        "-".into()
+    } else if secs < 120.0 {
+        format!("{secs:.1} s")
+    } else if secs < 7200.0 {
+        format!("{:.1} min", secs / 60.0)
+    } else {
+        format!("{:.2} h", secs / 3600.0)
+    }
+}
+
+struct Row {
+    run: String,
+    label: String,
+    param: String,
+    nominal: Option<f64>,
+    mean: f64,
+    sd: f64,
+    cov: f64,
+    paper: Option<Reported>,
+}
+
+struct RunLine {
+    run: String,
+    label: String,
+    log_z: String,
+    stages: usize,
+    samples: usize,
+    evaluations: u64,
+    failures: u64,
+    wall: String,
+    corr: Vec<(String, String, Option<f64>)>,
+    note: Option<String>,
+}
+
+/// The paper-style table of several runs, as plain text or Markdown.
+pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>, markdown: bool) -> String {
+    let mut rows = Vec::new();
+    let mut lines = Vec::new();
+    for run in runs {
+        let name = run_name(&run.dir);
+        let r = reference.get(&name);
+        let label = r.and_then(|r| r.label.clone()).unwrap_or_else(|| name.clone());
+        let Some(s) = &run.summary else {
+            lines.push(RunLine {
+                run: name.clone(),
+                label,
+                log_z: "unfinished".into(),
+                stages: stage_files(&run.dir).len(),
+                samples: 0,
+                evaluations: 0,
+                failures: 0,
+                wall: "-".into(),
+                corr: Vec::new(),
+                note: None,
+            });
+            continue;
+        };
+        for (k, p) in s.parameters.iter().enumerate() {
+            rows.push(Row {
+                run: name.clone(),
+                label: label.clone(),
+                param: p.name.clone(),
+                nominal: run.nominal.get(k).copied().flatten(),
+                mean: p.mean,
+                sd: p.sd,
+                cov: p.cov_percent,
+                paper: r.and_then(|r| r.values.get(&p.name).copied()),
+            });
+        }
+        let log_z = s
+            .log_evidence
+            .iter()
+            .map(|(m, e)| format!("{} ± {} ({m})", fmt_g(e.value, 7), fmt_g(e.std_error, 2)))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let wall = run
+            .timing
+            .as_ref()
+            .and_then(|t| {
+                let secs = t.get("total_seconds")?.as_f64()?;
+                let resumed = t.get("resume_option").and_then(|v| v.as_bool()).unwrap_or(false);
+                Some(if resumed { format!("{} (last invocation)", fmt_duration(secs)) } else { fmt_duration(secs) })
+            })
+            .unwrap_or_else(|| "-".into());
+        lines.push(RunLine {
+            run: name,
+            label,
+            log_z: if log_z.is_empty() { "none".into() } else { log_z },
+            stages: s.n_steps,
+            samples: s.n_samples,
+            evaluations: s.evaluations.evaluations,
+            failures: s.evaluations.failures,
+            wall,
+            corr: correlations(s),
+            note: r.and_then(|r| r.note.clone()),
+        });
+    }
+    let z = |row: &Row| row.nominal.map(|n| (row.mean - n) / row.sd).filter(|v| v.is_finite());
+    let corr_text = |l: &RunLine| {
+        l.corr
+            .iter()
+            .map(|(a, b, c)| format!("{}–{} {}", pretty_name(a), pretty_name(b), fmt_opt(*c, 2)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut out = String::new();
+    if markdown {
+        let _ = writeln!(out, "| experiment | parameter | nominal | mean | CoV % | paper mean | paper CoV % | (mean − nominal)/sd |");
+        let _ = writeln!(out, "|---|---|---:|---:|---:|---:|---:|---:|");
+        let mut last = String::new();
+        for row in &rows {
+            let first = row.run != last;
+            last = row.run.clone();
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                if first { row.label.as_str() } else { "" },
+                pretty_name(&row.param),
+                fmt_opt(row.nominal, 4),
+                fmt_g(row.mean, 5),
+                fmt_g(row.cov, 3),
+                fmt_opt(row.paper.map(|p| p.mean), 5),
+                fmt_opt(row.paper.map(|p| p.cov), 4),
+                fmt_opt(z(row), 2),
+            );
+        }
+        let _ = writeln!(out);
+        let _ = writeln!(out, "| experiment | log-evidence ± s.e. | correlations | stages | samples/stage | evaluations (failed) | wall clock |");
+        let _ = writeln!(out, "|---|---|---|---:|---:|---:|---|");
+        for l in &lines {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} ({}) | {} |",
+                l.label,
+                l.log_z,
+                corr_text(l),
+                l.stages,
+                l.samples,
+                l.evaluations,
+                l.failures,
+                l.wall
+            );
+        }
+        for l in lines.iter().filter(|l| l.note.is_some()) {
+            let _ = writeln!(out, "\n{}: {}", l.label, l.note.as_deref().unwrap_or(""));
+        }
+        return out;
+    }
+    let lw = rows.iter().map(|r| r.label.chars().count()).chain(lines.iter().map(|l| l.label.chars().count())).max().unwrap_or(0).max(10);
+    let pw = rows.iter().map(|r| pretty_name(&r.param).chars().count()).max().unwrap_or(0).max(9);
+    let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
+    let _ = writeln!(
+        out,
+        "{}  {}  {:>9}  {:>11}  {:>8}  {:>11}  {:>11}  {:>7}",
+        pad("experiment", lw),
+        pad("parameter", pw),
+        "nominal",
+        "mean",
+        "CoV %",
+        "paper mean",
+        "paper CoV %",
+        "z"
+    );
+    for l in &lines {
+        for row in rows.iter().filter(|r| r.run == l.run) {
+            let _ = writeln!(
+                out,
+                "{}  {}  {:>9}  {:>11}  {:>8}  {:>11}  {:>11}  {:>7}",
+                pad(&row.label, lw),
+                pad(&pretty_name(&row.param), pw),
+                fmt_opt(row.nominal, 4),
+                fmt_g(row.mean, 5),
+                fmt_g(row.cov, 3),
+                fmt_opt(row.paper.map(|p| p.mean), 5),
+                fmt_opt(row.paper.map(|p| p.cov), 4),
+                fmt_opt(z(row), 2),
+            );
+        }
+        let _ = writeln!(
+            out,
+            "{}  log-evidence {}; {} stages × {} samples, {} evaluations ({} failed), wall {}",
+            pad("", lw),
+            l.log_z,
+            l.stages,
+            l.samples,
+            l.evaluations,
+            l.failures,
+            l.wall
+        );
+        if !l.corr.is_empty() {
+            let _ = writeln!(out, "{}  correlations: {}", pad("", lw), corr_text(l));
+        }
+        if let Some(n) = &l.note {
+            let _ = writeln!(out, "{}  note: {n}", pad("", lw));
+        }
+    }
+    let _ = writeln!(out, "z = (mean − nominal) / sd; CoV % = 100 sd / |mean|");
+    out
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`pisces plot` is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.table {
+        let reference = match &args.reference {
+            Some(p) => read_reference(p)?,
+            None => BTreeMap::new(),
+        };
+        let mut runs = Vec::new();
+        for d in &args.run_dirs {
+            match load_run(d) {
+                Ok(r) => runs.push(r),
+                Err(e) if !d.exists() => eprintln!("note: skipping {}: {e:#}", d.display()),
+                Err(e) => return Err(e),
+            }
+        }
+        print!("{}", table_text(&runs, &reference, args.markdown));
+        return Ok(());
+    }
+    if args.reference.is_some() || args.markdown {
+        return Err(bad_input("--reference and --markdown go with --table"));
+    }
+    let several = args.run_dirs.len() > 1;
+    for d in &args.run_dirs {
+        let run = load_run(d)?;
+        let out = match &args.out {
+            Some(o) if several => o.join(run_name(d)),
+            Some(o) => o.clone(),
+            None => d.join("plots"),
+        };
+        for f in draw_run(&run, &out, &args)? {
+            println!("{}", f.display());
+        }
+    }
+    Ok(())
 }

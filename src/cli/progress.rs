@@ -37,26 +37,73 @@ struct Current {
     label: String,
 }
 
+struct State {
+    current: Option<Current>,
+    /// The line of the step that just ended, held back until [`StepProgress::step_done`]
+    /// can add the step's diagnostics (e.g. TMCMC's ln S) to it.
+    pending: Option<String>,
+}
+
 /// The [`Progress`] of the command line.
 pub struct StepProgress {
     mode: Mode,
-    current: Mutex<Option<Current>>,
+    state: Mutex<State>,
 }
 
 impl StepProgress {
     pub fn new(mode: Mode) -> Self {
-        StepProgress { mode, current: Mutex::new(None) }
+        StepProgress { mode, state: Mutex::new(State { current: None, pending: None }) }
     }
 
-    /// Print a line on stderr without tearing a bar that is being drawn.
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn emit(st: &State, line: &str) {
+        match st.current.as_ref().and_then(|c| c.bar.as_ref()) {
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+
+    /// Print a line on stderr (after any held-back step line) without tearing a bar.
     pub fn println(&self, line: &str) {
         if self.mode == Mode::Quiet {
             return;
         }
-        let cur = self.current.lock().unwrap_or_else(|p| p.into_inner());
-        match cur.as_ref().and_then(|c| c.bar.as_ref()) {
-            Some(bar) => bar.println(line),
-            None => eprintln!("{line}"),
+        let mut st = self.lock();
+        if let Some(p) = st.pending.take() {
+            Self::emit(&st, &p);
+        }
+        Self::emit(&st, line);
+    }
+
+    /// A step is complete: print its line, with the log-increment of the evidence from the
+    /// step's diagnostics (`ln_s`) when the sampler's own summary does not show it.
+    pub fn step_done(&self, diagnostics: &serde_json::Value) {
+        if self.mode == Mode::Quiet {
+            return;
+        }
+        let mut st = self.lock();
+        if let Some(mut line) = st.pending.take() {
+            if let Some(ln_s) = diagnostics.get("ln_s").and_then(serde_json::Value::as_f64)
+                && !line.contains("ln S")
+            {
+                let at = line.rfind(" [").unwrap_or(line.len());
+                line.insert_str(at, &format!(", ln S {ln_s:.4}"));
+            }
+            Self::emit(&st, &line);
+        }
+    }
+
+    /// Print whatever line is held back.
+    pub fn flush(&self) {
+        if self.mode == Mode::Quiet {
+            return;
+        }
+        let mut st = self.lock();
+        if let Some(p) = st.pending.take() {
+            Self::emit(&st, &p);
         }
     }
 }
@@ -65,6 +112,13 @@ impl Progress for StepProgress {
     fn begin(&self, label: &str, total: u64) {
         if self.mode == Mode::Quiet {
             return;
+        }
+        let mut st = self.lock();
+        if let Some(p) = st.pending.take() {
+            Self::emit(&st, &p);
+        }
+        if let Some(old) = st.current.take().and_then(|c| c.bar) {
+            old.finish_and_clear();
         }
         let bar = (self.mode == Mode::Bar).then(|| {
             let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
@@ -75,19 +129,15 @@ impl Progress for StepProgress {
             bar.set_prefix(label.to_string());
             bar
         });
-        let mut cur = self.current.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(old) = cur.take().and_then(|c| c.bar) {
-            old.finish_and_clear();
-        }
-        *cur = Some(Current { bar, started: Instant::now(), label: label.to_string() });
+        st.current = Some(Current { bar, started: Instant::now(), label: label.to_string() });
     }
 
     fn advance(&self, n: u64) {
         if self.mode != Mode::Bar {
             return;
         }
-        let cur = self.current.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(bar) = cur.as_ref().and_then(|c| c.bar.as_ref()) {
+        let st = self.lock();
+        if let Some(bar) = st.current.as_ref().and_then(|c| c.bar.as_ref()) {
             bar.inc(n);
         }
     }
@@ -96,17 +146,25 @@ impl Progress for StepProgress {
         if self.mode == Mode::Quiet {
             return;
         }
-        let mut cur = self.current.lock().unwrap_or_else(|p| p.into_inner());
-        let (secs, label) = match cur.take() {
+        let mut st = self.lock();
+        if let Some(p) = st.pending.take() {
+            Self::emit(&st, &p);
+        }
+        let (secs, label) = match st.current.take() {
             Some(c) => {
                 if let Some(bar) = c.bar {
                     bar.finish_and_clear();
                 }
-                (c.started.elapsed().as_secs_f64(), c.label)
+                (Some(c.started.elapsed().as_secs_f64()), c.label)
             }
-            None => (0.0, String::new()),
+            None => (None, String::new()),
         };
         let text = if summary.is_empty() { label } else { summary.to_string() };
-        eprintln!("{text} [{secs:.2} s]");
+        match secs {
+            // A step's line waits for its diagnostics.
+            Some(secs) => st.pending = Some(format!("{text} [{secs:.2} s]")),
+            // A message outside any step (e.g. "resumed from the checkpoint").
+            None => eprintln!("{text}"),
+        }
     }
 }

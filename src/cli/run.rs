@@ -222,7 +222,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let names = p.problem.posterior.names().to_vec();
     let mut step_times = Vec::new();
     let mut last = Instant::now();
-    let mut observer = |step: usize, set: &SampleSet, _diag: &serde_json::Value| -> Result<(), SamplerError> {
+    let mut observer = |step: usize, set: &SampleSet, diag: &serde_json::Value| -> Result<(), SamplerError> {
+        progress.step_done(diag);
         let path = output::stage_file(out, step);
         output::write_atomic(&path, output::samples_csv(&names, set).as_bytes())
             .map_err(|source| SamplerError::Io { path: path.display().to_string(), source })?;
@@ -230,9 +231,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         last = Instant::now();
         Ok(())
     };
-    let result = p
-        .sampler
-        .run(&p.problem.posterior, Some(&p.checkpoint), &progress, &mut observer)
+    let result = p.sampler.run(&p.problem.posterior, Some(&p.checkpoint), &progress, &mut observer);
+    progress.flush();
+    let result = result
         .map_err(|e| sampler_error(&args.config, e))
         .with_context(|| format!("the run in {} did not finish (its checkpoint and stage files are kept)", out.display()))?;
 

@@ -9,8 +9,8 @@
 
 use super::bad_input;
 use anyhow::Context;
-use pisces_core::config::{apply_overrides, read_table};
-use pisces_core::{BuildContext, Dataset, DatasetMeta, ForwardModel, ModelConfig, NoiseConfig, Univariate};
+use super::config::LoadedConfig;
+use pisces_core::{DataConfig, Dataset, DatasetMeta, ForwardModel, ModelConfig, ModelError, NoiseConfig, Univariate};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -57,27 +57,17 @@ pub fn synthesize(config: &Path, sets: &[String], noise: f64, seed: u64, descrip
     if !(noise.is_finite() && noise > 0.0) {
         return Err(bad_input(format!("--noise must be a finite number > 0 (0.01 is 1%), got {noise}")));
     }
-    let mut table = read_table(config).map_err(|e| bad_input(e.to_string()))?;
-    apply_overrides(&mut table, sets).map_err(|e| bad_input(format!("--set: {e}")))?;
-    let model_value = table
-        .get("model")
-        .cloned()
+    let cfg = LoadedConfig::load(config, sets)?;
+    let model_cfg: Box<dyn ModelConfig> = cfg
+        .section("model")?
         .ok_or_else(|| bad_input(format!("{}: no [model] table (synth needs a forward model)", config.display())))?;
-    let model_cfg: Box<dyn ModelConfig> = model_value
-        .try_into()
-        .map_err(|e: toml::de::Error| bad_input(format!("{}: [model]: {}", config.display(), e.message())))?;
-    let noise_cfg: Option<NoiseConfig> = match table.get("noise").cloned() {
-        None => None,
-        Some(v) => Some(
-            v.try_into()
-                .map_err(|e: toml::de::Error| bad_input(format!("{}: [noise]: {}", config.display(), e.message())))?,
-        ),
-    };
+    let noise_cfg: Option<NoiseConfig> = cfg.section("noise")?;
     let groups = noise_cfg.as_ref().map(|n| n.groups().clone()).unwrap_or_default();
 
-    let ctx = BuildContext::for_file(config);
-    let model: Box<dyn ForwardModel> =
-        model_cfg.build(&ctx).map_err(|e| bad_input(format!("{}: {e}", config.display())))?;
+    let model: Box<dyn ForwardModel> = model_cfg.build(&cfg.context()).map_err(|e| match e {
+        ModelError::Config { field, reason } => bad_input(format!("{}: `model.{field}`: {reason}", config.display())),
+        other => bad_input(format!("{}: [model]: {other}", config.display())),
+    })?;
     let names = model.param_names();
     let nominal = model.nominal().ok_or_else(|| {
         bad_input(format!("{}: the model has no nominal parameter values to make data at", config.display()))
@@ -140,16 +130,13 @@ fn group_beta(clean: &[f64], group_of: &[usize], n_groups: usize) -> Vec<f64> {
     sum.iter().zip(&count).map(|(s, &n)| if n == 0 { f64::NAN } else { s / n as f64 }).collect()
 }
 
-/// The `[data] file` of a configuration, resolved relative to it.
+/// The `[data] file` of a configuration, resolved as `pisces run` resolves it.
 fn data_file_of(config: &Path, sets: &[String]) -> anyhow::Result<PathBuf> {
-    let mut table = read_table(config).map_err(|e| bad_input(e.to_string()))?;
-    apply_overrides(&mut table, sets).map_err(|e| bad_input(format!("--set: {e}")))?;
-    let file = table
-        .get("data")
-        .and_then(|d| d.get("file"))
-        .and_then(|f| f.as_str())
-        .ok_or_else(|| bad_input(format!("{}: no --out given and no [data] file in the configuration", config.display())))?;
-    Ok(BuildContext::for_file(config).resolve(Path::new(file)))
+    let cfg = LoadedConfig::load(config, sets)?;
+    let data: DataConfig = cfg.section("data")?.ok_or_else(|| {
+        bad_input(format!("{}: no --out given and no [data] file in the configuration", config.display()))
+    })?;
+    Ok(cfg.context().resolve(&data.file))
 }
 
 /// Run the subcommand.

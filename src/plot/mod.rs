@@ -1,5 +1,9 @@
 //! Pictures (plotters): PNG and SVG side by side.
 
+pub mod corner;
+pub mod stages;
+pub mod swimmer;
+
 use std::sync::Once;
 
 /// Register the bundled DejaVu Sans font for the bitmap backend (SVG needs none).

@@ -5,7 +5,11 @@
 
 mod bessel;
 pub mod exact;
+mod fast;
 pub mod table;
+
+use fast::Path;
+use table::Table;
 
 use pisces_core::ModelError;
 
@@ -137,18 +141,22 @@ impl FluidKernel for Stokeslet {
 /// The regularized Brinkmanlet with blob φ_δ(r) = 3δ³/(2π(r²+δ²)^{5/2}); alpha = 0 gives
 /// the regularized Stokeslet. H1 has its α → 0 divergent constant removed
 /// ([`exact::h1_shift`]), so it is continuous in α and equals the Stokeslet's at α = 0.
+///
+/// Built once per (α, δ): a piecewise-polynomial table of H1, H2 in s = r² (relative error
+/// ~1e-13 of the local variation) for r < 2048; beyond that the slow exact evaluation.
 #[derive(Debug, Clone)]
 pub struct Brinkmanlet {
     alpha: f64,
     delta: f64,
-    exact: exact::Exact,
+    table: Table,
+    path: Path,
 }
 
 impl Brinkmanlet {
-    /// Validates (alpha finite in [0, 1e3], delta in (0, 1]) and sets the kernel up.
+    /// Validates (alpha finite in [0, 1e3], delta in (0, 1]) and sets the kernel up (~1 ms).
     pub fn new(alpha: f64, delta: f64) -> Result<Self, ModelError> {
         validate(alpha, delta)?;
-        Ok(Brinkmanlet { alpha, delta, exact: exact::Exact::new(alpha, delta) })
+        Ok(Brinkmanlet { alpha, delta, table: Table::new(alpha, delta), path: Path::detect() })
     }
     pub fn alpha(&self) -> f64 {
         self.alpha
@@ -156,17 +164,109 @@ impl Brinkmanlet {
     pub fn delta(&self) -> f64 {
         self.delta
     }
+    /// Slow exact (H1, H2) at r (adaptive quadrature; α = 0: closed form). For checks.
+    pub fn coefficients_exact(&self, r: f64) -> (f64, f64) {
+        if self.alpha == 0.0 {
+            return exact::stokes(self.delta, r);
+        }
+        exact::Exact::new(self.alpha, self.delta).coefficients(r)
+    }
+    /// (H1, H2) beyond the table (s ≥ 2^22): exact evaluation.
+    fn far(&self, r: f64) -> (f64, f64) {
+        if !r.is_finite() {
+            return (f64::NAN, f64::NAN);
+        }
+        if self.alpha == 0.0 {
+            return exact::stokes(self.delta, r);
+        }
+        let (as_, cs) = exact::radial_integrals(self.alpha, self.delta, r);
+        let (h1, h2) = exact::combine(self.alpha, self.delta, r, as_, cs);
+        (h1 + exact::h1_shift(self.alpha), h2)
+    }
+    /// True when every pair distance of the points is inside the table (or a NaN is there,
+    /// which then propagates through the fast path).
+    fn in_table(&self, xs: &[&[f64]], ys: &[&[f64]]) -> bool {
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for x in xs {
+            for &v in x.iter() {
+                x0 = x0.min(v);
+                x1 = x1.max(v);
+            }
+        }
+        for y in ys {
+            for &v in y.iter() {
+                y0 = y0.min(v);
+                y1 = y1.max(v);
+            }
+        }
+        let d2 = (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0);
+        !(d2 >= 0.999 * self.table.s_max())
+    }
 }
 
 impl FluidKernel for Brinkmanlet {
     fn coefficients(&self, r: f64) -> (f64, f64) {
-        self.exact.coefficients(r)
+        let s = r * r;
+        if s < self.table.s_max() {
+            let (h1, h2) = self.table.eval(s);
+            (h1 + self.table.h1_const, h2)
+        } else {
+            self.far(r)
+        }
     }
     fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
-        velocities_at_generic(|r| self.exact.coefficients(r), x, y, x, y, fx, fy, u, v)
+        let n = x.len();
+        check_lengths(n, &[y.len(), fx.len(), fy.len(), u.len(), v.len()]);
+        if n == 0 {
+            return;
+        }
+        if !self.in_table(&[x], &[y]) {
+            return velocities_at_generic(|r| self.coefficients(r), x, y, x, y, fx, fy, u, v);
+        }
+        fast::with_scratch(n, |mut sc| {
+            sc.x[..n].copy_from_slice(x);
+            sc.y[..n].copy_from_slice(y);
+            sc.fx[..n].copy_from_slice(fx);
+            sc.fy[..n].copy_from_slice(fy);
+            let (xl, yl) = (x[n - 1], y[n - 1]);
+            sc.x[n..].fill(xl);
+            sc.y[n..].fill(yl);
+            fast::velocities_sym(self.path, &self.table, n, &mut sc);
+            let c = self.table.h1_const;
+            let (cu, cv) = if c != 0.0 { (c * fx.iter().sum::<f64>(), c * fy.iter().sum::<f64>()) } else { (0.0, 0.0) };
+            for i in 0..n {
+                u[i] = sc.u[i] + cu;
+                v[i] = sc.v[i] + cv;
+            }
+        })
     }
     fn velocities_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
-        velocities_at_generic(|r| self.exact.coefficients(r), tx, ty, x, y, fx, fy, u, v)
+        let n = x.len();
+        check_lengths(tx.len(), &[ty.len(), u.len(), v.len()]);
+        check_lengths(n, &[y.len(), fx.len(), fy.len()]);
+        if !self.in_table(&[x, tx], &[y, ty]) {
+            return velocities_at_generic(|r| self.coefficients(r), tx, ty, x, y, fx, fy, u, v);
+        }
+        fast::with_scratch(n, |mut sc| {
+            sc.x[..n].copy_from_slice(x);
+            sc.y[..n].copy_from_slice(y);
+            sc.fx[..n].copy_from_slice(fx);
+            sc.fy[..n].copy_from_slice(fy);
+            if n > 0 {
+                let (xl, yl) = (x[n - 1], y[n - 1]);
+                sc.x[n..].fill(xl);
+                sc.y[n..].fill(yl);
+            }
+            fast::velocities_targets(self.path, &self.table, tx, ty, n, &sc, u, v);
+            let c = self.table.h1_const;
+            if c != 0.0 {
+                let (cu, cv) = (c * fx.iter().sum::<f64>(), c * fy.iter().sum::<f64>());
+                for i in 0..tx.len() {
+                    u[i] += cu;
+                    v[i] += cv;
+                }
+            }
+        });
     }
     fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
         pressure_impl(self.delta, tx, ty, x, y, fx, fy, p)

@@ -255,6 +255,28 @@ mod tests {
         assert!((normal_mass(8.0, f64::INFINITY) / 6.22096057427178e-16 - 1.0).abs() < 1e-9);
     }
 
+    /// Every shipped toy example has an exact reference; the polynomial data favour the
+    /// true degree 2 by evidence, by a clear margin over the nested degree 3.
+    #[test]
+    fn shipped_examples_have_exact_references() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/toy");
+        let ctx = BuildContext { base_dir: dir.clone() };
+        let mut lz = Vec::new();
+        for name in ["linear_gaussian_2d", "linear_gaussian_6d", "mixture", "banana", "polynomial_1", "polynomial_2", "polynomial_3"] {
+            let text = std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap();
+            let table: toml::Table = text.parse().unwrap();
+            let a = analytic(&table, &ctx).unwrap_or_else(|e| panic!("{name}: {e}"));
+            println!("{name}: ln Z = {:.6}, mean = {:.5?}, sd = {:.5?}", a.log_evidence, a.mean,
+                (0..a.mean.len()).map(|i| a.cov[i][i].sqrt()).collect::<Vec<_>>());
+            if let Some(m) = &a.modes {
+                println!("  modes along {}: cuts {:?}, weights {:.6?}", m.axis, m.cuts, m.weights);
+            }
+            lz.push(a.log_evidence);
+        }
+        let (p1, p2, p3) = (lz[4], lz[5], lz[6]);
+        assert!(p2 > p3 + 1.0 && p3 > p1, "polynomial evidences {p1} {p2} {p3}");
+    }
+
     #[test]
     fn unknown_problem_has_no_reference() {
         let t: toml::Table = "[model]\ntype = \"swimmer\"\n".parse().unwrap();

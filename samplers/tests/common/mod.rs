@@ -175,3 +175,26 @@ pub fn moments(samples: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
         .collect();
     (mean, cov)
 }
+
+/// Exact posterior draws of a linear-Gaussian problem, as a SampleSet (evaluates ln L).
+pub fn exact_posterior(p: &LinearGaussian, post: &Posterior, n: usize, seed: u64) -> pisces_samplers::SampleSet {
+    let (m, c) = p.posterior_moments();
+    let d = m.len();
+    let mut l = vec![vec![0.0; d]; d];
+    for i in 0..d {
+        for j in 0..=i {
+            let s = c[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            l[i][j] = if i == j { s.sqrt() } else { s / l[j][j] };
+        }
+    }
+    let mut rng = pisces_core::rng::stream(seed, 77, 0);
+    let samples: Vec<Vec<f64>> = (0..n)
+        .map(|_| {
+            let z: Vec<f64> = (0..d).map(|_| StandardNormal.sample(&mut rng)).collect();
+            (0..d).map(|i| m[i] + (0..=i).map(|k| l[i][k] * z[k]).sum::<f64>()).collect()
+        })
+        .collect();
+    let ln_likelihood = samples.iter().map(|s| post.ln_likelihood(s)).collect();
+    let ln_prior = samples.iter().map(|s| post.ln_prior(s)).collect();
+    pisces_samplers::SampleSet { samples, ln_likelihood, ln_prior }
+}

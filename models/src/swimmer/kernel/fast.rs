@@ -1,0 +1,285 @@
+//! The hot loops: pair sums over a `Table` (docs/kernel.md §4).
+//!
+//! `velocities`: upper-triangle pairs (i < j) row by row; a row's j run is processed in
+//! chunks of LANES (AVX-512: 8, AVX2: 4, scalar: 1) reading zero-force padding past the
+//! end; u_i is accumulated in a register, u_j in memory; self terms are H1(0) f_i. The
+//! order of every sum is fixed, so results are bitwise reproducible on a given machine
+//! (the code path is picked once per process by CPU feature detection).
+
+use super::table::{HALF, NC, SHIFT, STRIDE, Table};
+
+/// Which implementation of the loops this CPU runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Path {
+    Scalar,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Path {
+    pub fn detect() -> Path {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::env::var_os("PISCES_KERNEL_SCALAR").is_some() {
+                return Path::Scalar;
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") && std::env::var_os("PISCES_KERNEL_AVX2").is_none() {
+                return Path::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                return Path::Avx2;
+            }
+        }
+        Path::Scalar
+    }
+    pub fn lanes(self) -> usize {
+        match self {
+            Path::Scalar => 1,
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => 4,
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => 8,
+        }
+    }
+}
+
+const _: () = assert!(STRIDE == 12, "the SIMD index arithmetic assumes STRIDE = 12");
+
+/// Padding (in points) the buffers carry past n.
+pub const PAD: usize = 8;
+
+/// Scratch buffers: positions, forces (zero past n) and velocity accumulators, each of
+/// length n + PAD.
+pub struct Scratch<'a> {
+    pub x: &'a mut [f64],
+    pub y: &'a mut [f64],
+    pub fx: &'a mut [f64],
+    pub fy: &'a mut [f64],
+    pub u: &'a mut [f64],
+    pub v: &'a mut [f64],
+}
+
+/// Run `f` with scratch buffers for n points (on the stack for n ≤ 256, else heap).
+pub fn with_scratch<R>(n: usize, f: impl FnOnce(Scratch<'_>) -> R) -> R {
+    const STACK: usize = 256 + PAD;
+    let len = n + PAD;
+    if len <= STACK {
+        let mut buf = [0.0f64; 6 * STACK];
+        let (x, rest) = buf.split_at_mut(STACK);
+        let (y, rest) = rest.split_at_mut(STACK);
+        let (fx, rest) = rest.split_at_mut(STACK);
+        let (fy, rest) = rest.split_at_mut(STACK);
+        let (u, v) = rest.split_at_mut(STACK);
+        f(Scratch { x: &mut x[..len], y: &mut y[..len], fx: &mut fx[..len], fy: &mut fy[..len], u: &mut u[..len], v: &mut v[..len] })
+    } else {
+        let mut buf = vec![0.0f64; 6 * len];
+        let (x, rest) = buf.split_at_mut(len);
+        let (y, rest) = rest.split_at_mut(len);
+        let (fx, rest) = rest.split_at_mut(len);
+        let (fy, rest) = rest.split_at_mut(len);
+        let (u, v) = rest.split_at_mut(len);
+        f(Scratch { x, y, fx, fy, u, v })
+    }
+}
+
+/// Scalar table evaluation (same arithmetic as the SIMD lanes).
+#[inline(always)]
+fn eval(tab: &Table, s: f64) -> (f64, f64) {
+    tab.eval(s)
+}
+
+/// Symmetric pair sum; `sc` holds n points, padded; on return sc.u, sc.v hold Σ_j S f_j
+/// without the tabulated constant (the caller adds h1_const Σ f).
+pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
+    match path {
+        Path::Scalar => sym_scalar(tab, n, sc),
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => unsafe { x86::sym_avx2(tab, n, sc) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => unsafe { x86::sym_avx512(tab, n, sc) },
+    }
+}
+
+fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
+    let (h10, _) = eval(tab, 0.0);
+    for i in 0..n {
+        let (xi, yi, fxi, fyi) = (sc.x[i], sc.y[i], sc.fx[i], sc.fy[i]);
+        let mut au = 0.0;
+        let mut av = 0.0;
+        for j in i + 1..n {
+            let dx = xi - sc.x[j];
+            let dy = yi - sc.y[j];
+            let s = dx * dx + dy * dy;
+            let (h1, h2) = eval(tab, s);
+            let fdj = sc.fx[j] * dx + sc.fy[j] * dy;
+            let fdi = fxi * dx + fyi * dy;
+            au += h1 * sc.fx[j] + h2 * fdj * dx;
+            av += h1 * sc.fy[j] + h2 * fdj * dy;
+            sc.u[j] += h1 * fxi + h2 * fdi * dx;
+            sc.v[j] += h1 * fyi + h2 * fdi * dy;
+        }
+        sc.u[i] += au + h10 * fxi;
+        sc.v[i] += av + h10 * fyi;
+    }
+}
+
+/// Targets × sources sum (no symmetry); sources padded in sc, targets plain slices.
+pub fn velocities_targets(path: Path, tab: &Table, tx: &[f64], ty: &[f64], n: usize, sc: &Scratch<'_>, u: &mut [f64], v: &mut [f64]) {
+    let _ = path;
+    for i in 0..tx.len() {
+        let (xi, yi) = (tx[i], ty[i]);
+        let mut au = 0.0;
+        let mut av = 0.0;
+        for j in 0..n {
+            let dx = xi - sc.x[j];
+            let dy = yi - sc.y[j];
+            let s = dx * dx + dy * dy;
+            let (h1, h2) = eval(tab, s);
+            let fdj = sc.fx[j] * dx + sc.fy[j] * dy;
+            au += h1 * sc.fx[j] + h2 * fdj * dx;
+            av += h1 * sc.fy[j] + h2 * fdj * dy;
+        }
+        u[i] = au;
+        v[i] = av;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn sym_avx2(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
+        let (h10, _) = tab.eval(0.0);
+        let cf = tab.coef.as_ptr();
+        let s_lo = _mm256_set1_pd(tab.s_lo);
+        let s_hi = _mm256_set1_pd(tab.s_hi);
+        let base = _mm256_set1_epi64x(tab.base as i64);
+        let half = _mm256_set1_epi64x(HALF as i64);
+        let px = sc.x.as_ptr();
+        let py = sc.y.as_ptr();
+        let pfx = sc.fx.as_ptr();
+        let pfy = sc.fy.as_ptr();
+        let pu = sc.u.as_mut_ptr();
+        let pv = sc.v.as_mut_ptr();
+        for i in 0..n {
+            unsafe {
+                let xi = _mm256_set1_pd(*px.add(i));
+                let yi = _mm256_set1_pd(*py.add(i));
+                let fxi = _mm256_set1_pd(*pfx.add(i));
+                let fyi = _mm256_set1_pd(*pfy.add(i));
+                let mut au = _mm256_setzero_pd();
+                let mut av = _mm256_setzero_pd();
+                let mut j = i + 1;
+                while j < n {
+                    let dx = _mm256_sub_pd(xi, _mm256_loadu_pd(px.add(j)));
+                    let dy = _mm256_sub_pd(yi, _mm256_loadu_pd(py.add(j)));
+                    let s = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+                    let scl = _mm256_max_pd(_mm256_min_pd(s, s_hi), s_lo);
+                    let hi = _mm256_srli_epi64::<{ SHIFT as i32 }>(_mm256_castpd_si256(scl));
+                    let k = _mm256_sub_epi64(hi, base);
+                    // idx = k * STRIDE (STRIDE = 12 = 8 + 4)
+                    let idx = _mm256_add_epi64(_mm256_slli_epi64::<3>(k), _mm256_slli_epi64::<2>(k));
+                    let c = _mm256_castsi256_pd(_mm256_or_si256(_mm256_slli_epi64::<{ SHIFT as i32 }>(hi), half));
+                    let t = _mm256_sub_pd(s, c);
+                    let mut h1 = _mm256_i64gather_pd::<8>(cf.add(NC - 1), idx);
+                    let mut h2 = _mm256_i64gather_pd::<8>(cf.add(STRIDE - 1), idx);
+                    let mut m = NC - 1;
+                    while m > 0 {
+                        m -= 1;
+                        h1 = _mm256_fmadd_pd(h1, t, _mm256_i64gather_pd::<8>(cf.add(m), idx));
+                        h2 = _mm256_fmadd_pd(h2, t, _mm256_i64gather_pd::<8>(cf.add(NC + m), idx));
+                    }
+                    let fxj = _mm256_loadu_pd(pfx.add(j));
+                    let fyj = _mm256_loadu_pd(pfy.add(j));
+                    let fdj = _mm256_mul_pd(h2, _mm256_fmadd_pd(fxj, dx, _mm256_mul_pd(fyj, dy)));
+                    let fdi = _mm256_mul_pd(h2, _mm256_fmadd_pd(fxi, dx, _mm256_mul_pd(fyi, dy)));
+                    au = _mm256_fmadd_pd(h1, fxj, _mm256_fmadd_pd(fdj, dx, au));
+                    av = _mm256_fmadd_pd(h1, fyj, _mm256_fmadd_pd(fdj, dy, av));
+                    let uj = _mm256_loadu_pd(pu.add(j));
+                    let vj = _mm256_loadu_pd(pv.add(j));
+                    _mm256_storeu_pd(pu.add(j), _mm256_fmadd_pd(h1, fxi, _mm256_fmadd_pd(fdi, dx, uj)));
+                    _mm256_storeu_pd(pv.add(j), _mm256_fmadd_pd(h1, fyi, _mm256_fmadd_pd(fdi, dy, vj)));
+                    j += 4;
+                }
+                let su = hsum256(au);
+                let sv = hsum256(av);
+                *pu.add(i) += su + h10 * *pfx.add(i);
+                *pv.add(i) += sv + h10 * *pfy.add(i);
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn hsum256(a: __m256d) -> f64 {
+        let lo = _mm256_castpd256_pd128(a);
+        let hi = _mm256_extractf128_pd::<1>(a);
+        let s = _mm_add_pd(lo, hi);
+        let h = _mm_unpackhi_pd(s, s);
+        _mm_cvtsd_f64(_mm_add_sd(s, h))
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn sym_avx512(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
+        let (h10, _) = tab.eval(0.0);
+        let cf = tab.coef.as_ptr();
+        let s_lo = _mm512_set1_pd(tab.s_lo);
+        let s_hi = _mm512_set1_pd(tab.s_hi);
+        let base = _mm512_set1_epi64(tab.base as i64);
+        let half = _mm512_set1_epi64(HALF as i64);
+        let px = sc.x.as_ptr();
+        let py = sc.y.as_ptr();
+        let pfx = sc.fx.as_ptr();
+        let pfy = sc.fy.as_ptr();
+        let pu = sc.u.as_mut_ptr();
+        let pv = sc.v.as_mut_ptr();
+        for i in 0..n {
+            unsafe {
+                let xi = _mm512_set1_pd(*px.add(i));
+                let yi = _mm512_set1_pd(*py.add(i));
+                let fxi = _mm512_set1_pd(*pfx.add(i));
+                let fyi = _mm512_set1_pd(*pfy.add(i));
+                let mut au = _mm512_setzero_pd();
+                let mut av = _mm512_setzero_pd();
+                let mut j = i + 1;
+                while j < n {
+                    let dx = _mm512_sub_pd(xi, _mm512_loadu_pd(px.add(j)));
+                    let dy = _mm512_sub_pd(yi, _mm512_loadu_pd(py.add(j)));
+                    let s = _mm512_fmadd_pd(dx, dx, _mm512_mul_pd(dy, dy));
+                    let scl = _mm512_max_pd(_mm512_min_pd(s, s_hi), s_lo);
+                    let hi = _mm512_srli_epi64::<{ SHIFT }>(_mm512_castpd_si512(scl));
+                    let k = _mm512_sub_epi64(hi, base);
+                    let idx = _mm512_add_epi64(_mm512_slli_epi64::<3>(k), _mm512_slli_epi64::<2>(k));
+                    let c = _mm512_castsi512_pd(_mm512_or_si512(_mm512_slli_epi64::<{ SHIFT }>(hi), half));
+                    let t = _mm512_sub_pd(s, c);
+                    let mut h1 = _mm512_i64gather_pd::<8>(idx, cf.add(NC - 1));
+                    let mut h2 = _mm512_i64gather_pd::<8>(idx, cf.add(STRIDE - 1));
+                    let mut m = NC - 1;
+                    while m > 0 {
+                        m -= 1;
+                        h1 = _mm512_fmadd_pd(h1, t, _mm512_i64gather_pd::<8>(idx, cf.add(m)));
+                        h2 = _mm512_fmadd_pd(h2, t, _mm512_i64gather_pd::<8>(idx, cf.add(NC + m)));
+                    }
+                    let fxj = _mm512_loadu_pd(pfx.add(j));
+                    let fyj = _mm512_loadu_pd(pfy.add(j));
+                    let fdj = _mm512_mul_pd(h2, _mm512_fmadd_pd(fxj, dx, _mm512_mul_pd(fyj, dy)));
+                    let fdi = _mm512_mul_pd(h2, _mm512_fmadd_pd(fxi, dx, _mm512_mul_pd(fyi, dy)));
+                    au = _mm512_fmadd_pd(h1, fxj, _mm512_fmadd_pd(fdj, dx, au));
+                    av = _mm512_fmadd_pd(h1, fyj, _mm512_fmadd_pd(fdj, dy, av));
+                    let uj = _mm512_loadu_pd(pu.add(j));
+                    let vj = _mm512_loadu_pd(pv.add(j));
+                    _mm512_storeu_pd(pu.add(j), _mm512_fmadd_pd(h1, fxi, _mm512_fmadd_pd(fdi, dx, uj)));
+                    _mm512_storeu_pd(pv.add(j), _mm512_fmadd_pd(h1, fyi, _mm512_fmadd_pd(fdi, dy, vj)));
+                    j += 8;
+                }
+                let su = _mm512_reduce_add_pd(au);
+                let sv = _mm512_reduce_add_pd(av);
+                *pu.add(i) += su + h10 * *pfx.add(i);
+                *pv.add(i) += sv + h10 * *pfy.add(i);
+            }
+        }
+    }
+}

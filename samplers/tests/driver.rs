@@ -1,0 +1,243 @@
+//! The driver: checkpoint round trip, resume identity, corrupt and foreign checkpoints,
+//! thread-count independence.
+
+mod common;
+
+use common::LinearGaussian;
+use pisces_core::Posterior;
+use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer};
+use pisces_samplers::{
+    Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent, Tmcmc,
+    TmcmcOptions,
+};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A sampler that fails in its `k`-th step (0-based), as a crash would.
+struct Interrupt<S> {
+    inner: S,
+    left: AtomicUsize,
+}
+
+impl<S: Sampler> Sampler for Interrupt<S> {
+    type State = S::State;
+    type Diagnostics = S::Diagnostics;
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+    fn init(&self, post: &Posterior, p: &dyn Progress) -> Result<S::State, SamplerError> {
+        self.inner.init(post, p)
+    }
+    fn step(&self, post: &Posterior, st: S::State, p: &dyn Progress) -> Result<(S::State, S::Diagnostics), SamplerError> {
+        if self.left.fetch_sub(1, Ordering::SeqCst) == 0 {
+            // Spend some evaluations first, as a real crash would.
+            post.ln_likelihood(&vec![0.0; post.dim()]);
+            return Err(SamplerError::Failed("interrupted".into()));
+        }
+        self.inner.step(post, st, p)
+    }
+    fn is_finished(&self, st: &S::State) -> bool {
+        self.inner.is_finished(st)
+    }
+    fn snapshot(&self, st: &S::State) -> SampleSet {
+        self.inner.snapshot(st)
+    }
+    fn finish(&self, post: &Posterior, st: &S::State, d: &[S::Diagnostics]) -> Result<RunResult, SamplerError> {
+        self.inner.finish(post, st, d)
+    }
+}
+
+#[derive(Default)]
+struct Recorder(Mutex<Vec<String>>);
+impl Progress for Recorder {
+    fn begin(&self, _: &str, _: u64) {}
+    fn advance(&self, _: u64) {}
+    fn end(&self, s: &str) {
+        self.0.lock().unwrap().push(s.to_string());
+    }
+}
+
+fn same(a: &RunResult, b: &RunResult) {
+    assert_eq!(a.sampler, b.sampler);
+    assert_eq!(a.names, b.names);
+    assert_eq!(a.posterior, b.posterior);
+    assert_eq!(a.log_evidence, b.log_evidence);
+    assert_eq!(a.steps, b.steps);
+    assert_eq!(a.diagnostics, b.diagnostics);
+    assert_eq!(a.counts, b.counts);
+}
+
+fn failing_problem() -> LinearGaussian {
+    // θ_0 > 0.8 fails: some stored log-likelihoods are −∞.
+    LinearGaussian { fail_above: Some(0.8), ..LinearGaussian::new(2, 6, 0.5, 1) }
+}
+
+fn tmcmc() -> Tmcmc {
+    Tmcmc::new(TmcmcOptions { samples: 400, seed: 5, ..Default::default() }).unwrap()
+}
+
+fn metropolis() -> Metropolis {
+    Metropolis::new(MetropolisOptions { chains: 3, iterations: 600, burn_in: 400, block: 250, seed: 2, ..Default::default() })
+        .unwrap()
+}
+
+fn resume_identity<S: Sampler + Clone>(sampler: S, crash_at: usize) {
+    let problem = failing_problem();
+    let post = problem.posterior();
+    let reference = driver::run(&sampler, &post, None, &Silent, &mut no_observer()).unwrap();
+    assert!(reference.counts.failures > 0, "the test needs failed evaluations");
+
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "abc".into(), resume: false };
+    let post = problem.posterior();
+    let wrapped = Interrupt { inner: sampler.clone(), left: AtomicUsize::new(crash_at) };
+    let mut seen = vec![];
+    let err = driver::run(&wrapped, &post, Some(&cp), &Silent, &mut |i, _: &SampleSet, _: &serde_json::Value| {
+        seen.push(i);
+        Ok(())
+    })
+    .unwrap_err();
+    assert!(err.to_string().contains("interrupted"));
+    assert_eq!(seen, (0..crash_at).collect::<Vec<_>>());
+
+    // Resume in a fresh process (fresh posterior, counts at zero).
+    let post = problem.posterior();
+    let rec = Recorder::default();
+    let cp = Checkpointing { resume: true, ..cp };
+    let mut seen = vec![];
+    let resumed = driver::run(&sampler, &post, Some(&cp), &rec, &mut |i, _: &SampleSet, _: &serde_json::Value| {
+        seen.push(i);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(seen.first(), Some(&crash_at), "resumed at the interrupted step");
+    assert!(rec.0.lock().unwrap().iter().any(|l| l.contains("resumed")));
+    same(&reference, &resumed);
+}
+
+#[test]
+fn tmcmc_resume_is_identical_to_an_uninterrupted_run() {
+    resume_identity(tmcmc(), 2);
+    resume_identity(tmcmc(), 0);
+}
+
+#[test]
+fn metropolis_resume_is_identical_to_an_uninterrupted_run() {
+    resume_identity(metropolis(), 1);
+    resume_identity(metropolis(), 3);
+}
+
+#[test]
+fn checkpoint_round_trip_keeps_negative_infinity() {
+    let problem = failing_problem();
+    let post = problem.posterior();
+    let s = tmcmc();
+    let st = s.init(&post, &Silent).unwrap();
+    assert!(st.ln_likelihood.iter().any(|v| *v == f64::NEG_INFINITY));
+    let (st1, d1) = s.step(&post, st, &Silent).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().join("run"), fingerprint: "f".into(), resume: true };
+    driver::save(&cp, &s, 1, post.counts(), &st1, std::slice::from_ref(&d1)).unwrap();
+    let back = driver::load(&cp, &s).unwrap().unwrap();
+    assert_eq!(back.state, st1);
+    assert_eq!(back.diagnostics, vec![d1]);
+    assert_eq!(back.steps_done, 1);
+    assert_eq!(back.counts, post.counts());
+    assert!(!dir.path().join("run/checkpoint.bin.tmp").exists());
+}
+
+#[test]
+fn corrupt_truncated_and_foreign_checkpoints_are_refused() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let post = problem.posterior();
+    let s = tmcmc();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "one".into(), resume: false };
+    let stop = Interrupt { inner: s.clone(), left: AtomicUsize::new(1) };
+    assert!(driver::run(&stop, &post, Some(&cp), &Silent, &mut no_observer()).is_err());
+    let path = checkpoint_path(dir.path());
+    let good = std::fs::read(&path).unwrap();
+    let resume = Checkpointing { resume: true, ..cp.clone() };
+    let run = |c: &Checkpointing| driver::run(&s, &problem.posterior(), Some(c), &Silent, &mut no_observer());
+
+    // Another fingerprint.
+    let other = Checkpointing { fingerprint: "two".into(), ..resume.clone() };
+    let e = run(&other).unwrap_err().to_string();
+    assert!(e.contains("different configuration or data") && e.contains("--out"), "{e}");
+    // Another sampler.
+    let e = driver::run(&metropolis(), &problem.posterior(), Some(&resume), &Silent, &mut no_observer())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("sampler `tmcmc`") && e.contains("different configuration"), "{e}");
+    // A flipped byte in the payload.
+    let mut bad = good.clone();
+    let k = bad.len() - 10;
+    bad[k] ^= 0x40;
+    std::fs::write(&path, &bad).unwrap();
+    let e = run(&resume).unwrap_err().to_string();
+    assert!(e.contains("checksum"), "{e}");
+    // Truncated.
+    std::fs::write(&path, &good[..good.len() / 2]).unwrap();
+    let e = run(&resume).unwrap_err().to_string();
+    assert!(e.contains("truncated"), "{e}");
+    std::fs::write(&path, &good[..5]).unwrap();
+    assert!(run(&resume).unwrap_err().to_string().contains("truncated"));
+    // Not a checkpoint at all.
+    std::fs::write(&path, b"hello, this is not a checkpoint file at all, really not").unwrap();
+    assert!(run(&resume).unwrap_err().to_string().contains("not a Pisces checkpoint"));
+    // The good one still works.
+    std::fs::write(&path, &good).unwrap();
+    assert!(run(&resume).is_ok());
+}
+
+#[test]
+fn resume_without_checkpoint_starts_fresh() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().join("new"), fingerprint: "x".into(), resume: true };
+    let rec = Recorder::default();
+    let cfg = SamplerConfig::Tmcmc(TmcmcOptions { samples: 300, ..Default::default() });
+    let r = cfg.run(&problem.posterior(), Some(&cp), &rec, &mut no_observer()).unwrap();
+    assert!(rec.0.lock().unwrap()[0].contains("starting a fresh run"));
+    assert!(checkpoint_path(&cp.dir).exists());
+    let plain = cfg.run(&problem.posterior(), None, &Silent, &mut no_observer()).unwrap();
+    same(&r, &plain);
+}
+
+#[test]
+fn results_do_not_depend_on_the_number_of_threads() {
+    let problem = failing_problem();
+    let run_with = |threads: usize, cfg: &SamplerConfig| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| cfg.run(&problem.posterior(), None, &Silent, &mut no_observer()).unwrap())
+    };
+    for cfg in [
+        SamplerConfig::Tmcmc(TmcmcOptions { samples: 500, seed: 3, ..Default::default() }),
+        SamplerConfig::Metropolis(MetropolisOptions { chains: 4, iterations: 500, burn_in: 300, block: 200, ..Default::default() }),
+    ] {
+        same(&run_with(1, &cfg), &run_with(2, &cfg));
+        same(&run_with(1, &cfg), &run_with(3, &cfg));
+    }
+}
+
+#[test]
+fn observer_sees_every_step_and_can_stop_the_run() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let s = tmcmc();
+    let mut steps = vec![];
+    let r = driver::run(&s, &problem.posterior(), None, &Silent, &mut |i, set: &SampleSet, d: &serde_json::Value| {
+        assert_eq!(set.samples.len(), 400);
+        assert_eq!(d["stage"].as_u64(), Some(i as u64 + 1));
+        steps.push(i);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(steps.len(), r.steps.len());
+    let e = driver::run(&s, &problem.posterior(), None, &Silent, &mut |_, _: &SampleSet, _: &serde_json::Value| {
+        Err(SamplerError::Failed("stop".into()))
+    });
+    assert!(e.unwrap_err().to_string().contains("stop"));
+}

@@ -1,0 +1,209 @@
+//! Per-stage diagnostics of a TMCMC run: the tempering exponent q_j (log scale), the
+//! Metropolis acceptance rate, and ln S_j (the log of the mean plausibility weight, whose
+//! sum over stages is the log-evidence) against the stage index. PNG and SVG.
+//!
+//! Runs of other samplers give whatever of these their per-step records hold; a panel
+//! with no values is left out.
+
+use super::corner::{DrawResult, format_tick};
+use anyhow::anyhow;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// One diagnostic against the step index.
+#[derive(Debug, Clone, Default)]
+pub struct Series {
+    /// Panel title.
+    pub title: String,
+    /// Axis name.
+    pub y_label: String,
+    /// (step, value) points.
+    pub points: Vec<(f64, f64)>,
+    /// Draw the values on a log scale (only positive values are shown).
+    pub log_scale: bool,
+    /// Fixed y range, if any.
+    pub y_range: Option<(f64, f64)>,
+}
+
+/// What a stage-diagnostics picture shows.
+#[derive(Debug, Clone, Default)]
+pub struct StagePlot {
+    pub title: String,
+    pub series: Vec<Series>,
+}
+
+/// The series of a run's per-step records (`summary.json` `steps`): `q`, `acceptance`
+/// (a number, or one per chain: their mean) and `ln_s`, keyed by `stage` (or `block`, or
+/// the position).
+pub fn from_steps(steps: &[serde_json::Value]) -> Vec<Series> {
+    let num = |v: &serde_json::Value| -> Option<f64> {
+        match v {
+            serde_json::Value::Number(n) => n.as_f64(),
+            serde_json::Value::Array(a) => {
+                let xs: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+                if xs.is_empty() { None } else { Some(xs.iter().sum::<f64>() / xs.len() as f64) }
+            }
+            _ => None,
+        }
+    };
+    let pick = |key: &str| -> Vec<(f64, f64)> {
+        steps
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| {
+                let x = s.get("stage").or_else(|| s.get("block")).and_then(|v| v.as_f64()).unwrap_or((i + 1) as f64);
+                s.get(key).and_then(num).filter(|v| v.is_finite()).map(|v| (x, v))
+            })
+            .collect()
+    };
+    vec![
+        Series {
+            title: "tempering exponent".into(),
+            y_label: "q_j".into(),
+            points: pick("q").into_iter().filter(|p| p.1 > 0.0).collect(),
+            log_scale: true,
+            y_range: None,
+        },
+        Series {
+            title: "acceptance rate".into(),
+            y_label: "accepted / proposed".into(),
+            points: pick("acceptance"),
+            log_scale: false,
+            y_range: Some((0.0, 1.0)),
+        },
+        Series {
+            title: "log mean weight".into(),
+            y_label: "ln S_j".into(),
+            points: pick("ln_s"),
+            log_scale: false,
+            y_range: None,
+        },
+    ]
+    .into_iter()
+    .filter(|s| !s.points.is_empty())
+    .collect()
+}
+
+const PANEL_W: u32 = 380;
+const PANEL_H: u32 = 320;
+const LINE: RGBColor = RGBColor(49, 104, 142);
+
+/// Write `stem.png` and `stem.svg`; returns their paths.
+pub fn write_stages(stem: &Path, plot: &StagePlot) -> anyhow::Result<Vec<PathBuf>> {
+    if plot.series.is_empty() {
+        return Err(anyhow!("stage diagnostics: nothing to plot (the run has no per-step q, acceptance or ln S)"));
+    }
+    let size = (PANEL_W * plot.series.len() as u32 + 20, PANEL_H + 50);
+    super::register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        draw(&root, plot).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
+        root.present().map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        draw(&root, plot).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
+        root.present().map_err(|e| anyhow!("writing {}: {e}", svg.display()))?;
+    }
+    Ok(vec![png, svg])
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, plot: &StagePlot) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    root.draw(&Text::new(plot.title.clone(), (10, 8), ("sans-serif", 17).into_font().color(&BLACK)))?;
+    let body = root.margin(40, 0, 10, 10);
+    let panels = body.split_evenly((1, plot.series.len()));
+    for (area, s) in panels.iter().zip(&plot.series) {
+        draw_panel(area, s)?;
+    }
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, s: &Series) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let n_max = s.points.iter().map(|p| p.0).fold(1.0, f64::max);
+    let xr = 0.5..n_max + 0.5;
+    let (mut lo, mut hi) = s.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    if let Some(r) = s.y_range {
+        lo = lo.min(r.0);
+        hi = hi.max(r.1);
+    }
+    let x_ticks = (n_max as usize).clamp(1, 10);
+    let fx = |v: &f64| format!("{}", v.round() as i64);
+    if s.log_scale {
+        let (lo, hi) = (lo / 2.0, (hi * 2.0).max(lo * 10.0));
+        let mut chart = ChartBuilder::on(area)
+            .caption(&s.title, ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(40)
+            .y_label_area_size(62)
+            .build_cartesian_2d(xr, (lo..hi).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc("stage j")
+            .y_desc(s.y_label.as_str())
+            .x_labels(x_ticks)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .label_style(("sans-serif", 12))
+            .axis_desc_style(("sans-serif", 14))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        chart.draw_series(LineSeries::new(s.points.iter().copied(), LINE.stroke_width(2)))?;
+        chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, LINE.filled())))?;
+    } else {
+        let pad = if hi > lo { 0.06 * (hi - lo) } else { 0.5_f64.max(0.1 * hi.abs()) };
+        let (lo, hi) = match s.y_range {
+            Some(r) if lo >= r.0 && hi <= r.1 => (r.0, r.1),
+            _ => (lo - pad, hi + pad),
+        };
+        let fy = |v: &f64| format_tick(*v, hi - lo);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&s.title, ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(40)
+            .y_label_area_size(62)
+            .build_cartesian_2d(xr, lo..hi)?;
+        chart
+            .configure_mesh()
+            .x_desc("stage j")
+            .y_desc(s.y_label.as_str())
+            .x_labels(x_ticks)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy)
+            .label_style(("sans-serif", 12))
+            .axis_desc_style(("sans-serif", 14))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        chart.draw_series(LineSeries::new(s.points.iter().copied(), LINE.stroke_width(2)))?;
+        chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, LINE.filled())))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn series_from_tmcmc_and_metropolis_records() {
+        let steps: Vec<serde_json::Value> = vec![
+            serde_json::json!({"stage": 1, "q": 0.01, "acceptance": 0.5, "ln_s": -3.0}),
+            serde_json::json!({"stage": 2, "q": 1.0, "acceptance": 0.4, "ln_s": -1.0}),
+        ];
+        let s = from_steps(&steps);
+        assert_eq!(s.len(), 3);
+        assert_eq!(s[0].points, vec![(1.0, 0.01), (2.0, 1.0)]);
+        let m = from_steps(&[serde_json::json!({"block": 1, "acceptance": [0.2, 0.4]})]);
+        assert_eq!(m.len(), 1);
+        assert!((m[0].points[0].1 - 0.3).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,93 @@
+//! Shared helpers of the end-to-end tests of the `pisces` binary (`tests/cli_*.rs`).
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The binary under test.
+pub fn pisces() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pisces"));
+    c.env_remove("RAYON_NUM_THREADS");
+    c
+}
+
+/// Run `pisces ARGS` in `dir`.
+pub fn run_in(dir: &Path, args: &[&str]) -> Output {
+    pisces().current_dir(dir).args(args).output().expect("the pisces binary runs")
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Assert a successful exit, showing stderr otherwise.
+pub fn assert_ok(o: &Output) {
+    assert!(o.status.success(), "pisces failed ({:?}):\n{}\n{}", o.status.code(), stdout(o), stderr(o));
+}
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `tests/data/NAME`.
+pub fn data(name: &str) -> PathBuf {
+    root().join("tests").join("data").join(name)
+}
+
+/// A fresh temporary directory.
+pub fn tempdir() -> tempfile::TempDir {
+    tempfile::Builder::new().prefix("pisces-cli-").tempdir().expect("a temporary directory")
+}
+
+/// Copy `tests/data/NAME` into `dir`.
+pub fn copy_data(name: &str, dir: &Path) -> PathBuf {
+    let to = dir.join(name);
+    std::fs::copy(data(name), &to).expect("copy a fixture");
+    to
+}
+
+/// The files a run directory holds that must be reproducible (all but timing.json and
+/// the checkpoint), relative to it, sorted.
+pub fn result_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v = vec![PathBuf::from("config.toml"), PathBuf::from("samples.csv"), PathBuf::from("summary.json")];
+    let mut stages: Vec<PathBuf> = std::fs::read_dir(dir.join("stages"))
+        .expect("a stages directory")
+        .map(|e| PathBuf::from("stages").join(e.unwrap().file_name()))
+        .collect();
+    stages.sort();
+    assert!(!stages.is_empty(), "no stage files in {}", dir.display());
+    v.extend(stages);
+    v
+}
+
+/// Assert that two run directories hold byte-identical results.
+pub fn assert_same_results(a: &Path, b: &Path) {
+    let fa = result_files(a);
+    let fb = result_files(b);
+    assert_eq!(fa, fb, "different file sets in {} and {}", a.display(), b.display());
+    for f in &fa {
+        let x = std::fs::read(a.join(f)).unwrap();
+        let y = std::fs::read(b.join(f)).unwrap();
+        assert!(x == y, "{} differs between {} and {}", f.display(), a.display(), b.display());
+    }
+}
+
+/// Read a CSV written by `pisces run`: header and rows of numbers.
+pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(str::to_string).collect();
+    let rows = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+    (header, rows)
+}
+
+/// Parse a JSON file.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}

@@ -1,0 +1,172 @@
+//! Checkpoint and resume of `pisces run`: a run killed with SIGKILL during a stage and
+//! resumed gives the same files as an uninterrupted run; a changed configuration or data
+//! set, and a damaged checkpoint, are refused with exit code 2; an earlier run is not
+//! overwritten without --force.
+
+mod cli_common;
+use cli_common::*;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// A linear-Gaussian problem with a large design matrix (so that each TMCMC stage takes
+/// a noticeable time), written into `dir` as `slow.toml` + `design.csv` + `data.json`.
+fn write_slow_problem(dir: &Path, rows: usize) {
+    let theta = [0.7, -0.4, 0.2];
+    let mut design = String::from("t1,t2,t3\n");
+    let mut values = Vec::with_capacity(rows);
+    // Deterministic pseudo-random design and noise (a fixed LCG; no RNG crate needed).
+    let mut s: u64 = 12345;
+    let mut uniform = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..rows {
+        let x = [1.0, 2.0 * uniform() - 1.0, 2.0 * uniform() - 1.0];
+        let _ = writeln!(design, "{},{},{}", x[0], x[1], x[2]);
+        let noise = (uniform() + uniform() + uniform() - 1.5) * 2.0;
+        values.push(x.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() + noise);
+    }
+    std::fs::write(dir.join("design.csv"), design).unwrap();
+    let data = serde_json::json!({ "values": values, "channels": vec!["y"; rows] });
+    std::fs::write(dir.join("data.json"), data.to_string()).unwrap();
+    let mut cfg = String::from(
+        "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\n\
+         [noise]\ntype = \"gaussian_known\"\nsigma = 1.0\n\n[data]\nfile = \"data.json\"\n\n",
+    );
+    for n in ["t1", "t2", "t3"] {
+        let _ = write!(cfg, "[prior.{n}]\ntype = \"uniform\"\nlow = -2.0\nhigh = 2.0\n\n");
+    }
+    cfg.push_str("[sampler]\ntype = \"tmcmc\"\nsamples = 300\nseed = 11\n");
+    std::fs::write(dir.join("slow.toml"), cfg).unwrap();
+}
+
+#[test]
+fn killed_run_resumes_to_identical_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_slow_problem(d, 40_000);
+
+    let t0 = Instant::now();
+    assert_ok(&run_in(d, &["run", "slow.toml", "--out", "ref", "-q"]));
+    let reference_time = t0.elapsed();
+    let ref_stages = std::fs::read_dir(d.join("ref/stages")).unwrap().count();
+    assert!(ref_stages >= 4, "the problem is too easy for this test: {ref_stages} stages");
+
+    let mut child = pisces()
+        .current_dir(d)
+        .args(["run", "slow.toml", "--out", "cut", "-q"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the first stage's checkpoint, then kill the run during the next stage.
+    let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
+    while !(d.join("cut/checkpoint.bin").exists() && d.join("cut/stages/stage_001.csv").exists()) {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first stage was checkpointed");
+        assert!(Instant::now() < deadline, "no checkpoint appeared");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(child.try_wait().unwrap().is_none(), "the run had finished before it could be killed");
+    child.kill().unwrap(); // SIGKILL
+    let status = child.wait().unwrap();
+    assert!(!status.success());
+    assert!(!d.join("cut/summary.json").exists(), "the killed run wrote a summary");
+    assert!(!d.join("cut/samples.csv").exists(), "the killed run wrote samples.csv");
+    let cut_stages = std::fs::read_dir(d.join("cut/stages")).unwrap().count();
+    assert!(cut_stages < ref_stages, "killed after {cut_stages} of {ref_stages} stages");
+
+    let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
+    assert_ok(&o);
+    assert!(stderr(&o).contains("resumed from the checkpoint"), "{}", stderr(&o));
+    assert_same_results(&d.join("ref"), &d.join("cut"));
+}
+
+fn line_run(d: &Path) {
+    copy_data("line.toml", d);
+    copy_data("line.csv", d);
+    assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "-q"]));
+}
+
+fn snapshot(d: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = result_files(d)
+        .into_iter()
+        .map(|f| (f.display().to_string(), std::fs::read(d.join(&f)).unwrap()))
+        .collect();
+    v.push(("checkpoint.bin".into(), std::fs::read(d.join("checkpoint.bin")).unwrap()));
+    v
+}
+
+/// Expect exit code 2 with every needle in the message, and `r` untouched.
+fn expect_refused(d: &Path, args: &[&str], needles: &[&str]) {
+    let before = snapshot(&d.join("r"));
+    let o = run_in(d, args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: no `{n}` in: {err}");
+    }
+    assert!(before == snapshot(&d.join("r")), "{args:?}: the run directory changed");
+}
+
+#[test]
+fn resume_refuses_changed_configuration_or_data() {
+    let dir = tempdir();
+    let d = dir.path();
+    line_run(d);
+    expect_refused(
+        d,
+        &["run", "line.toml", "--out", "r", "--resume", "--set", "sampler.samples=300"],
+        &["checkpoint", "different configuration"],
+    );
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume", "--seed", "4"], &["different configuration"]);
+    let data = std::fs::read_to_string(d.join("line.csv")).unwrap();
+    std::fs::write(d.join("line.csv"), data.replace("0.43", "0.44")).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["different configuration or data"]);
+    std::fs::write(d.join("line.csv"), data).unwrap();
+    // Unchanged: resuming a finished run rewrites the same files.
+    let before = snapshot(&d.join("r"));
+    assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "--resume", "-q"]));
+    assert!(before == snapshot(&d.join("r")));
+}
+
+#[test]
+fn damaged_checkpoints_are_reported() {
+    let dir = tempdir();
+    let d = dir.path();
+    line_run(d);
+    let cp = d.join("r/checkpoint.bin");
+    let good = std::fs::read(&cp).unwrap();
+    std::fs::write(&cp, &good[..good.len() / 2]).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.bin", "truncated"]);
+    std::fs::write(&cp, &good[..5]).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.bin", "truncated"]);
+    let mut flipped = good.clone();
+    let n = flipped.len();
+    flipped[n - 10] ^= 0xff;
+    std::fs::write(&cp, &flipped).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.bin", "corrupt"]);
+    std::fs::write(&cp, b"this is not a checkpoint at all, but long enough to have a header.....").unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.bin", "not a Pisces checkpoint"]);
+}
+
+#[test]
+fn earlier_runs_are_not_overwritten_without_force() {
+    let dir = tempdir();
+    let d = dir.path();
+    line_run(d);
+    expect_refused(d, &["run", "line.toml", "--out", "r"], &["already holds a run", "--resume", "--force"]);
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--seed", "9"], &["--resume", "--force"]);
+    // --force starts over: same seed, same files.
+    let before = snapshot(&d.join("r"));
+    std::fs::write(d.join("r/stages/stage_999.csv"), "left over").unwrap();
+    std::fs::write(d.join("r/notes.txt"), "mine").unwrap();
+    assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "--force", "-q"]));
+    assert!(!d.join("r/stages/stage_999.csv").exists(), "--force left an old stage file");
+    assert!(d.join("r/notes.txt").exists(), "--force removed a file that is not Pisces's");
+    assert!(before == snapshot(&d.join("r")));
+    // A different seed with --force gives different samples.
+    assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "--force", "-q", "--seed", "9"]));
+    assert!(before != snapshot(&d.join("r")));
+}
