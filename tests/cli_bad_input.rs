@@ -65,13 +65,13 @@ fn missing_and_malformed_files() {
 fn unknown_types() {
     let dir = tempdir();
     let f = variant(dir.path(), "unknown_model", &[("\"linear_gaussian\"", "\"linear_gausian\"")]);
-    expect_bad(dir.path(), &f, &[], &["[model]", "linear_gausian"]);
+    expect_bad(dir.path(), &f, &[], &["model.type", "linear_gausian"]);
     let f = variant(dir.path(), "unknown_prior", &[("\"uniform\"", "\"unifrom\"")]);
-    expect_bad(dir.path(), &f, &[], &["prior.b", "unifrom"]);
+    expect_bad(dir.path(), &f, &[], &["prior.b.type", "unifrom"]);
     let f = variant(dir.path(), "unknown_sampler", &[("\"tmcmc\"", "\"nuts\"")]);
-    expect_bad(dir.path(), &f, &[], &["[sampler]", "nuts"]);
+    expect_bad(dir.path(), &f, &[], &["sampler.type", "nuts"]);
     let f = variant(dir.path(), "unknown_noise", &[("\"gaussian_known\"", "\"cauchy\"")]);
-    expect_bad(dir.path(), &f, &[], &["[noise]", "cauchy"]);
+    expect_bad(dir.path(), &f, &[], &["noise.type", "cauchy"]);
 }
 
 #[test]
@@ -89,6 +89,10 @@ fn unknown_fields() {
     expect_bad(dir.path(), &f, &[], &["`dta`"]);
     let f = variant(dir.path(), "field_type", &[("sd = 2.0", "sd = \"two\"")]);
     expect_bad(dir.path(), &f, &[], &["prior.a.sd", "invalid type"]);
+    let f = variant(dir.path(), "field_type_model", &[("names = [\"a\", \"b\"]", "names = 3")]);
+    expect_bad(dir.path(), &f, &[], &["model.names", "invalid type"]);
+    let f = variant(dir.path(), "field_type_noise", &[("sigma = 0.5", "sigma = \"x\"")]);
+    expect_bad(dir.path(), &f, &[], &["noise.sigma"]);
 }
 
 #[test]
@@ -136,7 +140,7 @@ fn sampler_options_and_overrides() {
     expect_bad(dir.path(), &f, &["--set", "sampler.samples=abc"], &["sampler.samples", "invalid type"]);
     expect_bad(dir.path(), &f, &["--set", "sampler.samples=1"], &["`samples`"]);
     expect_bad(dir.path(), &f, &["--set", "prior.b.high=-5"], &["prior.b", "empty support"]);
-    expect_bad(dir.path(), &f, &["--set", "model.typo=1"], &["[model]", "typo"]);
+    expect_bad(dir.path(), &f, &["--set", "model.typo=1"], &["[model]", "unknown field `typo`"]);
 }
 
 #[test]

@@ -9,6 +9,9 @@
 //! - [`compare::compare`]: Bayes factors and posterior model probabilities;
 //! - [`diagnostics`]: ESS, split R-hat, weight statistics.
 
+// NaN-aware comparisons (`!(x > 0.0)`) and index loops over small matrices are deliberate.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 pub mod compare;
 pub mod config;
 pub mod diagnostics;

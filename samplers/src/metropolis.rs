@@ -237,7 +237,7 @@ fn run_block(
             ch.accepted += u64::from(moved);
             ch.proposed += 1;
             let k = it - o.burn_in;
-            if (k + 1) % o.thin == 0 {
+            if (k + 1).is_multiple_of(o.thin) {
                 ch.draws.push(ch.x.clone());
                 ch.draws_ln_l.push(ch.ln_l);
                 ch.draws_ln_p.push(ch.ln_p);
@@ -267,7 +267,8 @@ impl Sampler for Metropolis {
         let draws: Vec<Vec<f64>> = (0..m).map(|_| post.sample_prior(&mut rng)).collect();
         let (_, prior_cov) = mean_cov(&draws);
         progress.begin("metropolis: starting points", o.chains as u64);
-        let starts: Vec<Result<(Vec<f64>, f64, f64), SamplerError>> = (0..o.chains)
+        type Start = Result<(Vec<f64>, f64, f64), SamplerError>;
+        let starts: Vec<Start> = (0..o.chains)
             .into_par_iter()
             .map(|c| {
                 let mut rng = stream(o.seed, INIT_STAGE, c as u64);

@@ -14,7 +14,13 @@
 //!    `max_chain_length`) targeting f_{j+1} ∝ prior × L^{q_{j+1}}; every chain state is a
 //!    sample of stage j+1. Proposals outside the prior support are rejected unevaluated.
 //!
-//! The run stops when q = 1: the samples of that stage are the posterior.
+//! The run stops when q = 1: the samples of that stage are the posterior. Reaching
+//! `max_stages` first is an error (`finish` fails; the observer has seen every stage).
+//!
+//! With `adapt_scale`, b follows the acceptance rate from stage to stage
+//! (ln b ← ln b + 2(acceptance − `target_acceptance`)); off by default, as in the paper.
+//! With the paper's b = 0.2 and no burn-in the chains barely mix beyond two or three
+//! dimensions; `docs/evidence.md` measures this and recommends settings.
 //!
 //! Random streams: stage j+1's resampling uses `stream(seed, j+1, STAGE_STREAM)` and its
 //! chain c uses `stream(seed, j+1, c)` (chains are numbered in the order of their starting
@@ -64,6 +70,12 @@ pub struct TmcmcOptions {
     /// Scale b of the proposal covariance b²·Σ (Σ the weighted sample covariance); 0.2 as
     /// in Ching & Chen.
     pub scale: f64,
+    /// Adapt b from stage to stage towards `target_acceptance`
+    /// (ln b ← ln b + 2·(acceptance − target)), starting from `scale`. Off: b = `scale`
+    /// throughout, as in Ching & Chen.
+    pub adapt_scale: bool,
+    /// Acceptance rate that `adapt_scale` steers towards.
+    pub target_acceptance: f64,
     /// Extra Metropolis steps at the start of each chain before its states are kept.
     pub burn_in: usize,
     /// Longest chain: a sample chosen more often starts several chains (1 gives BASIS-like
@@ -82,6 +94,8 @@ impl Default for TmcmcOptions {
             samples: 2000,
             target_cov: 1.0,
             scale: 0.2,
+            adapt_scale: false,
+            target_acceptance: 0.4,
             burn_in: 0,
             max_chain_length: None,
             max_stages: 100,
@@ -104,6 +118,12 @@ impl TmcmcOptions {
         }
         if !(self.scale.is_finite() && self.scale > 0.0) {
             return Err(SamplerError::options("scale", format!("must be finite and > 0, got {}", self.scale)));
+        }
+        if !(self.target_acceptance > 0.0 && self.target_acceptance < 1.0) {
+            return Err(SamplerError::options(
+                "target_acceptance",
+                format!("must be in (0, 1), got {}", self.target_acceptance),
+            ));
         }
         if self.max_chain_length == Some(0) {
             return Err(SamplerError::options("max_chain_length", "must be at least 1 (leave it out for no limit)"));
@@ -153,6 +173,8 @@ pub struct TmcmcState {
     pub var_parent: f64,
     /// Evaluations of stage 0 (the prior samples).
     pub init_counts: EvalCounts,
+    /// Proposal scale b for the next stage.
+    pub scale: f64,
 }
 
 /// What one stage reports.
@@ -178,6 +200,8 @@ pub struct TmcmcStage {
     pub chains: usize,
     /// Accepted / proposed Metropolis moves.
     pub acceptance: f64,
+    /// Proposal scale b used in this stage.
+    pub scale: f64,
     /// Proposals outside the prior support (rejected without evaluation).
     pub out_of_support: u64,
     /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
@@ -190,13 +214,17 @@ pub struct TmcmcStage {
     pub failures: u64,
 }
 
+/// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
+/// (a warning in the run's diagnostics).
+pub const MIN_LINEAGES: usize = 30;
+
 /// Choose the next exponent: the largest q' ∈ (q, 1] with CoV(L^{q'−q}) ≤ `target_cov`
 /// (bisection on the increment after bracketing by halving; the CoV is non-decreasing in
 /// the increment). Samples with ln L = −∞ get weight 0; if they alone already push the
 /// CoV above the target (more than a fraction target²/(1+target²) failed), the CoV is
 /// taken over the finite samples only. Returns 1 when the whole remaining step fits.
 pub fn next_exponent(ln_l: &[f64], q: f64, target_cov: f64) -> Result<f64, SamplerError> {
-    if ln_l.iter().any(|v| *v == f64::INFINITY) {
+    if ln_l.contains(&f64::INFINITY) {
         return Err(SamplerError::Failed("a log-likelihood is +inf".into()));
     }
     let max = ln_l.iter().copied().filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
@@ -370,6 +398,7 @@ impl Sampler for Tmcmc {
             var_iid: 0.0,
             var_parent: 0.0,
             init_counts,
+            scale: self.options.scale,
         })
     }
 
@@ -403,8 +432,9 @@ impl Sampler for Tmcmc {
 
         // Proposal covariance b²·Σ.
         let (_, mut cov) = weighted_mean_cov(&st.samples, &rel);
+        let b = st.scale;
         for v in &mut cov {
-            *v *= o.scale * o.scale;
+            *v *= b * b;
         }
         let scale = st.samples.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
         let chol = Cholesky::new_regularised(&cov, d, scale);
@@ -478,6 +508,7 @@ impl Sampler for Tmcmc {
             distinct,
             chains: chains.len(),
             acceptance: if prop > 0 { acc as f64 / prop as f64 } else { 0.0 },
+            scale: b,
             out_of_support: outside,
             proposal_jitter: chol.jitter,
             eve_lineages: lineages.len(),
@@ -488,8 +519,14 @@ impl Sampler for Tmcmc {
             "stage {next_stage}: q = {q_next:.4e}, acceptance {:.3}, {distinct} distinct, ln Z so far {log_evidence:.4}",
             diag.acceptance
         ));
+        let next_scale = if o.adapt_scale {
+            (b * (2.0 * (diag.acceptance - o.target_acceptance)).exp()).clamp(1e-3, 10.0)
+        } else {
+            b
+        };
         let st = TmcmcState {
             stage: next_stage,
+            scale: next_scale,
             q: q_next,
             samples,
             ln_likelihood,
@@ -518,14 +555,25 @@ impl Sampler for Tmcmc {
             )));
         }
         let ev = evidence_of(st);
+        let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
+        let mut warnings: Vec<String> = vec![];
+        if lineages < MIN_LINEAGES {
+            warnings.push(format!(
+                "only {lineages} stage-0 lineages survive: the log-evidence standard error rests on few clusters                  and is likely too small; raise `samples` or `burn_in`, or set `adapt_scale = true`"
+            ));
+        }
+        if let Some(s) = stages.iter().find(|s| s.acceptance < 0.05) {
+            warnings.push(format!("stage {}: acceptance rate {:.3} is very low", s.stage, s.acceptance));
+        }
         let diagnostics = serde_json::json!({
+            "warnings": warnings,
             "stages": st.stage,
             "log_evidence": ev.value,
             "std_error": ev.std_error,
             "std_error_iid": st.var_iid.sqrt(),
             "std_error_parent": st.var_parent.sqrt(),
             "std_error_method": "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)",
-            "eve_lineages": stages.last().map_or(st.samples.len(), |s| s.eve_lineages),
+            "eve_lineages": lineages,
             "prior_stage": { "evaluations": st.init_counts.evaluations, "failures": st.init_counts.failures },
             "acceptance_mean": if stages.is_empty() { 0.0 } else {
                 stages.iter().map(|s| s.acceptance).sum::<f64>() / stages.len() as f64 },

@@ -133,7 +133,7 @@ fn checkpoint_round_trip_keeps_negative_infinity() {
     let post = problem.posterior();
     let s = tmcmc();
     let st = s.init(&post, &Silent).unwrap();
-    assert!(st.ln_likelihood.iter().any(|v| *v == f64::NEG_INFINITY));
+    assert!(st.ln_likelihood.contains(&f64::NEG_INFINITY));
     let (st1, d1) = s.step(&post, st, &Silent).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let cp = Checkpointing { dir: dir.path().join("run"), fingerprint: "f".into(), resume: true };

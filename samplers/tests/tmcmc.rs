@@ -18,6 +18,8 @@ fn explore_coverage() {
     let base = TmcmcOptions {
         burn_in: env("BURN", 0.0) as usize,
         scale: env("SCALE", 0.2),
+        adapt_scale: env("ADAPT", 0.0) > 0.0,
+        target_acceptance: env("TACC", 0.5),
         target_cov: env("COV", 1.0),
         samples: env("N", 2000.0) as usize,
         max_chain_length: if env("MCL", 0.0) > 0.0 { Some(env("MCL", 0.0) as usize) } else { None },
@@ -30,8 +32,16 @@ fn explore_coverage() {
         let mut ses = vec![];
         let mut rows = vec![];
         let mut accs = vec![];
+        let mut mom = vec![];
+        let mut evals = 0;
         for seed in 0..reps {
             let r = run(&p, TmcmcOptions { seed, ..base.clone() });
+            let (am, ac) = p.posterior_moments();
+            let (sm, sc) = moments(&r.posterior.samples);
+            let worst_m = (0..d).map(|k| ((sm[k] - am[k]) / ac[k][k].sqrt()).abs()).fold(0.0, f64::max);
+            let worst_v = (0..d).map(|k| (sc[k][k] / ac[k][k] - 1.0).abs()).fold(0.0, f64::max);
+            mom.push((worst_m, worst_v));
+            evals = r.counts.evaluations;
             let ev = r.log_evidence.unwrap();
             errs.push(ev.value - truth);
             ses.push(ev.std_error);
@@ -53,18 +63,121 @@ fn explore_coverage() {
             "d={d}: truth {truth:.4} mean err {mean_err:.4} sd err {sd_err:.4} max|err| {max_abs:.4} | eve se {rms_se:.4} cover {cover}/{reps} | iid se {rms_iid:.4} cover {cover_iid} | parent se {rms_par:.4} cover {cover_par} | stages {} lineages {} acc {:.3}",
             rows[0].2, rows[0].3, accs.iter().sum::<f64>() / n
         );
+        println!("   worst |mean err|/sd: max {:.3}, worst |var ratio - 1|: max {:.3}; evals {}",
+            mom.iter().map(|m| m.0).fold(0.0, f64::max), mom.iter().map(|m| m.1).fold(0.0, f64::max), evals);
     }
 }
 
+/// Options that mix well enough for evidence work in several dimensions (see docs/evidence.md).
+fn evidence_grade(seed: u64) -> TmcmcOptions {
+    TmcmcOptions { seed, burn_in: 20, adapt_scale: true, target_acceptance: 0.4, scale: 0.5, ..Default::default() }
+}
+
+/// Default options in 2-D: posterior moments and ln Z against the analytic values.
+/// Tolerances from Monte Carlo error measured over 20 seeds (`explore_coverage`): the
+/// largest standardised mean error was 0.16 sd and the largest variance error 17 %, the
+/// ln Z error sd 0.03 on this problem; we allow 0.25 sd, 25 % and 0.15.
 #[test]
-fn tmcmc_matches_analytic_moments_and_evidence_2d() {
-    let p = LinearGaussian::new(2, 10, 0.5, 3);
+fn tmcmc_2d_moments_and_evidence_with_default_options() {
+    let p = LinearGaussian::new(2, 4, 1.0, 3);
     let r = run(&p, TmcmcOptions { seed: 11, ..Default::default() });
     let (m, c) = p.posterior_moments();
     let (sm, sc) = moments(&r.posterior.samples);
-    println!("{m:?} {sm:?} {c:?} {sc:?}");
+    for k in 0..2 {
+        assert!((sm[k] - m[k]).abs() < 0.25 * c[k][k].sqrt(), "mean {k}: {} vs {}", sm[k], m[k]);
+        assert!((sc[k][k] / c[k][k] - 1.0).abs() < 0.25, "var {k}: {} vs {}", sc[k][k], c[k][k]);
+    }
+    let corr = |c: &Vec<Vec<f64>>| c[0][1] / (c[0][0] * c[1][1]).sqrt();
+    assert!((corr(&sc) - corr(&c)).abs() < 0.1);
     let ev = r.log_evidence.unwrap();
-    println!("lnZ {} truth {} se {}", ev.value, p.ln_evidence(), ev.std_error);
+    let truth = p.ln_evidence();
+    assert!((ev.value - truth).abs() < 0.15, "ln Z {} vs {truth}", ev.value);
+    assert!(ev.std_error > 0.0 && ev.std_error < 0.1);
+    assert_eq!(r.posterior.samples.len(), 2000);
+    let last = r.steps.last().unwrap();
+    assert_eq!(last["q"].as_f64(), Some(1.0));
+    let qs: Vec<f64> = r.steps.iter().map(|s| s["q"].as_f64().unwrap()).collect();
+    assert!(qs.windows(2).all(|w| w[0] < w[1]));
+    assert_eq!(r.counts.evaluations, r.steps.iter().map(|s| s["evaluations"].as_u64().unwrap()).sum::<u64>() + 2000);
+}
+
+/// 6-D, evidence-grade options: ln Z within 0.15 of the analytic value and posterior
+/// moments right (error sd of ln Z over 20 seeds 0.08; moments as above, 0.12 sd / 13 %).
+#[test]
+fn tmcmc_6d_evidence_and_moments() {
+    let p = LinearGaussian::new(6, 6, 1.0, 3);
+    let r = run(&p, evidence_grade(4));
+    let truth = p.ln_evidence();
+    let ev = r.log_evidence.unwrap();
+    assert!((ev.value - truth).abs() < 0.15, "ln Z {} vs {truth} ± {}", ev.value, ev.std_error);
+    let (m, c) = p.posterior_moments();
+    let (sm, sc) = moments(&r.posterior.samples);
+    for k in 0..6 {
+        assert!((sm[k] - m[k]).abs() < 0.25 * c[k][k].sqrt(), "mean {k}: {} vs {}", sm[k], m[k]);
+        assert!((sc[k][k] / c[k][k] - 1.0).abs() < 0.25, "var {k}: {} vs {}", sc[k][k], c[k][k]);
+    }
+    assert!(r.diagnostics["warnings"].as_array().unwrap().is_empty());
+}
+
+fn coverage(p: &LinearGaussian, opts: impl Fn(u64) -> TmcmcOptions) -> (usize, f64) {
+    let truth = p.ln_evidence();
+    let mut covered = 0;
+    let mut worst = 0.0f64;
+    for seed in 0..20 {
+        let ev = run(p, opts(seed)).log_evidence.unwrap();
+        covered += usize::from((ev.value - truth).abs() <= 2.0 * ev.std_error);
+        worst = worst.max((ev.value - truth).abs());
+    }
+    (covered, worst)
+}
+
+/// The reported standard error covers: over 20 seeds the analytic ln Z lies within 2
+/// reported s.e. at least 16 times (measured: 19/20 in 2-D with default options, 18/20
+/// in 6-D with evidence-grade options; fewer than 16 would have probability < 0.3 % for
+/// an exact 95 % interval).
+#[test]
+#[cfg_attr(debug_assertions, ignore = "40 runs: slow without optimisation; run with --release")]
+fn tmcmc_evidence_standard_error_covers() {
+    let p2 = LinearGaussian::new(2, 10, 0.5, 3);
+    let (c2, w2) = coverage(&p2, |seed| TmcmcOptions { seed, ..Default::default() });
+    assert!(c2 >= 16, "2-D: {c2}/20 (worst error {w2})");
+    let p6 = LinearGaussian::new(6, 6, 1.0, 3);
+    let (c6, w6) = coverage(&p6, evidence_grade);
+    assert!(c6 >= 16, "6-D: {c6}/20 (worst error {w6})");
+}
+
+/// Failed evaluations (θ₀ > 0.8) have weight 0, are counted per stage, and never reach
+/// the posterior; BASIS-style chains of length 1 give N chains per stage.
+#[test]
+fn tmcmc_failures_and_chain_length_limit() {
+    let p = LinearGaussian { fail_above: Some(0.8), ..LinearGaussian::new(2, 6, 0.5, 1) };
+    let r = run(&p, TmcmcOptions { samples: 500, max_chain_length: Some(1), seed: 2, ..Default::default() });
+    assert!(r.counts.failures > 0);
+    assert!(r.posterior.ln_likelihood.iter().all(|v| v.is_finite()));
+    assert!(r.posterior.samples.iter().all(|s| s[0] <= 0.8));
+    let stage_failures: u64 = r.steps.iter().map(|s| s["failures"].as_u64().unwrap()).sum();
+    let prior_failures = r.diagnostics["prior_stage"]["failures"].as_u64().unwrap();
+    assert!(prior_failures > 0);
+    assert_eq!(stage_failures + prior_failures, r.counts.failures);
+    for s in &r.steps {
+        assert_eq!(s["chains"].as_u64(), Some(500));
+    }
+}
+
+/// `max_stages` reached before q = 1 is an error naming the option.
+#[test]
+fn tmcmc_max_stages_is_an_error() {
+    let p = LinearGaussian::new(2, 10, 0.5, 3);
+    let post = p.posterior();
+    let e = driver::run(
+        &Tmcmc::new(TmcmcOptions { samples: 200, max_stages: 1, ..Default::default() }).unwrap(),
+        &post,
+        None,
+        &Silent,
+        &mut no_observer(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("max_stages"), "{e}");
 }
 
 #[test]

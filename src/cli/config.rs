@@ -107,31 +107,17 @@ impl LoadedConfig {
         BuildContext { base_dir: self.base_dir.clone() }
     }
 
-    /// Deserialize one table; the error names the file, the table and, where the parser
-    /// points at one, the key.
+    /// Deserialize one table; the error names the file, the table and, where it can be
+    /// found, the key.
     fn value<T: DeserializeOwned>(&self, field: &str, v: &toml::Value) -> anyhow::Result<T> {
-        let err = match v.clone().try_into::<T>() {
+        let message = match v.clone().try_into::<T>() {
             Ok(t) => return Ok(t),
-            Err(e) => e,
+            Err(e) => one_line(e),
         };
-        // Deserialize the table's text again: that error carries a span, hence the key.
-        let mut key = None;
-        let mut message = one_line(&err);
-        if let toml::Value::Table(t) = v
-            && let Ok(text) = toml::to_string(t)
-            && let Err(e) = toml::from_str::<T>(&text)
-        {
-            message = one_line(e.message());
-            if let Some(span) = e.span() {
-                let start = text[..span.start.min(text.len())].rfind('\n').map_or(0, |i| i + 1);
-                let line = text[start..].lines().next().unwrap_or("");
-                if let Some((k, _)) = line.split_once('=')
-                    && !line.trim_start().starts_with('[')
-                {
-                    key = Some(k.trim().trim_matches('"').to_string());
-                }
-            }
-        }
+        let key = match v {
+            toml::Value::Table(t) => locate_key::<T>(t, &message),
+            _ => None,
+        };
         let at = match key {
             Some(k) => format!("`{field}.{k}`"),
             None => format!("[{field}]"),
@@ -218,6 +204,38 @@ impl LoadedConfig {
              # relative paths are resolved against, relative to this file.\n\n{body}"
         )
     }
+}
+
+/// The key of `table` a deserialization error is about. First the parser's span (exact for
+/// plain structs); failing that (tagged enums and typetag buffer their input and lose it),
+/// the key whose removal changes the error.
+fn locate_key<T: DeserializeOwned>(table: &toml::Table, message: &str) -> Option<String> {
+    if let Ok(text) = toml::to_string(table)
+        && let Err(e) = toml::from_str::<T>(&text)
+        && let Some(span) = e.span()
+        && span.start < span.end
+        && span.end <= text.len()
+    {
+        let start = text[..span.start].rfind('\n').map_or(0, |i| i + 1);
+        let line = text[start..].lines().next().unwrap_or("");
+        if !line.trim_start().starts_with('[')
+            && let Some((k, _)) = line.split_once('=')
+        {
+            return Some(k.trim().trim_matches('"').to_string());
+        }
+    }
+    if message.starts_with("unknown field") {
+        return None; // the message names it
+    }
+    table.keys().filter(|k| k.as_str() != "type").find_map(|k| {
+        let mut t = table.clone();
+        t.remove(k);
+        match toml::Value::Table(t).try_into::<T>() {
+            Ok(_) => Some(k.clone()),
+            Err(e) if one_line(&e) != message => Some(k.clone()),
+            Err(_) => None,
+        }
+    })
 }
 
 /// Parameter names become CSV column names: they must be distinct from each other and

@@ -125,7 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut written: Vec<PathBuf> = Vec::new();
 
     // Observations: as a data set (JSON and CSV) and as a table by time.
-    let layout = model.layout();
+    let layout = ForwardModel::layout(&model);
     let nominal: BTreeMap<String, f64> = names.iter().cloned().zip(params.iter().copied()).collect();
     let meta = DatasetMeta {
         nominal,

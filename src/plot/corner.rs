@@ -45,7 +45,7 @@ pub struct CornerOptions {
 
 impl Default for CornerOptions {
     fn default() -> Self {
-        CornerOptions { bins: 30, density_bins: 40, smoothing: 1.0, panel: 230 }
+        CornerOptions { bins: 30, density_bins: 40, smoothing: 1.5, panel: 230 }
     }
 }
 

@@ -139,7 +139,7 @@ where
     let x_ticks = (n_max as usize).clamp(1, 10);
     let fx = |v: &f64| format!("{}", v.round() as i64);
     if s.log_scale {
-        let (lo, hi) = (lo / 2.0, (hi * 2.0).max(lo * 10.0));
+        let (lo, hi) = (lo / 2.0, (hi * 1.4).max(lo * 10.0));
         let mut chart = ChartBuilder::on(area)
             .caption(&s.title, ("sans-serif", 15))
             .margin(8)
@@ -152,7 +152,7 @@ where
             .y_desc(s.y_label.as_str())
             .x_labels(x_ticks)
             .x_label_formatter(&fx)
-            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .y_label_formatter(&log_label)
             .label_style(("sans-serif", 12))
             .axis_desc_style(("sans-serif", 14))
             .light_line_style(WHITE.mix(0.0))
@@ -187,6 +187,19 @@ where
         chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 3, LINE.filled())))?;
     }
     Ok(())
+}
+
+/// Label only the powers of ten of a log axis (plotters also ticks 2…9 × 10^k, whose
+/// labels would overlap).
+fn log_label(v: &f64) -> String {
+    let e = v.log10();
+    if (e - e.round()).abs() > 1e-9 {
+        String::new()
+    } else if e.round() == 0.0 {
+        "1".to_string()
+    } else {
+        format!("1e{}", e.round() as i64)
+    }
 }
 
 #[cfg(test)]

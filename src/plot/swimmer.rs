@@ -5,7 +5,6 @@
 //! Pure drawing: the caller computes shapes, traces and fields (`cli/simulate.rs`).
 
 use anyhow::anyhow;
-use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 

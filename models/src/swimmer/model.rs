@@ -395,8 +395,9 @@ impl SwimmerModel {
         })
     }
 
-    /// Points per swimmer.
-    pub fn layout(&self) -> &Layout {
+    /// Index layout of one swimmer's points (the output layout is
+    /// [`ForwardModel::layout`]).
+    pub fn point_layout(&self) -> &Layout {
         &self.layout
     }
     /// Number of swimmers.

@@ -78,6 +78,38 @@ fn hankel(nu2x4: f64, z: f64, sign: f64) -> f64 {
     sum
 }
 
+/// (Q(x) e^{−x}, K0(x) e^{x}) for x > 0: the two radial integrands' Bessel factors.
+pub fn qs_k0s(x: f64) -> (f64, f64) {
+    if x <= SMALL {
+        let t = 0.25 * x * x;
+        let mut term = 1.0f64;
+        let mut i0 = 1.0f64;
+        let mut q = 0.25f64;
+        let mut k0reg = 0.0f64;
+        let mut harm = 0.0f64;
+        let mut k = 1.0f64;
+        while term > 1e-18 * i0 {
+            term *= t / (k * k);
+            harm += 1.0 / k;
+            i0 += term;
+            q += 0.25 * term / ((k + 1.0) * (k + 1.0));
+            k0reg += term * harm;
+            k += 1.0;
+        }
+        let k0 = -((0.5 * x).ln() + EULER_GAMMA) * i0 + k0reg;
+        let ex = x.exp();
+        (q / ex, k0 * ex)
+    } else if x <= LARGE {
+        let ex = x.exp();
+        let i0 = puruspe::In(0, x);
+        let k0 = puruspe::Kn(0, x);
+        ((i0 - 1.0) / (x * x) / ex, k0 * ex)
+    } else {
+        let b = Bessel::at(x);
+        (b.qs, b.k0s)
+    }
+}
+
 impl Bessel {
     /// Evaluate at `z > 0`.
     pub fn at(z: f64) -> Bessel {

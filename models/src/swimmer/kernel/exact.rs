@@ -56,7 +56,7 @@ fn gk15<F: Fn(f64) -> f64>(f: &F, a: f64, b: f64) -> (f64, f64) {
 pub fn integrate<F: Fn(f64) -> f64>(f: &F, a: f64, b: f64, tol: f64) -> f64 {
     fn rec<F: Fn(f64) -> f64>(f: &F, a: f64, b: f64, tol: f64, whole: (f64, f64), depth: u32) -> f64 {
         let (v, e) = whole;
-        if e <= tol || depth > 50 || (b - a) <= 1e-14 * a.abs().max(b.abs()) {
+        if e <= tol || e <= 1e-15 * v.abs() || depth > 40 || (b - a) <= 1e-13 * a.abs().max(b.abs()) {
             return v;
         }
         let c = 0.5 * (a + b);
@@ -113,7 +113,7 @@ fn integrate_panels<F: Fn(f64) -> f64>(f: &F, edges: &[f64]) -> f64 {
     if est == 0.0 {
         return 0.0;
     }
-    let tol = 1e-18 * est / edges.len() as f64;
+    let tol = 1e-17 * est;
     edges.windows(2).map(|w| integrate(f, w[0], w[1], tol)).sum()
 }
 
@@ -251,8 +251,11 @@ pub fn taylor_eval(gamma: &[f64], s: f64) -> (f64, f64) {
 /// B' = r P(z) m + α K1(z) Ã − r (I1(z)/z) C, G_B = −K0(z)(m + α² Ã) − I0(z) C,
 /// B'' = G_B − B'/r, H1 = −B'', H2 = (r G_B − 2 B')/r³.
 pub fn combine(alpha: f64, delta: f64, r: f64, as_: f64, cs: f64) -> (f64, f64) {
-    let z = alpha * r;
-    let b = Bessel::at(z);
+    combine_with(&Bessel::at(alpha * r), alpha, delta, r, as_, cs)
+}
+
+/// `combine` with the Bessel values at z = αr given.
+pub fn combine_with(b: &Bessel, alpha: f64, delta: f64, r: f64, as_: f64, cs: f64) -> (f64, f64) {
     let m = Blob { delta }.mass(r);
     let bp = r * b.p * m + b.zk1s / r * as_ - r * b.i1zs * cs;
     let gb = -b.k0 * m - alpha * alpha * b.k0s * as_ - b.i0s * cs;

@@ -45,8 +45,6 @@ impl Path {
     }
 }
 
-const _: () = assert!(STRIDE == 12, "the SIMD index arithmetic assumes STRIDE = 12");
-
 /// Padding (in points) the buffers carry past n.
 pub const PAD: usize = 8;
 
@@ -84,7 +82,7 @@ pub fn with_scratch<R>(n: usize, f: impl FnOnce(Scratch<'_>) -> R) -> R {
     }
 }
 
-/// Scalar table evaluation (same arithmetic as the SIMD lanes).
+/// Scalar table evaluation.
 #[inline(always)]
 fn eval(tab: &Table, s: f64) -> (f64, f64) {
     tab.eval(s)
@@ -103,7 +101,7 @@ pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
 }
 
 fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
-    let (h10, _) = eval(tab, 0.0);
+    let (a0, _) = eval(tab, 0.0);
     for i in 0..n {
         let (xi, yi, fxi, fyi) = (sc.x[i], sc.y[i], sc.fx[i], sc.fy[i]);
         let mut au = 0.0;
@@ -112,17 +110,28 @@ fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
             let dx = xi - sc.x[j];
             let dy = yi - sc.y[j];
             let s = dx * dx + dy * dy;
-            let (h1, h2) = eval(tab, s);
-            let fdj = sc.fx[j] * dx + sc.fy[j] * dy;
-            let fdi = fxi * dx + fyi * dy;
-            au += h1 * sc.fx[j] + h2 * fdj * dx;
-            av += h1 * sc.fy[j] + h2 * fdj * dy;
-            sc.u[j] += h1 * fxi + h2 * fdi * dx;
-            sc.v[j] += h1 * fyi + h2 * fdi * dy;
+            let (a, w2) = eval_aw(tab, s);
+            let qj = dx * sc.fy[j] - dy * sc.fx[j];
+            let qi = dx * fyi - dy * fxi;
+            au += a * sc.fx[j] - w2 * qj * dy;
+            av += a * sc.fy[j] + w2 * qj * dx;
+            sc.u[j] += a * fxi - w2 * qi * dy;
+            sc.v[j] += a * fyi + w2 * qi * dx;
         }
-        sc.u[i] += au + h10 * fxi;
-        sc.v[i] += av + h10 * fyi;
+        sc.u[i] += au + a0 * fxi;
+        sc.v[i] += av + a0 * fyi;
     }
+}
+
+/// (A(s), 2 A'(s)): S f = A f + 2A' (x^⊥·f) x^⊥ with x^⊥ = (−y, x).
+#[inline(always)]
+fn eval_aw(tab: &Table, s: f64) -> (f64, f64) {
+    let sc = s.max(tab.s_lo).min(tab.s_hi);
+    let hi = sc.to_bits() >> SHIFT;
+    let k = (hi - tab.base) as usize;
+    let c = f64::from_bits((hi << SHIFT) | HALF);
+    let (a, d) = tab.eval_a(k, s - c);
+    (a, 2.0 * d)
 }
 
 /// Targets × sources sum (no symmetry); sources padded in sc, targets plain slices.
@@ -136,10 +145,10 @@ pub fn velocities_targets(path: Path, tab: &Table, tx: &[f64], ty: &[f64], n: us
             let dx = xi - sc.x[j];
             let dy = yi - sc.y[j];
             let s = dx * dx + dy * dy;
-            let (h1, h2) = eval(tab, s);
-            let fdj = sc.fx[j] * dx + sc.fy[j] * dy;
-            au += h1 * sc.fx[j] + h2 * fdj * dx;
-            av += h1 * sc.fy[j] + h2 * fdj * dy;
+            let (a, w2) = eval_aw(tab, s);
+            let qj = dx * sc.fy[j] - dy * sc.fx[j];
+            au += a * sc.fx[j] - w2 * qj * dy;
+            av += a * sc.fy[j] + w2 * qj * dx;
         }
         u[i] = au;
         v[i] = av;
@@ -154,11 +163,12 @@ mod x86 {
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn sym_avx2(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         let (h10, _) = tab.eval(0.0);
-        let cf = tab.coef.as_ptr();
+        let cf = tab.ptr();
         let s_lo = _mm256_set1_pd(tab.s_lo);
         let s_hi = _mm256_set1_pd(tab.s_hi);
         let base = _mm256_set1_epi64x(tab.base as i64);
         let half = _mm256_set1_epi64x(HALF as i64);
+        let stride = _mm256_set1_epi64x(STRIDE as i64);
         let px = sc.x.as_ptr();
         let py = sc.y.as_ptr();
         let pfx = sc.fx.as_ptr();
@@ -181,28 +191,29 @@ mod x86 {
                     let scl = _mm256_max_pd(_mm256_min_pd(s, s_hi), s_lo);
                     let hi = _mm256_srli_epi64::<{ SHIFT as i32 }>(_mm256_castpd_si256(scl));
                     let k = _mm256_sub_epi64(hi, base);
-                    // idx = k * STRIDE (STRIDE = 12 = 8 + 4)
-                    let idx = _mm256_add_epi64(_mm256_slli_epi64::<3>(k), _mm256_slli_epi64::<2>(k));
+                    let idx = _mm256_mul_epu32(k, stride);
                     let c = _mm256_castsi256_pd(_mm256_or_si256(_mm256_slli_epi64::<{ SHIFT as i32 }>(hi), half));
                     let t = _mm256_sub_pd(s, c);
-                    let mut h1 = _mm256_i64gather_pd::<8>(cf.add(NC - 1), idx);
-                    let mut h2 = _mm256_i64gather_pd::<8>(cf.add(STRIDE - 1), idx);
-                    let mut m = NC - 1;
+                    let mut a = _mm256_i64gather_pd::<8>(cf.add(NC - 1), idx);
+                    let mut d = a;
+                    a = _mm256_fmadd_pd(a, t, _mm256_i64gather_pd::<8>(cf.add(NC - 2), idx));
+                    let mut m = NC - 2;
                     while m > 0 {
                         m -= 1;
-                        h1 = _mm256_fmadd_pd(h1, t, _mm256_i64gather_pd::<8>(cf.add(m), idx));
-                        h2 = _mm256_fmadd_pd(h2, t, _mm256_i64gather_pd::<8>(cf.add(NC + m), idx));
+                        d = _mm256_fmadd_pd(d, t, a);
+                        a = _mm256_fmadd_pd(a, t, _mm256_i64gather_pd::<8>(cf.add(m), idx));
                     }
+                    let w2 = _mm256_add_pd(d, d);
                     let fxj = _mm256_loadu_pd(pfx.add(j));
                     let fyj = _mm256_loadu_pd(pfy.add(j));
-                    let fdj = _mm256_mul_pd(h2, _mm256_fmadd_pd(fxj, dx, _mm256_mul_pd(fyj, dy)));
-                    let fdi = _mm256_mul_pd(h2, _mm256_fmadd_pd(fxi, dx, _mm256_mul_pd(fyi, dy)));
-                    au = _mm256_fmadd_pd(h1, fxj, _mm256_fmadd_pd(fdj, dx, au));
-                    av = _mm256_fmadd_pd(h1, fyj, _mm256_fmadd_pd(fdj, dy, av));
+                    let wj = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyj, _mm256_mul_pd(dy, fxj)));
+                    let wi = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyi, _mm256_mul_pd(dy, fxi)));
+                    au = _mm256_fmadd_pd(a, fxj, _mm256_fnmadd_pd(wj, dy, au));
+                    av = _mm256_fmadd_pd(a, fyj, _mm256_fmadd_pd(wj, dx, av));
                     let uj = _mm256_loadu_pd(pu.add(j));
                     let vj = _mm256_loadu_pd(pv.add(j));
-                    _mm256_storeu_pd(pu.add(j), _mm256_fmadd_pd(h1, fxi, _mm256_fmadd_pd(fdi, dx, uj)));
-                    _mm256_storeu_pd(pv.add(j), _mm256_fmadd_pd(h1, fyi, _mm256_fmadd_pd(fdi, dy, vj)));
+                    _mm256_storeu_pd(pu.add(j), _mm256_fmadd_pd(a, fxi, _mm256_fnmadd_pd(wi, dy, uj)));
+                    _mm256_storeu_pd(pv.add(j), _mm256_fmadd_pd(a, fyi, _mm256_fmadd_pd(wi, dx, vj)));
                     j += 4;
                 }
                 let su = hsum256(au);
@@ -225,11 +236,12 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn sym_avx512(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         let (h10, _) = tab.eval(0.0);
-        let cf = tab.coef.as_ptr();
+        let cf = tab.ptr();
         let s_lo = _mm512_set1_pd(tab.s_lo);
         let s_hi = _mm512_set1_pd(tab.s_hi);
         let base = _mm512_set1_epi64(tab.base as i64);
         let half = _mm512_set1_epi64(HALF as i64);
+        let stride = _mm512_set1_epi64(STRIDE as i64);
         let px = sc.x.as_ptr();
         let py = sc.y.as_ptr();
         let pfx = sc.fx.as_ptr();
@@ -252,27 +264,29 @@ mod x86 {
                     let scl = _mm512_max_pd(_mm512_min_pd(s, s_hi), s_lo);
                     let hi = _mm512_srli_epi64::<{ SHIFT }>(_mm512_castpd_si512(scl));
                     let k = _mm512_sub_epi64(hi, base);
-                    let idx = _mm512_add_epi64(_mm512_slli_epi64::<3>(k), _mm512_slli_epi64::<2>(k));
+                    let idx = _mm512_mul_epu32(k, stride);
                     let c = _mm512_castsi512_pd(_mm512_or_si512(_mm512_slli_epi64::<{ SHIFT }>(hi), half));
                     let t = _mm512_sub_pd(s, c);
-                    let mut h1 = _mm512_i64gather_pd::<8>(idx, cf.add(NC - 1));
-                    let mut h2 = _mm512_i64gather_pd::<8>(idx, cf.add(STRIDE - 1));
-                    let mut m = NC - 1;
+                    let mut a = _mm512_i64gather_pd::<8>(idx, cf.add(NC - 1));
+                    let mut d = a;
+                    a = _mm512_fmadd_pd(a, t, _mm512_i64gather_pd::<8>(idx, cf.add(NC - 2)));
+                    let mut m = NC - 2;
                     while m > 0 {
                         m -= 1;
-                        h1 = _mm512_fmadd_pd(h1, t, _mm512_i64gather_pd::<8>(idx, cf.add(m)));
-                        h2 = _mm512_fmadd_pd(h2, t, _mm512_i64gather_pd::<8>(idx, cf.add(NC + m)));
+                        d = _mm512_fmadd_pd(d, t, a);
+                        a = _mm512_fmadd_pd(a, t, _mm512_i64gather_pd::<8>(idx, cf.add(m)));
                     }
+                    let w2 = _mm512_add_pd(d, d);
                     let fxj = _mm512_loadu_pd(pfx.add(j));
                     let fyj = _mm512_loadu_pd(pfy.add(j));
-                    let fdj = _mm512_mul_pd(h2, _mm512_fmadd_pd(fxj, dx, _mm512_mul_pd(fyj, dy)));
-                    let fdi = _mm512_mul_pd(h2, _mm512_fmadd_pd(fxi, dx, _mm512_mul_pd(fyi, dy)));
-                    au = _mm512_fmadd_pd(h1, fxj, _mm512_fmadd_pd(fdj, dx, au));
-                    av = _mm512_fmadd_pd(h1, fyj, _mm512_fmadd_pd(fdj, dy, av));
+                    let wj = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyj, _mm512_mul_pd(dy, fxj)));
+                    let wi = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyi, _mm512_mul_pd(dy, fxi)));
+                    au = _mm512_fmadd_pd(a, fxj, _mm512_fnmadd_pd(wj, dy, au));
+                    av = _mm512_fmadd_pd(a, fyj, _mm512_fmadd_pd(wj, dx, av));
                     let uj = _mm512_loadu_pd(pu.add(j));
                     let vj = _mm512_loadu_pd(pv.add(j));
-                    _mm512_storeu_pd(pu.add(j), _mm512_fmadd_pd(h1, fxi, _mm512_fmadd_pd(fdi, dx, uj)));
-                    _mm512_storeu_pd(pv.add(j), _mm512_fmadd_pd(h1, fyi, _mm512_fmadd_pd(fdi, dy, vj)));
+                    _mm512_storeu_pd(pu.add(j), _mm512_fmadd_pd(a, fxi, _mm512_fnmadd_pd(wi, dy, uj)));
+                    _mm512_storeu_pd(pv.add(j), _mm512_fmadd_pd(a, fyi, _mm512_fmadd_pd(wi, dx, vj)));
                     j += 8;
                 }
                 let su = _mm512_reduce_add_pd(au);

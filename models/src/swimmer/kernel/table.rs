@@ -6,39 +6,38 @@
 //! H1 and H2 are interpolated at `NC` Chebyshev nodes and stored as monomial coefficients
 //! in t = s − c, c the interval centre (also read off the bits: no load, no rounding).
 
-use super::bessel::Bessel;
+use super::bessel::{self, Bessel};
 use super::exact::{self, Blob};
 use std::f64::consts::PI;
 
 /// Polynomial degree + 1.
 pub const NC: usize = 6;
 /// log2 of the number of intervals per octave of s.
-pub const LOG2M: u32 = 4;
+pub const LOG2M: u32 = 5;
 pub const M: usize = 1 << LOG2M;
 /// Shift taking the bits of s to (exponent, top LOG2M mantissa bits).
 pub const SHIFT: u32 = 52 - LOG2M;
 /// Bit pattern setting the mantissa bit just below the interval bits: the centre.
 pub const HALF: u64 = 1 << (SHIFT - 1);
-/// Coefficients stored per interval: H1 then H2.
-pub const STRIDE: usize = 2 * NC;
-/// Table covers s < 2^E_MAX (r < 2048).
-pub const E_MAX: i32 = 22;
+/// Doubles stored per interval (one 64-byte cache line; NC of them used).
+pub const STRIDE: usize = 8;
+/// Table covers s < 2^E_MAX (r < 1448).
+pub const E_MAX: i32 = 21;
 
-/// Gauss–Legendre points on [0, 1] used per panel (product integration with an
-/// exponential weight, see `panel_weights`).
-const NQ: usize = 5;
-const GLX: [f64; NQ] = [
-    0.046_910_077_030_668_004,
-    0.230_765_344_947_158_45,
-    0.5,
-    0.769_234_655_052_841_6,
-    0.953_089_922_969_332,
-];
+/// Gauss–Lobatto points on [0, 1] used per panel (product integration with an
+/// exponential weight, see `panel_weights`); the end points are table nodes.
+const NQ: usize = 4;
+const LOB: [f64; NQ] = [0.0, 0.276_393_202_250_021, 0.723_606_797_749_979, 1.0];
+
+/// One interval's coefficients (ascending powers of t), one cache line.
+#[derive(Debug, Clone, Copy)]
+#[repr(C, align(64))]
+pub struct Line(pub [f64; STRIDE]);
 
 #[derive(Debug, Clone)]
 pub struct Table {
-    /// `STRIDE` coefficients per interval, ascending powers of t.
-    pub coef: Vec<f64>,
+    /// Coefficients of A(s) = H1 − h1_const + s H2 per interval.
+    pub coef: Vec<Line>,
     /// bits(s_lo) >> SHIFT.
     pub base: u64,
     /// Lower clamp: s0/2 (maps every s < s0 to entry 0).
@@ -113,41 +112,44 @@ fn fit(vals: &[f64; NC], mid: f64, half: f64, c: f64, out: &mut [f64]) {
     }
 }
 
-/// Weights w_i (i over GLX) with ∫_0^1 e^{x(1−θ)} g(θ) dθ ≈ Σ w_i g(θ_i), x ≤ 0: product
-/// integration of the interpolant of g with the exponential weight.
-fn panel_weights(x: f64) -> [f64; NQ] {
+/// Weights w_i (i over LOB) with ∫_0^1 e^{x(1−θ)} g(θ) dθ ≈ Σ w_i g(θ_i), x ≤ 0: product
+/// integration of the cubic interpolant of g with the exponential weight.
+fn panel_weights(x: f64, lag: &[[f64; NQ]; NQ]) -> [f64; NQ] {
     // moments μ_k = ∫_0^1 e^{x(1−θ)} θ^k dθ = k! φ_{k+1}(x)
     let mut mu = [0.0; NQ];
-    if x > -1.0 {
-        // series: μ_k = Σ_n x^n ∫ (1−θ)^n θ^k / n! = Σ_n x^n k! /(n+k+1)!
+    if x > -2.0 {
+        // series: μ_k = Σ_n x^n k!/(n+k+1)!
         for (k, m) in mu.iter_mut().enumerate() {
-            let mut term = 1.0 / (k as f64 + 1.0); // n = 0: k!/(k+1)! = 1/(k+1)
+            let mut term = 1.0 / (k as f64 + 1.0);
             let mut acc = term;
-            for n in 1..40 {
+            let mut n = 1;
+            while term.abs() > 1e-17 * acc.abs() && n < 60 {
                 term *= x / (n + k + 1) as f64;
                 acc += term;
-                if term.abs() < 1e-18 * acc.abs() {
-                    break;
-                }
+                n += 1;
             }
             *m = acc;
         }
     } else {
-        // recurrence: μ_0 = (e^x − 1)/x, μ_k = (k μ_{k−1} − 1)/x
+        // recurrence (stable for |x| >= 2): μ_0 = (e^x − 1)/x, μ_k = (k μ_{k−1} − 1)/x
         mu[0] = x.exp_m1() / x;
         for k in 1..NQ {
             mu[k] = (k as f64 * mu[k - 1] - 1.0) / x;
         }
     }
-    // weights = V^{-T} μ with V_{ik} = θ_i^k: Lagrange basis integrals
-    lagrange_weights(&mu)
-}
-
-/// Given moments μ_k = ∫ w θ^k, weights of the interpolatory rule at GLX.
-fn lagrange_weights(mu: &[f64; NQ]) -> [f64; NQ] {
     let mut w = [0.0; NQ];
     for i in 0..NQ {
-        // coefficients of l_i(θ) = Π_{j≠i} (θ − θ_j)/(θ_i − θ_j)
+        for k in 0..NQ {
+            w[i] += lag[i][k] * mu[k];
+        }
+    }
+    w
+}
+
+/// Monomial coefficients of the Lagrange basis polynomials at LOB: l_i(θ) = Σ_k L[i][k] θ^k.
+fn lagrange_matrix() -> [[f64; NQ]; NQ] {
+    let mut out = [[0.0; NQ]; NQ];
+    for (i, row) in out.iter_mut().enumerate() {
         let mut c = [0.0; NQ];
         c[0] = 1.0;
         let mut deg = 0;
@@ -156,27 +158,31 @@ fn lagrange_weights(mu: &[f64; NQ]) -> [f64; NQ] {
             if j == i {
                 continue;
             }
-            // multiply by (θ − θ_j)
             for k in (0..=deg).rev() {
                 c[k + 1] += c[k];
-                c[k] *= -GLX[j];
+                c[k] *= -LOB[j];
             }
             deg += 1;
-            den *= GLX[i] - GLX[j];
+            den *= LOB[i] - LOB[j];
         }
-        let mut acc = 0.0;
         for k in 0..NQ {
-            acc += c[k] * mu[k];
+            row[k] = c[k] / den;
         }
-        w[i] = acc / den;
     }
-    w
+    out
 }
 
-/// Integrands: qs-part ρ³ Q(αρ) e^{−αρ} φ(ρ) and k0s-part K0(αρ) e^{αρ} φ(ρ) ρ.
+/// Integrands: ρ³ Q(αρ) e^{−αρ} φ(ρ) and K0(αρ) e^{αρ} φ(ρ) ρ.
 #[inline]
 fn integrands(alpha: f64, blob: &Blob, rho: f64) -> (f64, f64) {
-    let b = Bessel::at((alpha * rho).max(1e-300));
+    let (qs, k0s) = bessel::qs_k0s((alpha * rho).max(1e-300));
+    let ph = blob.phi(rho);
+    (rho * rho * rho * qs * ph, k0s * ph * rho)
+}
+
+/// The same from a full Bessel evaluation at a node.
+#[inline]
+fn integrands_from(b: &Bessel, blob: &Blob, rho: f64) -> (f64, f64) {
     let ph = blob.phi(rho);
     (rho * rho * rho * b.qs * ph, b.k0s * ph * rho)
 }
@@ -192,30 +198,23 @@ impl Table {
         let base = s_lo.to_bits() >> SHIFT;
         let n_oct = (E_MAX - e0 + 1) as usize; // including the octave below s0
         let n_int = n_oct * M;
-        let mut coef = vec![0.0; n_int * STRIDE];
+        let mut flat = vec![0.0; n_int * STRIDE];
         let s_hi = f64::from_bits(2f64.powi(E_MAX).to_bits() - 1);
         let h1_const = if alpha >= 1.0 { exact::h1_shift(alpha) } else { 0.0 };
 
-        // intervals in use: entry 0 ([0, s0)) and entries M.. (s >= s0)
-        let used: Vec<usize> = std::iter::once(0).chain(M..n_int).collect();
+        // intervals: [0, s0) (fitted once, re-expanded about the centres of entries
+        // 0..M, every s < s0 lands there) and entries M.. (s >= s0)
+        let mut geom = Vec::with_capacity(n_int - M + 1);
+        geom.push((0.0, s0));
+        for k in M..n_int {
+            let bits_lo = (base + k as u64) << SHIFT;
+            geom.push((f64::from_bits(bits_lo), f64::from_bits(bits_lo + (1u64 << SHIFT))));
+        }
         let u = cheb_nodes();
-        // node positions (ascending in s)
-        let mut nodes = Vec::with_capacity(used.len() * NC);
-        let mut geom = Vec::with_capacity(used.len());
-        for &k in &used {
-            let (a, b, c) = if k == 0 {
-                (0.0, s0, f64::from_bits(((s_lo.to_bits() >> SHIFT) << SHIFT) | HALF))
-            } else {
-                let bits_lo = (base + k as u64) << SHIFT;
-                let a = f64::from_bits(bits_lo);
-                let b = f64::from_bits(bits_lo + (1u64 << SHIFT));
-                (a, b, f64::from_bits(bits_lo | HALF))
-            };
-            let mid = 0.5 * (a + b);
-            let half = 0.5 * (b - a);
-            geom.push((k, mid, half, c));
+        let mut nodes = Vec::with_capacity(geom.len() * NC);
+        for &(a, b) in &geom {
             for &ui in &u {
-                nodes.push(mid + half * ui);
+                nodes.push(0.5 * (a + b) + 0.5 * (b - a) * ui);
             }
         }
         let vals = if alpha == 0.0 {
@@ -223,18 +222,41 @@ impl Table {
         } else {
             brinkman_values(alpha, delta, &nodes)
         };
-        for (n, &(k, mid, half, c)) in geom.iter().enumerate() {
+        for (n, &(a, b)) in geom.iter().enumerate() {
+            // A(s) = H1 − c + s H2 (= −B'/r − c): H2 = −2 A', H1 − c = A + 2 s A'
             let mut v1 = [0.0; NC];
-            let mut v2 = [0.0; NC];
             for i in 0..NC {
-                v1[i] = vals[n * NC + i].0 - h1_const;
-                v2[i] = vals[n * NC + i].1;
+                let (h1, h2) = vals[n * NC + i];
+                v1[i] = (h1 - h1_const) + nodes[n * NC + i] * h2;
             }
-            let off = k * STRIDE;
-            fit(&v1, mid, half, c, &mut coef[off..off + NC]);
-            fit(&v2, mid, half, c, &mut coef[off + NC..off + STRIDE]);
+            let (mid, half) = (0.5 * (a + b), 0.5 * (b - a));
+            let entries: Vec<usize> = if n == 0 { (0..M).collect() } else { vec![M + n - 1] };
+            for k in entries {
+                let c = f64::from_bits(((base + k as u64) << SHIFT) | HALF);
+                let off = k * STRIDE;
+                fit(&v1, mid, half, c, &mut flat[off..off + NC]);
+            }
         }
+        let coef = flat.chunks_exact(STRIDE).map(|c| Line(c.try_into().unwrap())).collect();
         Table { coef, base, s_lo, s_hi, h1_const }
+    }
+
+    /// (A, A') on interval k at t = s − centre (Horner with derivative).
+    #[inline(always)]
+    pub fn eval_a(&self, k: usize, t: f64) -> (f64, f64) {
+        let cf = &self.coef[k].0;
+        let mut a = cf[NC - 1];
+        let mut d = 0.0f64;
+        for i in (0..NC - 1).rev() {
+            d = d.mul_add(t, a);
+            a = a.mul_add(t, cf[i]);
+        }
+        (a, d)
+    }
+
+    /// Pointer to the coefficients (STRIDE doubles per interval, 64-byte aligned).
+    pub fn ptr(&self) -> *const f64 {
+        self.coef.as_ptr() as *const f64
     }
 
     /// Largest s (exclusive) the table covers.
@@ -250,77 +272,105 @@ impl Table {
         let k = (hi - self.base) as usize;
         let c = f64::from_bits((hi << SHIFT) | HALF);
         let t = s - c;
-        let cf = &self.coef[k * STRIDE..k * STRIDE + STRIDE];
-        let mut h1 = cf[NC - 1];
-        let mut h2 = cf[STRIDE - 1];
-        for i in (0..NC - 1).rev() {
-            h1 = h1.mul_add(t, cf[i]);
-            h2 = h2.mul_add(t, cf[NC + i]);
-        }
-        (h1, h2)
+        let (a, d) = self.eval_a(k, t);
+        (a + (s + s) * d, -2.0 * d)
     }
 }
 
 /// Exact (H1 with the continuity constant, H2) at the ascending nodes s_n (α > 0), with the
-/// radial integrals accumulated panel by panel between consecutive nodes.
+/// radial integrals accumulated panel by panel between consecutive nodes (Lobatto points,
+/// exponential weights integrated exactly); nodes with s < δ²/16 use the Taylor series.
 fn brinkman_values(alpha: f64, delta: f64, s: &[f64]) -> Vec<(f64, f64)> {
     let blob = Blob { delta };
+    let lag = lagrange_matrix();
     let n = s.len();
     let r: Vec<f64> = s.iter().map(|v| v.sqrt()).collect();
-    // panel integrals between r_{k-1} and r_k (r_{-1} = 0), both integrands at once
-    // as_(r_k) = e^{-α h} as_(r_{k-1}) + h ∫_0^1 e^{-αh(1−θ)} ga(r_{k-1} + hθ) dθ
-    // cs(r_{k-1}) = e^{-α h} cs(r_k) + h ∫_0^1 e^{-αh(1-θ)} gc(r_k − hθ) dθ
-    let mut pa = vec![0.0; n]; // panel contribution to as_ at r_k (from r_{k-1})
-    let mut pc = vec![0.0; n]; // panel contribution to cs at r_{k-1} (from r_k)
-    let mut decay = vec![0.0; n];
-    let mut prev = 0.0;
-    for k in 0..n {
-        let (a, b) = (prev, r[k]);
+    // first node handled by the general formula
+    let f0 = s.iter().position(|&v| v >= exact::TAYLOR_S * delta * delta).unwrap_or(n - 1);
+    let bes: Vec<Bessel> = r[f0..].iter().map(|&rk| Bessel::at(alpha * rk)).collect();
+    let m = n - f0;
+    // panel k (1..m) spans [r_{f0+k-1}, r_{f0+k}]
+    let mut pa = vec![0.0; m];
+    let mut pc = vec![0.0; m];
+    let mut decay = vec![0.0; m];
+    let mut g_prev = integrands_from(&bes[0], &blob, r[f0]);
+    for k in 1..m {
+        let (a, b) = (r[f0 + k - 1], r[f0 + k]);
         let h = b - a;
         let x = -alpha * h;
-        let w = panel_weights(x);
-        let mut ga = [0.0; NQ];
-        let mut gc = [0.0; NQ];
-        for i in 0..NQ {
-            (ga[i], gc[i]) = integrands(alpha, &blob, a + h * GLX[i]);
-        }
+        let w = panel_weights(x, &lag);
+        let g1 = integrands(alpha, &blob, a + h * LOB[1]);
+        let g2 = integrands(alpha, &blob, a + h * LOB[2]);
+        let g3 = integrands_from(&bes[k], &blob, b);
+        let ga = [g_prev.0, g1.0, g2.0, g3.0];
+        let gc = [g_prev.1, g1.1, g2.1, g3.1];
         let mut sa = 0.0;
         let mut sc = 0.0;
         for i in 0..NQ {
             sa += w[i] * ga[i];
-            sc += w[NQ - 1 - i] * gc[i]; // gc at b − hθ_j with θ_j = 1 − θ_i
+            sc += w[NQ - 1 - i] * gc[i]; // gc at b − hθ_j, θ_j = 1 − θ_i
         }
         pa[k] = h * sa;
         pc[k] = h * sc;
-        if k == 0 {
-            // K0 has a log singularity at 0: integrate [0, r_0] adaptively (cs(0) is unscaled)
-            let f = |rho: f64| integrands(alpha, &blob, rho).1 * (-alpha * rho).exp();
-            let est = pc[0] * x.exp();
-            pc[0] = exact::integrate(&f, 0.0, b, 1e-18 * est.abs());
-            // stored as the contribution to cs(r_{-1} = 0) = e^{-αh} cs(r_0) + pc[0]
-        }
         decay[k] = x.exp();
-        prev = b;
+        g_prev = g3;
     }
-    // outer tail: cs at r_{n-1} by the adaptive routine
-    let (_, mut cs) = exact::radial_integrals(alpha, delta, r[n - 1]);
-    let mut cs_at = vec![0.0; n];
-    for k in (0..n).rev() {
+    // outer tail from the last node: geometric octaves, 8 panels each
+    let r_end = r[n - 1];
+    let mut cs = 0.0;
+    {
+        let mut edges = Vec::new();
+        let mut lo = r_end;
+        'oct: for _ in 0..24 {
+            for q in 1..=8 {
+                let e = lo * (1.0 + q as f64 / 8.0);
+                edges.push(e);
+                if alpha * (e - r_end) > 745.0 {
+                    break 'oct;
+                }
+            }
+            lo *= 2.0;
+        }
+        // accumulate from the far end inwards: cs(a) = e^{-α h} cs(b) + h Σ w gc(b − hθ)
+        let mut b = *edges.last().unwrap();
+        for idx in (0..edges.len()).rev() {
+            let a = if idx == 0 { r_end } else { edges[idx - 1] };
+            let h = b - a;
+            let x = -alpha * h;
+            let w = panel_weights(x, &lag);
+            let mut sc = 0.0;
+            for i in 0..NQ {
+                sc += w[i] * integrands(alpha, &blob, b - h * LOB[i]).1;
+            }
+            cs = x.exp() * cs + h * sc;
+            b = a;
+        }
+    }
+    let mut cs_at = vec![0.0; m];
+    for k in (0..m).rev() {
         cs_at[k] = cs;
         cs = decay[k] * cs + pc[k];
     }
-    let c0 = cs; // C(0)
+    // cs is now cs(r_{f0}); the inner pieces [0, r_{f0}] adaptively (K0's log at 0)
+    let rf = r[f0];
+    let fk = |rho: f64| integrands(alpha, &blob, rho).1 * (-alpha * rho).exp();
+    let c_rf = cs_at[0] * (-alpha * rf).exp();
+    let c0 = c_rf + exact::integrate(&fk, 0.0, rf, 1e-17 * c_rf.abs());
+    let fa = |rho: f64| integrands(alpha, &blob, rho).0 * (-alpha * (rf - rho)).exp();
+    let as_est = exact::integrate(&fa, 0.0, rf, f64::INFINITY);
+    let mut as_ = exact::integrate(&fa, 0.0, rf, 1e-17 * as_est.abs());
     let gamma = exact::taylor_gamma(alpha, delta, -c0, 40);
     let shift = exact::h1_shift(alpha);
-    let mut as_ = 0.0;
     let mut out = Vec::with_capacity(n);
-    for k in 0..n {
-        as_ = decay[k] * as_ + pa[k];
-        let (h1, h2) = if s[k] < exact::TAYLOR_S * delta * delta {
-            exact::taylor_eval(&gamma, s[k])
-        } else {
-            exact::combine(alpha, delta, r[k], as_, cs_at[k])
-        };
+    for k in 0..f0 {
+        let (h1, h2) = exact::taylor_eval(&gamma, s[k]);
+        out.push((h1 + shift, h2));
+    }
+    for k in 0..m {
+        if k > 0 {
+            as_ = decay[k] * as_ + pa[k];
+        }
+        let (h1, h2) = exact::combine_with(&bes[k], alpha, delta, r[f0 + k], as_, cs_at[k]);
         out.push((h1 + shift, h2));
     }
     out

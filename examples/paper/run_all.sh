@@ -1,0 +1,117 @@
+#!/usr/bin/env bash
+# Run the paper's parameter-estimation experiments (E1–E5, every noise level) one after
+# the other, resumably, draw their pictures and print the paper-style table beside the
+# paper's values.
+#
+#   examples/paper/run_all.sh [--reduced] [--out DIR] [--only e1_01,e3_01,...]
+#                             [--samples N] [--T T] [--threads N] [--set KEY=VALUE]...
+#
+#   (default)   full scale: the configurations as shipped (2000 samples per stage, T = 20,
+#               Δt = 1e-4) on the committed data in examples/paper/data/; runs go to
+#               runs/paper/<experiment>.
+#   --reduced   a quick look at every experiment: T = 4 (10 observation times, 20 outputs),
+#               300 samples per stage, data made afresh at T = 4 with the same seeds into
+#               DIR/data/; runs go to runs/paper-reduced/<experiment>.
+#   --samples N, --T T  override the samples per stage / the final time (implies fresh data
+#               at that T, like --reduced).
+#   --only LIST comma-separated experiments (default: all twelve).
+#   --threads N worker threads of each run (RAYON_NUM_THREADS).
+#   --set K=V   further overrides passed to every `pisces run`.
+#
+# Resumable: an experiment whose DIR/<name>/summary.json exists is skipped; an interrupted
+# one is continued from its checkpoint with `pisces run --resume`, giving the same result
+# as an uninterrupted run. Kill the script at any time and start it again with the same
+# options. The table is written to DIR/table.txt and DIR/table.md and printed; it can be
+# printed again at any time with
+#
+#   pisces plot --table --reference examples/paper/paper_results.toml DIR/e*_*
+#
+# Environment: PISCES (the binary; default: built with cargo in release mode).
+set -euo pipefail
+HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+ROOT=$(cd "$HERE/../.." && pwd)
+
+ALL="e1_01 e1_10 e1_20 e2_01 e2_10 e2_20 e3_01 e3_10 e4_01 e4_10 e5_01 e5_10"
+REDUCED=0
+OUT=""
+ONLY=""
+SAMPLES=""
+TFINAL=""
+THREADS=""
+SETS=()
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --reduced) REDUCED=1; shift ;;
+        --out) OUT=$2; shift 2 ;;
+        --only) ONLY=$2; shift 2 ;;
+        --samples) SAMPLES=$2; shift 2 ;;
+        --T) TFINAL=$2; shift 2 ;;
+        --threads) THREADS=$2; shift 2 ;;
+        --set) SETS+=(--set "$2"); shift 2 ;;
+        -h|--help) sed -n '2,31p' "$0"; exit 0 ;;
+        *) echo "run_all.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+    esac
+done
+if [ "$REDUCED" = 1 ]; then
+    SAMPLES=${SAMPLES:-300}
+    TFINAL=${TFINAL:-4}
+fi
+if [ -z "$OUT" ]; then
+    if [ "$REDUCED" = 1 ] || [ -n "$SAMPLES$TFINAL" ]; then OUT="$ROOT/runs/paper-reduced"; else OUT="$ROOT/runs/paper"; fi
+fi
+mkdir -p "$OUT"
+OUT=$(cd "$OUT" && pwd)
+LIST=${ONLY//,/ }
+LIST=${LIST:-$ALL}
+[ -n "$THREADS" ] && export RAYON_NUM_THREADS=$THREADS
+
+if [ -z "${PISCES:-}" ]; then
+    (cd "$ROOT" && cargo build --release --quiet)
+    PISCES="${CARGO_TARGET_DIR:-$ROOT/target}/release/pisces"
+fi
+export PISCES
+
+RUN_SETS=()
+[ -n "$SAMPLES" ] && RUN_SETS+=(--set "sampler.samples=$SAMPLES")
+SYNTH_SETS=()
+if [ -n "$TFINAL" ]; then
+    RUN_SETS+=(--set "model.T=$TFINAL")
+    SYNTH_SETS+=(--set "model.T=$TFINAL")
+fi
+RUN_SETS+=(${SETS[@]+"${SETS[@]}"})
+
+# Data: at a changed T the observations differ, so make them afresh (same seeds).
+if [ -n "$TFINAL" ]; then
+    "$HERE/make_data.sh" --out-dir "$OUT/data" -- "${SYNTH_SETS[@]}"
+else
+    "$HERE/make_data.sh"
+fi
+
+data_file() { sed -n 's/^file *= *"\(.*\)".*/\1/p' "$1" | head -n 1; }
+log() { echo "$(date -u +%Y-%m-%dT%H:%M:%SZ) $*" | tee -a "$OUT/log.txt"; }
+
+log "start: out=$OUT samples=${SAMPLES:-config} T=${TFINAL:-config} experiments: $LIST"
+for name in $LIST; do
+    conf="$HERE/$name.toml"
+    [ -f "$conf" ] || { echo "run_all.sh: no configuration $conf" >&2; exit 2; }
+    dir="$OUT/$name"
+    extra=()
+    if [ -n "$TFINAL" ]; then
+        extra+=(--set "data.file=\"$OUT/data/$(basename "$(data_file "$conf")")\"")
+    fi
+    if [ -f "$dir/summary.json" ]; then
+        log "$name: done earlier (delete $dir to redo it)"
+    else
+        log "$name: pisces run examples/paper/$name.toml --out $dir --resume ${RUN_SETS[*]:-} ${extra[*]:-}"
+        start=$(date +%s)
+        "$PISCES" run "$conf" --out "$dir" --resume "${RUN_SETS[@]}" ${extra[@]+"${extra[@]}"}
+        log "$name: finished in $(( $(date +%s) - start )) s (this invocation)"
+    fi
+    "$PISCES" plot "$dir" > /dev/null
+done
+
+dirs=()
+for name in $LIST; do dirs+=("$OUT/$name"); done
+"$PISCES" plot --table --reference "$HERE/paper_results.toml" "${dirs[@]}" | tee "$OUT/table.txt"
+"$PISCES" plot --table --markdown --reference "$HERE/paper_results.toml" "${dirs[@]}" > "$OUT/table.md"
+log "table: $OUT/table.txt, $OUT/table.md; pictures: $OUT/<experiment>/plots/"
