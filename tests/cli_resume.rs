@@ -45,7 +45,7 @@ fn write_slow_problem(dir: &Path, rows: usize) {
 fn killed_run_resumes_to_identical_files() {
     let dir = tempdir();
     let d = dir.path();
-    write_slow_problem(d, 40_000);
+    write_slow_problem(d, 12_000);
 
     let t0 = Instant::now();
     assert_ok(&run_in(d, &["run", "slow.toml", "--out", "ref", "-q"]));

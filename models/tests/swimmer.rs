@@ -303,9 +303,10 @@ fn phase_pi_mirrors_the_trajectory_in_y() {
 }
 
 /// Two swimmers d = 100 apart move like one: at α = 1 the Brinkmanlet decays like e^{−αr}
-/// except for its potential-dipole part ~ ds Σf·L / r², about 1e-4 relative at r = 100 for
-/// a force-free swimmer of size 1; each swimmer's head velocities agree with the lone
-/// swimmer's within 1e-3 of the largest velocity.
+/// except for its potential part, ~ 1/(α² r²) = 1e-4 relative to the near field for the
+/// force dipole of a force-free swimmer of size 1 (measured: 1e-6 of the largest
+/// velocity). Each swimmer's head velocities agree with the lone swimmer's within 1e-4 of
+/// the largest velocity; at d = 2 they differ by far more (checked, so the test can fail).
 #[test]
 fn far_apart_swimmers_move_like_one() {
     let t = 0.8;
@@ -323,7 +324,12 @@ fn far_apart_swimmers_move_like_one() {
         }
     }
     eprintln!("far-apart mismatch {worst:e} (scale {scale:e})");
-    assert!(worst < 1e-3 * scale, "mismatch {worst} vs scale {scale}");
+    assert!(worst < 1e-4 * scale, "mismatch {worst} vs scale {scale}");
+    let near_cfg = SwimmerConfig { swimmers: 2, d: 2.0, observe: Some(Observe::HeadVelocity), ..config(t) };
+    let near = SwimmerModel::new(&near_cfg).unwrap().evaluate(&[1.0, 8.0]).unwrap();
+    let near_worst = one.chunks(2).zip(near.chunks(4)).fold(0.0_f64, |m, (v, w)| m.max((v[0] - w[0]).abs()).max((v[1] - w[1]).abs()));
+    eprintln!("at d = 2: mismatch {near_worst:e}");
+    assert!(near_worst > 10.0 * worst, "d = 2 should interact visibly: {near_worst} vs {worst}");
 }
 
 /// Δt far above the stability limit (~6.6e-4 at K_C = 8): the run fails with an

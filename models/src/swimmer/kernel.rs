@@ -164,6 +164,18 @@ impl Brinkmanlet {
     pub fn delta(&self) -> f64 {
         self.delta
     }
+    /// Force a code path of the pair loop ("scalar", "avx2", "avx512", "avx512-gather");
+    /// false (and nothing changed) when this CPU lacks it. For tests and benches.
+    #[doc(hidden)]
+    pub fn set_code_path(&mut self, name: &str) -> bool {
+        match fast::Path::named(name) {
+            Some(p) => {
+                self.path = p;
+                true
+            }
+            None => false,
+        }
+    }
     /// Slow exact (H1, H2) at r (adaptive quadrature; α = 0: closed form). For checks.
     pub fn coefficients_exact(&self, r: f64) -> (f64, f64) {
         if self.alpha == 0.0 {
@@ -247,7 +259,7 @@ impl FluidKernel for Brinkmanlet {
         if !self.in_table(&[x, tx], &[y, ty]) {
             return velocities_at_generic(|r| self.coefficients(r), tx, ty, x, y, fx, fy, u, v);
         }
-        fast::with_scratch(n, |mut sc| {
+        fast::with_scratch(n, |sc| {
             sc.x[..n].copy_from_slice(x);
             sc.y[..n].copy_from_slice(y);
             sc.fx[..n].copy_from_slice(fx);

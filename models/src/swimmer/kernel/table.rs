@@ -11,9 +11,9 @@ use super::exact::{self, Blob};
 use std::f64::consts::PI;
 
 /// Polynomial degree + 1.
-pub const NC: usize = 6;
+pub const NC: usize = 8;
 /// log2 of the number of intervals per octave of s.
-pub const LOG2M: u32 = 5;
+pub const LOG2M: u32 = 4;
 pub const M: usize = 1 << LOG2M;
 /// Shift taking the bits of s to (exponent, top LOG2M mantissa bits).
 pub const SHIFT: u32 = 52 - LOG2M;
