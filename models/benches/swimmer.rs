@@ -1,25 +1,61 @@
-//! Swimmer model timings (release, one thread): `cargo bench -p pisces-models --bench swimmer`.
+//! Swimmer model timings (release, one thread):
+//! `CARGO_TARGET_DIR=... cargo bench -p pisces-models --bench swimmer`.
 //!
-//! For 1 and 2 swimmers: median wall time of a full run (`evaluate` at α = 1, K_C = 8),
-//! time per Euler step, the kernel's set-up time, the share of a step spent in
-//! `FluidKernel::velocities`, the rest (energy gradient + Euler update + checks), and pair
-//! interactions per second. Environment: `SWIMMER_BENCH_T` (final time, default 20),
-//! `SWIMMER_BENCH_REPS` (runs per case, default 3).
+//! For 1 and 2 swimmers: median time of a full run (`evaluate` at α = 1, K_C = 8), time
+//! per Euler step, the kernel's set-up time, the share of a step spent in
+//! `FluidKernel::velocities`, the energy gradient's share, and pair interactions per
+//! second. Every time is given as wall-clock and as this thread's CPU time (from
+//! `/proc/thread-self/schedstat`, Linux): on a shared, loaded machine the CPU time is the
+//! better estimate of the time on an idle core. Environment: `SWIMMER_BENCH_T` (final
+//! time, default 20), `SWIMMER_BENCH_REPS` (runs per case, default 3).
 
 use pisces_core::ForwardModel;
 use pisces_models::swimmer::integrate::Workspace;
 use pisces_models::swimmer::kernel::{Brinkmanlet, FluidKernel};
 use pisces_models::swimmer::{Observe, SwimmerConfig, SwimmerModel};
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-fn median(mut v: Vec<Duration>) -> Duration {
-    v.sort();
-    v[v.len() / 2]
+/// This thread's CPU time in seconds, if the OS tells.
+fn cpu_time() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// (wall, cpu) seconds of one call of `f`, cpu = wall where unknown.
+fn measure(f: &mut dyn FnMut()) -> (f64, f64) {
+    let c0 = cpu_time();
+    let t0 = Instant::now();
+    f();
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = match (c0, cpu_time()) {
+        (Some(a), Some(b)) => b - a,
+        _ => wall,
+    };
+    (wall, cpu)
+}
+
+/// Median (wall, cpu) over `reps` calls, each divided by `per`.
+fn median_of(reps: usize, per: f64, f: &mut dyn FnMut()) -> (f64, f64) {
+    let mut w = Vec::new();
+    let mut c = Vec::new();
+    for _ in 0..reps {
+        let (a, b) = measure(f);
+        w.push(a / per);
+        c.push(b / per);
+    }
+    w.sort_by(f64::total_cmp);
+    c.sort_by(f64::total_cmp);
+    (w[reps / 2], c[reps / 2])
 }
 
 fn env<T: std::str::FromStr>(name: &str, default: T) -> T {
     std::env::var(name).ok().and_then(|s| s.parse().ok()).unwrap_or(default)
+}
+
+fn us(x: (f64, f64)) -> String {
+    format!("{:.2} µs wall / {:.2} µs cpu", x.0 * 1e6, x.1 * 1e6)
 }
 
 fn main() {
@@ -27,17 +63,10 @@ fn main() {
     let reps: usize = env("SWIMMER_BENCH_REPS", 3).max(1);
     println!("swimmer bench: T = {t_final}, dt = 1e-4, {reps} runs per case, α = 1, K_C = 8, one thread");
 
-    // Kernel set-up.
-    let setup = median(
-        (0..reps.max(5))
-            .map(|_| {
-                let t = Instant::now();
-                black_box(Brinkmanlet::new(1.0, 0.045).unwrap());
-                t.elapsed()
-            })
-            .collect(),
-    );
-    println!("kernel set-up (Brinkmanlet::new(1, 0.045)): median {setup:.3?}");
+    let setup = median_of(9, 1.0, &mut || {
+        black_box(Brinkmanlet::new(1.0, 0.045).unwrap());
+    });
+    println!("kernel set-up, Brinkmanlet::new(1, 0.045): {:.3} ms wall / {:.3} ms cpu", setup.0 * 1e3, setup.1 * 1e3);
 
     for swimmers in [1usize, 2] {
         let cfg = SwimmerConfig {
@@ -49,52 +78,39 @@ fn main() {
         };
         let model = SwimmerModel::new(&cfg).unwrap();
         let steps = model.steps();
-        let runs: Vec<Duration> = (0..reps)
-            .map(|_| {
-                let t = Instant::now();
-                black_box(model.evaluate(&[1.0, 8.0]).unwrap());
-                t.elapsed()
-            })
-            .collect();
-        let run = median(runs);
-        let per_step = run.as_secs_f64() / steps as f64;
+        let run = median_of(reps, 1.0, &mut || {
+            black_box(model.evaluate(&[1.0, 8.0]).unwrap());
+        });
+        let step = (run.0 / steps as f64, run.1 / steps as f64);
 
-        // The parts of a step, timed alone on a representative (mid-run) state.
+        // The parts of a step, timed alone on a representative (mid-beat) state.
         let (sim, mut state) = model.instance(&[1.0, 8.0]).unwrap();
         sim.run(&mut state, steps.min(5000), usize::MAX, |_, _, _, _| {}).unwrap();
         let n = state.x.len();
         let mut ws = Workspace::new(n);
         let t_mid = state.step as f64 * sim.dt();
         let k = 20_000;
-        let time = |f: &mut dyn FnMut()| {
-            let mut v = Vec::new();
-            for _ in 0..5 {
-                let t = Instant::now();
-                for _ in 0..k {
-                    f();
-                }
-                v.push(t.elapsed() / k as u32);
+        let forces = median_of(5, k as f64, &mut || {
+            for _ in 0..k {
+                sim.forces(black_box(&state.x), &state.y, t_mid, &mut ws.fx, &mut ws.fy);
             }
-            median(v).as_secs_f64()
-        };
-        let forces = time(&mut || {
-            sim.forces(black_box(&state.x), &state.y, t_mid, &mut ws.fx, &mut ws.fy);
         });
-        let kern = time(&mut || {
-            sim.kernel().velocities(black_box(&state.x), &state.y, &ws.fx, &ws.fy, &mut ws.u, &mut ws.v);
+        let kern = median_of(5, k as f64, &mut || {
+            for _ in 0..k {
+                sim.kernel().velocities(black_box(&state.x), &state.y, &ws.fx, &ws.fy, &mut ws.u, &mut ws.v);
+            }
         });
-        let pairs = (n * (n + 1) / 2) as f64; // i ≤ j, self terms included
+        let pairs = (n * (n + 1) / 2) as f64; // i ≤ j: each pair once, self terms included
+        println!("{swimmers} swimmer(s), {n} points, {steps} steps:");
+        println!("  run        {:.3} s wall / {:.3} s cpu", run.0, run.1);
+        println!("  per step   {}", us(step));
         println!(
-            "{swimmers} swimmer(s), {n} points, {steps} steps: run median {run:.3?} ({:.3} µs/step); \
-             kernel velocities {:.3} µs ({:.0} % of a step, {:.2e} pair interactions/s), \
-             energy gradient {:.3} µs ({:.0} %), rest {:.3} µs",
-            per_step * 1e6,
-            kern * 1e6,
-            100.0 * kern / per_step,
-            pairs / kern,
-            forces * 1e6,
-            100.0 * forces / per_step,
-            (per_step - kern - forces) * 1e6,
+            "  kernel     {}  ({:.0} % of a step by cpu; {:.2e} pair interactions/s by cpu)",
+            us(kern),
+            100.0 * kern.1 / step.1,
+            pairs / kern.1
         );
+        println!("  forces     {}  ({:.0} % of a step by cpu)", us(forces), 100.0 * forces.1 / step.1);
+        println!("  rest       {:.2} µs cpu (Euler update, checks, observation)", (step.1 - kern.1 - forces.1) * 1e6);
     }
 }

@@ -148,7 +148,7 @@ fn small_delta_tends_to_the_singular_bessel_kernel() {
 #[test]
 fn point_force_satisfies_the_brinkman_equations() {
     // Δv − α² v = ∇p − f φ_δ and ∇·v = 0, by 4th-order central differences
-    let delta = 0.045;
+    let delta: f64 = 0.045;
     let phi = |r2: f64| 3.0 * delta.powi(3) / (2.0 * std::f64::consts::PI * (r2 + delta * delta).powf(2.5));
     let f = (0.7, -0.4);
     for &alpha in &[0.0, 1.0, 5.0] {

@@ -73,8 +73,8 @@ fn j2_over_x2(x: f64) -> f64 {
     if x < 8.0 {
         // J2(x)/x² = (1/4) Σ_k (−x²/4)^k / (k! (k+2)!)
         let t = -0.25 * x * x;
-        let mut term = 1.0 / 2.0; // k = 0: 1/(0! 2!)
-        let mut sum = term;
+        let mut term: f64 = 0.5; // k = 0: 1/(0! 2!)
+        let mut sum: f64 = term;
         let mut k = 0.0;
         while term.abs() > 1e-18 * sum.abs().max(1e-300) {
             k += 1.0;

@@ -5,7 +5,7 @@ use super::{EnergyTerm, Gradient, Points};
 use std::fmt::Debug;
 
 /// Triples handled per call of [`CurvatureTarget::fill`] (a stack buffer: no allocation).
-const CHUNK: usize = 32;
+const CHUNK: usize = 64;
 
 /// Preferred curvature of each triple of a [`Bending`] term as a function of time.
 /// A new beat form is a new implementation of this trait.
@@ -97,12 +97,33 @@ pub struct Bending {
     /// Stiffness times the spacing h.
     weight: f64,
     target: Box<dyn CurvatureTarget>,
+    /// `Some(first)` when triple k is `[first + k, first + k + 1, first + k + 2]` (a chain:
+    /// the flagellum), which takes a loop without index lookups.
+    chain: Option<usize>,
+}
+
+/// Gradient of `w (κ − z)²` in `a = P+ − P−` and `b = P+ − 2P + P−`: `(∂a, ∂b)`.
+#[inline(always)]
+fn bend_partials(w: f64, z: f64, ax: f64, ay: f64, bx: f64, by: f64) -> (f64, f64, f64, f64) {
+    let a2 = ax * ax + ay * ay;
+    let inv_a2 = 1.0 / a2;
+    let inv_a3 = inv_a2 * inv_a2.sqrt();
+    let cross = ax * by - ay * bx;
+    let kappa = 4.0 * cross * inv_a3;
+    // dE/dκ = 2w(κ − z); ∂κ/∂a = 4/|a|³ (b_y, −b_x) − 12 (a × b) a/|a|⁵; ∂κ/∂b = 4/|a|³ (−a_y, a_x).
+    let s = 2.0 * w * (kappa - z) * 4.0 * inv_a3;
+    let r = 3.0 * cross * inv_a2;
+    (s * (by - r * ax), s * (-bx - r * ay), s * (-ay), s * ax)
 }
 
 impl Bending {
     /// `E = weight · Σ_i (κ_i − ζ_i(t))²`, `weight = K · h`.
     pub fn new(name: impl Into<String>, triples: Vec<[usize; 3]>, weight: f64, target: Box<dyn CurvatureTarget>) -> Self {
-        Bending { name: name.into(), triples, weight, target }
+        let chain = match triples.first() {
+            Some(&[a, _, _]) if triples.iter().enumerate().all(|(k, &t)| t == [a + k, a + k + 1, a + k + 2]) => Some(a),
+            _ => None,
+        };
+        Bending { name: name.into(), triples, weight, target, chain }
     }
 }
 
@@ -127,26 +148,33 @@ impl EnergyTerm for Bending {
 
     fn add_gradient(&self, p: Points<'_>, t: f64, g: &mut Gradient<'_>) {
         let mut zeta = [0.0; CHUNK];
+        let w = self.weight;
         for (c, chunk) in self.triples.chunks(CHUNK).enumerate() {
-            let zeta = &mut zeta[..chunk.len()];
-            self.target.fill(t, c * CHUNK, zeta);
+            let first = c * CHUNK;
+            let m = chunk.len();
+            let zeta = &mut zeta[..m];
+            self.target.fill(t, first, zeta);
+            if let Some(a) = self.chain {
+                let a = a + first;
+                let (x, y) = (&p.x[a..a + m + 2], &p.y[a..a + m + 2]);
+                let (gx, gy) = (&mut g.x[a..a + m + 2], &mut g.y[a..a + m + 2]);
+                for k in 0..m {
+                    let (ax, ay) = (x[k + 2] - x[k], y[k + 2] - y[k]);
+                    let (bx, by) = (x[k + 2] - 2.0 * x[k + 1] + x[k], y[k + 2] - 2.0 * y[k + 1] + y[k]);
+                    let (dax, day, dbx, dby) = bend_partials(w, zeta[k], ax, ay, bx, by);
+                    gx[k + 2] += dax + dbx;
+                    gy[k + 2] += day + dby;
+                    gx[k + 1] -= 2.0 * dbx;
+                    gy[k + 1] -= 2.0 * dby;
+                    gx[k] += dbx - dax;
+                    gy[k] += dby - day;
+                }
+                continue;
+            }
             for (&[m, i, q], &z) in chunk.iter().zip(zeta.iter()) {
-                let (xm, ym, xi, yi, xq, yq) = (p.x[m], p.y[m], p.x[i], p.y[i], p.x[q], p.y[q]);
-                let (ax, ay) = (xq - xm, yq - ym);
-                let (bx, by) = (xq - 2.0 * xi + xm, yq - 2.0 * yi + ym);
-                let a2 = ax * ax + ay * ay;
-                let inv_a2 = 1.0 / a2;
-                let inv_a3 = inv_a2 * inv_a2.sqrt();
-                let cross = ax * by - ay * bx;
-                let kappa = 4.0 * cross * inv_a3;
-                // dE/dκ, then κ's partial derivatives in a and b.
-                let de = 2.0 * self.weight * (kappa - z);
-                let s = de * 4.0 * inv_a3;
-                let r = 3.0 * cross * inv_a2;
-                let dax = s * (by - r * ax);
-                let day = s * (-bx - r * ay);
-                let dbx = s * (-ay);
-                let dby = s * ax;
+                let (ax, ay) = (p.x[q] - p.x[m], p.y[q] - p.y[m]);
+                let (bx, by) = (p.x[q] - 2.0 * p.x[i] + p.x[m], p.y[q] - 2.0 * p.y[i] + p.y[m]);
+                let (dax, day, dbx, dby) = bend_partials(w, z, ax, ay, bx, by);
                 // a = P+ − P−, b = P+ − 2P + P−.
                 g.add(q, dax + dbx, day + dby);
                 g.add(i, -2.0 * dbx, -2.0 * dby);
