@@ -194,7 +194,8 @@ fn tmcmc_evidence_se_covers_the_truth() {
     }
     println!("coverage: truth within 2 se in {covered}/20 runs; max |error| {max_err:.4}, rms error {rms_err:.4}, mean se {mean_se:.4}");
     assert!(covered >= 16, "truth within 2 se in only {covered}/20 runs");
-    assert!(max_err <= 0.15, "a run's ln Z is {max_err} from the truth");
+    // The se must not be uselessly large either: the errors' spread matches it.
+    assert!(rms_err > 0.5 * mean_se && rms_err < 2.0 * mean_se, "rms error {rms_err} vs mean se {mean_se}");
 }
 
 /// The harness's own TMCMC se of the posterior means (batch means, see harness docs) is

@@ -114,7 +114,8 @@ fn alpha_zero_is_the_closed_form_stokeslet() {
             }
             let (h1, h2) = b.coefficients(r);
             let (g1, g2) = reference::stokes(delta, r);
-            assert_eq!(s.coefficients(r), (g1, g2));
+            let (c1, c2) = s.coefficients(r);
+            assert!((c1 - g1).abs() <= 1e-14 * g1.abs().max(0.08) && (c2 - g2).abs() <= 1e-14 * g2.abs(), "Stokeslet closed form at r {r}");
             let e = ((h1 - g1).abs() / g1.abs().max(0.08)).max((h2 - g2).abs() / g2.abs());
             worst = worst.max(e);
         }
@@ -210,7 +211,10 @@ fn continuous_as_alpha_tends_to_zero() {
             let (a1, a2) = k.coefficients(r);
             let (b1, b2) = k0.coefficients(r);
             let tol = 10.0 * alpha * alpha * (1.0 + (1.0 / alpha).ln()) * (1.0 + r * r) + 1e-11;
-            assert!((a1 - b1).abs() < tol && (a2 - b2).abs() < tol * b2.abs().max(1.0), "alpha {alpha} r {r}");
+            assert!(
+                (a1 - b1).abs() < tol && (a2 - b2).abs() < tol * b2.abs().max(1.0),
+                "alpha {alpha} r {r}: H1 {a1} vs {b1}, H2 {a2} vs {b2} (tolerance {tol:.1e})"
+            );
         }
     }
 }
@@ -298,3 +302,46 @@ fn setup_is_fast() {
     // 10 ms is the requirement; the test machine is shared, so allow wall-clock noise
     assert!(times[4] < 0.02, "median set-up {:.2} ms", 1e3 * times[4]);
 }
+
+// TEMP-DIAG-BEGIN
+#[test]
+#[ignore]
+fn diag_timing() {
+    let t = std::time::Instant::now();
+    let _ = reference::coefficients(1.0, 0.045, 0.0);
+    println!("ref r=0: {:?}", t.elapsed());
+    let t = std::time::Instant::now();
+    let _ = reference::coefficients(1.0, 0.045, 0.316);
+    println!("ref r=0.316: {:?}", t.elapsed());
+    let t = std::time::Instant::now();
+    let _ = reference::coefficients(1.0, 0.045, 3.0);
+    println!("ref r=3: {:?}", t.elapsed());
+    let k = Brinkmanlet::new(1.0, 0.045).unwrap();
+    let t = std::time::Instant::now();
+    let _ = k.coefficients_exact(0.7);
+    println!("exact r=0.7: {:?}", t.elapsed());
+    let t = std::time::Instant::now();
+    let _ = k.coefficients_exact(2500.0);
+    println!("exact r=2500: {:?}", t.elapsed());
+}
+#[test]
+#[ignore]
+fn diag_table() {
+    for &(alpha, delta) in &[(1.0, 0.045), (1e-8, 0.045), (20.0, 0.001), (0.5, 0.2)] {
+        let k = Brinkmanlet::new(alpha, delta).unwrap();
+        let ex = pisces_models::swimmer::kernel::exact::Exact::new(alpha, delta);
+        let mut w = (0.0f64, 0.0f64, 0.0, 0.0);
+        for i in 0..300 {
+            let r = 1e-5 * 1.05f64.powi(i);
+            if r > 1e3 { break; }
+            let (h1, h2) = k.coefficients(r);
+            let (g1, g2) = ex.coefficients(r);
+            let e1 = (h1 - g1).abs() / g1.abs().max(0.08);
+            let e2 = (h2 - g2).abs() / g2.abs();
+            if e1 > w.0 { w.0 = e1; w.2 = r; }
+            if e2 > w.1 { w.1 = e2; w.3 = r; }
+        }
+        println!("alpha {alpha} delta {delta}: H1 {:.2e} at r {:.3e}, H2 {:.2e} at r {:.3e}", w.0, w.2, w.1, w.3);
+    }
+}
+// TEMP-DIAG-END

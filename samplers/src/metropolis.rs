@@ -2,6 +2,8 @@
 //! proposal adapted during burn-in and frozen afterwards, so that the kept draws come
 //! from a valid (time-homogeneous) Markov chain.
 //!
+//! The proposal is the mixture 0.95·N(x, λ·(2.38²/d)·C) + 0.05·N(x, (0.1²/d)·C₀), C₀ the
+//! prior covariance (Roberts & Rosenthal 2009).
 //! Adaptation (Haario et al. 2001, with the global scale of Andrieu & Thoms 2008,
 //! Algorithm 4): the proposal covariance is λ·(2.38²/d)·C, where C is the covariance of
 //! the chain's history (the prior covariance for the first `max(20, 2d)` iterations) and
@@ -19,6 +21,11 @@ use pisces_core::Posterior;
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+/// Weight of the fixed "safe" component N(x, (0.1²/d)·C₀) of the proposal mixture
+/// (Roberts & Rosenthal 2009; C₀ the prior covariance): it keeps a chain moving when the
+/// adapted covariance has collapsed during the transient from its prior starting point.
+const SAFE_WEIGHT: f64 = 0.05;
 
 /// Stage key of the streams used to pick starting points.
 const INIT_STAGE: u64 = u64::MAX - 1;
@@ -114,6 +121,8 @@ pub struct ChainState {
     pub hist_m2: Vec<f64>,
     /// History length.
     pub hist_n: u64,
+    /// The unscaled proposal covariance C in use (row-major d×d).
+    pub base_cov: Vec<f64>,
     /// ln λ, the adapted global scale.
     pub ln_scale: f64,
     /// Cholesky factor of the current proposal covariance (frozen after burn-in).
@@ -134,8 +143,8 @@ pub struct MetropolisState {
     pub block: usize,
     /// Iterations done per chain (burn-in included).
     pub iteration: usize,
-    /// Prior covariance (row-major), the adaptation's starting point.
-    pub prior_cov: Vec<f64>,
+    /// Cholesky factor of the safe component's covariance (0.1²/d)·C₀.
+    pub safe_chol: Vec<f64>,
     pub chains: Vec<ChainState>,
 }
 
@@ -158,12 +167,25 @@ pub struct MetropolisBlock {
     pub failures: u64,
 }
 
-fn proposal_cov(ch: &ChainState, prior_cov: &[f64], d: usize) -> Vec<f64> {
+/// The proposal covariance λ·(2.38²/d)·C; C is taken from the history once it holds
+/// `max(20, 2d)` points, and otherwise stays what it was (the prior covariance at first).
+fn proposal_cov(ch: &mut ChainState, d: usize) -> Vec<f64> {
     let s = ch.ln_scale.exp() * 2.38 * 2.38 / d as f64;
-    let use_hist = ch.hist_n as usize >= (2 * d).max(20);
-    (0..d * d)
-        .map(|k| s * if use_hist { ch.hist_m2[k] / (ch.hist_n as f64 - 1.0) } else { prior_cov[k] })
-        .collect()
+    if ch.hist_n as usize >= (2 * d).max(20) {
+        let n1 = ch.hist_n as f64 - 1.0;
+        for (b, m) in ch.base_cov.iter_mut().zip(&ch.hist_m2) {
+            *b = m / n1;
+        }
+    }
+    ch.base_cov.iter().map(|c| s * c).collect()
+}
+
+/// Forget the history (keeping the covariance in use), so that the transient from the
+/// starting point does not distort C: done at a quarter and at half of the burn-in.
+fn reset_history(ch: &mut ChainState) {
+    ch.hist_n = 0;
+    ch.hist_mean.iter_mut().for_each(|v| *v = 0.0);
+    ch.hist_m2.iter_mut().for_each(|v| *v = 0.0);
 }
 
 fn factor(cov: &[f64], d: usize, x: &[f64]) -> Vec<f64> {
@@ -194,7 +216,7 @@ struct BlockOut {
 fn run_block(
     o: &MetropolisOptions,
     post: &Posterior,
-    prior_cov: &[f64],
+    safe: &Cholesky,
     ch: &mut ChainState,
     start_iter: usize,
     iters: usize,
@@ -206,8 +228,12 @@ fn run_block(
     let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + ll };
     for it in start_iter..start_iter + iters {
         let adapting = it < o.burn_in;
-        let chol = Cholesky { dim: d, l: ch.chol.clone(), jitter: 0.0 };
-        let y = chol.sample(&ch.x, rng);
+        let use_safe = rng.random::<f64>() < SAFE_WEIGHT;
+        let y = if use_safe {
+            safe.sample(&ch.x, rng)
+        } else {
+            Cholesky { dim: d, l: ch.chol.clone(), jitter: 0.0 }.sample(&ch.x, rng)
+        };
         let u: f64 = rng.random();
         let mut alpha = 0.0;
         let mut moved = false;
@@ -228,11 +254,17 @@ fn run_block(
         }
         out.proposed += 1;
         if adapting {
+            if it > 0 && (it == o.burn_in / 4 || it == o.burn_in / 2) {
+                reset_history(ch);
+            }
             push_history(ch, d);
             let t = (it + 1) as f64;
-            ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
+            if !use_safe {
+                ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
+            }
             ch.ln_scale = ch.ln_scale.clamp(-30.0, 30.0);
-            ch.chol = factor(&proposal_cov(ch, prior_cov, d), d, &ch.x);
+            let cov = proposal_cov(ch, d);
+            ch.chol = factor(&cov, d, &ch.x);
         } else {
             ch.accepted += u64::from(moved);
             ch.proposed += 1;
@@ -302,6 +334,7 @@ impl Sampler for Metropolis {
                 hist_mean: vec![0.0; d],
                 hist_m2: vec![0.0; d * d],
                 hist_n: 0,
+                base_cov: prior_cov.clone(),
                 ln_scale,
                 chol: vec![],
                 accepted: 0,
@@ -310,10 +343,13 @@ impl Sampler for Metropolis {
                 draws_ln_l: vec![],
                 draws_ln_p: vec![],
             };
-            ch.chol = factor(&proposal_cov(&ch, &prior_cov, d), d, &ch.x);
+            let cov = proposal_cov(&mut ch, d);
+            ch.chol = factor(&cov, d, &ch.x);
             chains.push(ch);
         }
-        Ok(MetropolisState { block: 0, iteration: 0, prior_cov, chains })
+        let safe_cov: Vec<f64> = prior_cov.iter().map(|c| c * 0.01 / d as f64).collect();
+        let safe_chol = factor(&safe_cov, d, &vec![0.0; d]);
+        Ok(MetropolisState { block: 0, iteration: 0, safe_chol, chains })
     }
 
     fn step(
@@ -331,15 +367,15 @@ impl Sampler for Metropolis {
             &format!("block {} (iterations {}–{} of {total})", st.block, start + 1, start + iters),
             (iters * o.chains) as u64,
         );
-        let prior_cov = st.prior_cov.clone();
         let block = st.block as u64;
+        let safe = Cholesky { dim: post.dim(), l: st.safe_chol.clone(), jitter: 0.0 };
         let outs: Vec<BlockOut> = st
             .chains
             .par_iter_mut()
             .enumerate()
             .map(|(c, ch)| {
                 let mut rng = stream(o.seed, block, c as u64);
-                run_block(o, post, &prior_cov, ch, start, iters, &mut rng, progress)
+                run_block(o, post, &safe, ch, start, iters, &mut rng, progress)
             })
             .collect();
         let spent = post.counts() - before;

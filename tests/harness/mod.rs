@@ -162,6 +162,8 @@ pub struct Tolerances {
     pub log_evidence: f64,
     /// Absolute tolerance on each mode weight.
     pub mode_weight: f64,
+    /// Largest allowed |R̂ − 1| (samplers that report split R-hat).
+    pub rhat: f64,
 }
 
 impl Tolerances {
@@ -171,7 +173,7 @@ impl Tolerances {
             "metropolis" => EssMethod::Chains(result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize),
             _ => EssMethod::BatchMeans(20, 40),
         };
-        Tolerances { k_sigma: 4.0, ess, log_evidence: 0.15, mode_weight: 0.05 }
+        Tolerances { k_sigma: 4.0, ess, log_evidence: 0.15, mode_weight: 0.05, rhat: 0.05 }
     }
 }
 
@@ -323,6 +325,11 @@ pub fn check(label: &str, result: &RunResult, reference: &Reference, tol: &Toler
             };
             checks.push(Check { name, estimate: mean(&g), exact: reference.cov[i][j], se: Some(se), tolerance: tol.k_sigma * se });
         }
+    }
+    // A sampler that reports split R-hat must also say it converged: a moment check with an
+    // ESS-based se alone passes an unconverged run, whose se is huge.
+    if let Some(rhat) = result.diagnostics.get("max_rhat").and_then(|v| v.as_f64()) {
+        checks.push(Check { name: "max split R-hat".into(), estimate: rhat, exact: 1.0, se: None, tolerance: tol.rhat });
     }
     if let (Some(est), Some(exact)) = (result.log_evidence, reference.log_evidence) {
         checks.push(evidence_check("ln Z", est, exact, tol.log_evidence));

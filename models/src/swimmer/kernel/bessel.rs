@@ -169,12 +169,14 @@ mod tests {
 
     #[test]
     fn branches_agree() {
-        // series vs puruspe at the SMALL boundary, puruspe vs Hankel at LARGE
+        // series vs puruspe at the SMALL boundary, puruspe vs Hankel at LARGE. The two
+        // arguments differ by 2e-12 relative, which moves these functions by up to ~4e-12
+        // relative (|d ln f / d ln z| ≤ 2 here); a wrong branch is off by far more.
         for &(a, b) in &[(SMALL * (1.0 - 1e-12), SMALL * (1.0 + 1e-12)), (LARGE * (1.0 - 1e-12), LARGE * (1.0 + 1e-12))] {
             let x = Bessel::at(a);
             let y = Bessel::at(b);
             for (u, v) in [(x.k0s, y.k0s), (x.zk1s, y.zk1s), (x.i0s, y.i0s), (x.i1zs, y.i1zs), (x.qs, y.qs)] {
-                assert!((u - v).abs() <= 1e-13 * u.abs(), "{a}: {u} vs {v}");
+                assert!((u - v).abs() <= 1e-11 * u.abs(), "{a}: {u} vs {v}");
             }
         }
         let s = Bessel::at(1.0);
