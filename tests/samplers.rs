@@ -229,3 +229,37 @@ fn inflation_se_scales_as_stated() {
     let b = harness::mc_se(&x, EssMethod::Inflation(4.0));
     assert!((b / a - 2.0).abs() < 1e-12);
 }
+
+// ------------------------------------------------------------------- model comparison
+
+/// Nested polynomial classes (degrees 1–3; data from a degree-2 polynomial): each class's
+/// TMCMC log-evidence within 0.15 of the exact one, and `compare` on those estimates picks
+/// degree 2 with the exact posterior model probabilities to within what the 0.15 allows.
+#[test]
+fn model_comparison_picks_the_true_polynomial_degree() {
+    use pisces_samplers::{Candidate, compare};
+    let mut report = harness::Report { label: "polynomial classes".into(), sampler: "tmcmc".into(), samples: 0, checks: vec![] };
+    let mut estimated = Vec::new();
+    let mut exact = Vec::new();
+    for k in 1..=3 {
+        let s = Setup::example(&format!("polynomial_{k}"), &[]);
+        let run = s.run();
+        let truth = s.reference.log_evidence.unwrap();
+        let est = run.log_evidence.unwrap();
+        report.checks.push(evidence_check(&format!("ln Z degree {k}"), est, truth, 0.15));
+        let name = format!("degree {k}");
+        estimated.push(Candidate { name: name.clone(), log_evidence: est, prior_probability: 1.0 });
+        let exact_ev = pisces_samplers::LogEvidence { value: truth, std_error: 0.0 };
+        exact.push(Candidate { name, log_evidence: exact_ev, prior_probability: 1.0 });
+    }
+    report.assert_passed();
+    let c = compare(&estimated).unwrap();
+    let e = compare(&exact).unwrap();
+    assert_eq!(c.best, "degree 2");
+    assert_eq!(e.best, "degree 2", "the data were made from a degree-2 polynomial");
+    for (a, b) in c.rows.iter().zip(&e.rows) {
+        println!("{}: posterior probability {:.4} (exact {:.4})", a.name, a.posterior_probability, b.posterior_probability);
+        // ln Z errors ≤ 0.15 each move a log Bayes factor by ≤ 0.3, a probability by ≤ ~0.08
+        assert!((a.posterior_probability - b.posterior_probability).abs() < 0.1, "{}", a.name);
+    }
+}

@@ -70,10 +70,10 @@ pub fn compare(candidates: &[Candidate]) -> Result<Comparison, SamplerError> {
         if candidates[..i].iter().any(|o| o.name == c.name) {
             return Err(SamplerError::options("name", format!("model `{}` is listed twice", c.name)));
         }
-        if !(c.prior_probability.is_finite() && c.prior_probability > 0.0) {
+        if !(c.prior_probability.is_finite() && c.prior_probability >= 0.0) {
             return Err(SamplerError::options(
                 "prior_probability",
-                format!("model `{}`: must be finite and > 0, got {}", c.name, c.prior_probability),
+                format!("model `{}`: must be finite and ≥ 0, got {}", c.name, c.prior_probability),
             ));
         }
         if !c.log_evidence.value.is_finite() {
@@ -90,6 +90,9 @@ pub fn compare(candidates: &[Candidate]) -> Result<Comparison, SamplerError> {
         }
     }
     let total: f64 = candidates.iter().map(|c| c.prior_probability).sum();
+    if !(total > 0.0) {
+        return Err(SamplerError::options("prior_probability", "at least one model needs a prior probability > 0"));
+    }
     let prior: Vec<f64> = candidates.iter().map(|c| c.prior_probability / total).collect();
     let logits: Vec<f64> = candidates.iter().zip(&prior).map(|(c, p)| c.log_evidence.value + p.ln()).collect();
     let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -203,5 +206,13 @@ mod tests {
         assert!(compare(&[cand("a", f64::NAN, 0.1, 1.0)]).is_err());
         assert!(compare(&[cand("a", 0.0, -0.1, 1.0)]).is_err());
         assert!(compare(&[cand("a", 0.0, 0.1, 1.0), cand("a", 1.0, 0.1, 1.0)]).unwrap_err().to_string().contains("twice"));
+    }
+
+    #[test]
+    fn a_model_with_prior_zero_gets_posterior_zero() {
+        let c = compare(&[cand("a", 5.0, 0.1, 0.0), cand("b", 0.0, 0.1, 1.0)]).unwrap();
+        assert_eq!(c.best, "b");
+        assert_eq!(c.rows[0].posterior_probability, 0.0);
+        assert_eq!(c.rows[1].posterior_probability, 1.0);
     }
 }

@@ -5,30 +5,6 @@ use pisces_core::{Likelihood, ModelError, Posterior, ProductPrior, Univariate};
 use pisces_samplers::evidence::{bridge_sampling, bridge_sampling_detailed};
 use rand::RngExt;
 
-/// Exact posterior draws: the estimate lies within 4 reported standard errors of the
-/// analytic ln Z, and over 20 seeds within 2 s.e. at least 16 times (the binomial(20,
-/// 0.95) probability of fewer than 16 is < 0.3 %).
-#[test]
-fn bridge_sampling_matches_analytic_evidence() {
-    for (d, m) in [(2, 10), (6, 20)] {
-        let p = LinearGaussian::new(d, m, 0.5, 3);
-        let truth = p.ln_evidence();
-        let post = p.posterior();
-        let mut covered = 0;
-        for seed in 0..20 {
-            let set = exact_posterior(&p, &post, 2000, seed);
-            let b = bridge_sampling_detailed(&post, &set, seed).unwrap();
-            let ev = b.log_evidence;
-            assert!(ev.std_error > 0.0 && ev.std_error < 0.05, "d {d}: s.e. {}", ev.std_error);
-            assert!((ev.value - truth).abs() < 4.0 * ev.std_error, "d {d} seed {seed}: {} vs {truth} ± {}", ev.value, ev.std_error);
-            assert_eq!(b.n_posterior, 1000);
-            assert_eq!(b.n_proposal, 1000);
-            covered += usize::from((ev.value - truth).abs() < 2.0 * ev.std_error);
-        }
-        assert!(covered >= 16, "d {d}: covered {covered}/20");
-    }
-}
-
 #[derive(Debug)]
 struct OneNormal {
     y: f64,

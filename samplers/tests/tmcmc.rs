@@ -1,3 +1,6 @@
+//! Crate-level TMCMC tests that need their own problem (failures, stage limit, the
+//! coverage measurements of docs/evidence.md); moment and evidence accuracy on analytic
+//! targets is checked by the shared harness in tests/samplers.rs.
 mod common;
 
 use common::{LinearGaussian, moments};
@@ -71,52 +74,6 @@ fn explore_coverage() {
 /// Options that mix well enough for evidence work in several dimensions (see docs/evidence.md).
 fn evidence_grade(seed: u64) -> TmcmcOptions {
     TmcmcOptions { seed, burn_in: 20, adapt_scale: true, target_acceptance: 0.4, scale: 0.5, ..Default::default() }
-}
-
-/// Default options in 2-D: posterior moments and ln Z against the analytic values.
-/// Tolerances from Monte Carlo error measured over 20 seeds (`explore_coverage`): the
-/// largest standardised mean error was 0.16 sd and the largest variance error 17 %, the
-/// ln Z error sd 0.03 on this problem; we allow 0.25 sd, 25 % and 0.15.
-#[test]
-fn tmcmc_2d_moments_and_evidence_with_default_options() {
-    let p = LinearGaussian::new(2, 4, 1.0, 3);
-    let r = run(&p, TmcmcOptions { seed: 11, ..Default::default() });
-    let (m, c) = p.posterior_moments();
-    let (sm, sc) = moments(&r.posterior.samples);
-    for k in 0..2 {
-        assert!((sm[k] - m[k]).abs() < 0.25 * c[k][k].sqrt(), "mean {k}: {} vs {}", sm[k], m[k]);
-        assert!((sc[k][k] / c[k][k] - 1.0).abs() < 0.25, "var {k}: {} vs {}", sc[k][k], c[k][k]);
-    }
-    let corr = |c: &Vec<Vec<f64>>| c[0][1] / (c[0][0] * c[1][1]).sqrt();
-    assert!((corr(&sc) - corr(&c)).abs() < 0.1);
-    let ev = r.log_evidence.unwrap();
-    let truth = p.ln_evidence();
-    assert!((ev.value - truth).abs() < 0.15, "ln Z {} vs {truth}", ev.value);
-    assert!(ev.std_error > 0.0 && ev.std_error < 0.1);
-    assert_eq!(r.posterior.samples.len(), 2000);
-    let last = r.steps.last().unwrap();
-    assert_eq!(last["q"].as_f64(), Some(1.0));
-    let qs: Vec<f64> = r.steps.iter().map(|s| s["q"].as_f64().unwrap()).collect();
-    assert!(qs.windows(2).all(|w| w[0] < w[1]));
-    assert_eq!(r.counts.evaluations, r.steps.iter().map(|s| s["evaluations"].as_u64().unwrap()).sum::<u64>() + 2000);
-}
-
-/// 6-D, evidence-grade options: ln Z within 0.15 of the analytic value and posterior
-/// moments right (error sd of ln Z over 20 seeds 0.08; moments as above, 0.12 sd / 13 %).
-#[test]
-fn tmcmc_6d_evidence_and_moments() {
-    let p = LinearGaussian::new(6, 6, 1.0, 3);
-    let r = run(&p, evidence_grade(4));
-    let truth = p.ln_evidence();
-    let ev = r.log_evidence.unwrap();
-    assert!((ev.value - truth).abs() < 0.15, "ln Z {} vs {truth} ± {}", ev.value, ev.std_error);
-    let (m, c) = p.posterior_moments();
-    let (sm, sc) = moments(&r.posterior.samples);
-    for k in 0..6 {
-        assert!((sm[k] - m[k]).abs() < 0.25 * c[k][k].sqrt(), "mean {k}: {} vs {}", sm[k], m[k]);
-        assert!((sc[k][k] / c[k][k] - 1.0).abs() < 0.25, "var {k}: {} vs {}", sc[k][k], c[k][k]);
-    }
-    assert!(r.diagnostics["warnings"].as_array().unwrap().is_empty());
 }
 
 fn coverage(p: &LinearGaussian, opts: impl Fn(u64) -> TmcmcOptions) -> (usize, f64) {

@@ -7,7 +7,8 @@
 //! DIR/summary.json       statistics, evidence, diagnostics (reproducible)
 //! DIR/timing.json        wall-clock times, threads (not reproducible)
 //! ```
-//! plus the sampler driver's checkpoint files while a run is unfinished.
+//! plus the sampler driver's checkpoint (`checkpoint.bin`, kept after the run finishes:
+//! `--resume` of a finished run rewrites the same files).
 
 use pisces_samplers::SampleSet;
 use std::fmt::Write as _;

@@ -176,9 +176,9 @@ impl Brinkmanlet {
             None => false,
         }
     }
-    /// Slow exact (H1, H2) at r (adaptive quadrature; α = 0: closed form). For checks.
+    /// Slow exact (H1, H2) at r (adaptive quadrature; α < 1e-20: closed form). For checks.
     pub fn coefficients_exact(&self, r: f64) -> (f64, f64) {
-        if self.alpha == 0.0 {
+        if self.alpha < exact::ALPHA_STOKES {
             return exact::stokes(self.delta, r);
         }
         exact::Exact::new(self.alpha, self.delta).coefficients(r)
@@ -188,7 +188,7 @@ impl Brinkmanlet {
         if !r.is_finite() {
             return (f64::NAN, f64::NAN);
         }
-        if self.alpha == 0.0 {
+        if self.alpha < exact::ALPHA_STOKES {
             return exact::stokes(self.delta, r);
         }
         let (as_, cs) = exact::radial_integrals(self.alpha, self.delta, r);
