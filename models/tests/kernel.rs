@@ -38,13 +38,15 @@ fn coefficients_match_hankel_reference() {
             for &r in &rs {
                 let (h1, h2) = k.coefficients(r);
                 let (g1, g2) = reference::coefficients(alpha, delta, r);
-                // H1 is compared on the scale of its variation, H2 relatively
+                // H1 is compared on the scale of its variation, H2 relatively. Achieved:
+                // ~4e-13 and ~3e-12 (docs/kernel.md); the bounds keep a ~30x margin for
+                // other CPUs and are 100x inside what the 1e-9 velocity requirement allows
                 let s1 = g1.abs().max(1.0 / (4.0 * std::f64::consts::PI));
                 let e1 = (h1 - g1).abs() / s1;
                 let e2 = (h2 - g2).abs() / g2.abs();
                 worst.0 = worst.0.max(e1);
                 worst.1 = worst.1.max(e2);
-                assert!(e1 < 1e-10 && e2 < 1e-9, "alpha {alpha} delta {delta} r {r}: H1 {h1} vs {g1} ({e1:.1e}), H2 {h2} vs {g2} ({e2:.1e})");
+                assert!(e1 < 1e-11 && e2 < 1e-10, "alpha {alpha} delta {delta} r {r}: H1 {h1} vs {g1} ({e1:.1e}), H2 {h2} vs {g2} ({e2:.1e})");
             }
         }
     }
@@ -119,6 +121,7 @@ fn alpha_zero_is_the_closed_form_stokeslet() {
             let e = ((h1 - g1).abs() / g1.abs().max(0.08)).max((h2 - g2).abs() / g2.abs());
             worst = worst.max(e);
         }
+        println!("delta {delta}: table vs closed form {worst:.2e}");
         assert!(worst < 1e-11, "delta {delta}: table vs closed form {worst:.2e}");
         for (x, y) in point_sets(&mut rng, delta) {
             let (fx, fy) = force_free(&mut rng, x.len());
@@ -148,7 +151,9 @@ fn small_delta_tends_to_the_singular_bessel_kernel() {
 
 #[test]
 fn point_force_satisfies_the_brinkman_equations() {
-    // Δv − α² v = ∇p − f φ_δ and ∇·v = 0, by 4th-order central differences
+    // Δv − α² v = ∇p − f φ_δ and ∇·v = 0, by 4th-order central differences, for the natural
+    // velocity v = v_kernel − c f (the kernel's H1 carries the constant c = h1_shift(α) for
+    // continuity as α → 0, spec §1; a constant velocity drops out of force-free sums)
     let delta: f64 = 0.045;
     let phi = |r2: f64| 3.0 * delta.powi(3) / (2.0 * std::f64::consts::PI * (r2 + delta * delta).powf(2.5));
     let f = (0.7, -0.4);
@@ -173,6 +178,8 @@ fn point_force_satisfies_the_brinkman_equations() {
             let v = |a: f64, b: f64| velp(a, b).1;
             let p = |a: f64, b: f64| velp(a, b).2;
             let (u0, v0, _) = velp(x, y);
+            let c = reference::h1_shift(alpha);
+            let (u0, v0) = (u0 - c * f.0, v0 - c * f.1);
             let ph = phi(x * x + y * y);
             let lap_u = d2(&u, 1.0, 0.0) + d2(&u, 0.0, 1.0);
             let lap_v = d2(&v, 1.0, 0.0) + d2(&v, 0.0, 1.0);
@@ -197,7 +204,7 @@ fn continuous_as_alpha_tends_to_zero() {
     let k0 = Brinkmanlet::new(0.0, delta).unwrap();
     let (u0, v0) = vel(&k0, &x, &y, &fx, &fy);
     let mut prev = f64::INFINITY;
-    for &alpha in &[1e-1, 1e-2, 1e-3, 1e-4, 1e-6, 1e-8, 1e-12, 1e-100, 1e-300] {
+    for &alpha in &[1e-1, 1e-2, 1e-3, 1e-4, 1e-6, 1e-8, 1e-12, 1e-19, 1e-100, 1e-300] {
         let k = Brinkmanlet::new(alpha, delta).unwrap();
         let (u, v) = vel(&k, &x, &y, &fx, &fy);
         let e = rel_err(&u, &v, &u0, &v0);
@@ -302,46 +309,3 @@ fn setup_is_fast() {
     // 10 ms is the requirement; the test machine is shared, so allow wall-clock noise
     assert!(times[4] < 0.02, "median set-up {:.2} ms", 1e3 * times[4]);
 }
-
-// TEMP-DIAG-BEGIN
-#[test]
-#[ignore]
-fn diag_timing() {
-    let t = std::time::Instant::now();
-    let _ = reference::coefficients(1.0, 0.045, 0.0);
-    println!("ref r=0: {:?}", t.elapsed());
-    let t = std::time::Instant::now();
-    let _ = reference::coefficients(1.0, 0.045, 0.316);
-    println!("ref r=0.316: {:?}", t.elapsed());
-    let t = std::time::Instant::now();
-    let _ = reference::coefficients(1.0, 0.045, 3.0);
-    println!("ref r=3: {:?}", t.elapsed());
-    let k = Brinkmanlet::new(1.0, 0.045).unwrap();
-    let t = std::time::Instant::now();
-    let _ = k.coefficients_exact(0.7);
-    println!("exact r=0.7: {:?}", t.elapsed());
-    let t = std::time::Instant::now();
-    let _ = k.coefficients_exact(2500.0);
-    println!("exact r=2500: {:?}", t.elapsed());
-}
-#[test]
-#[ignore]
-fn diag_table() {
-    for &(alpha, delta) in &[(1.0, 0.045), (1e-8, 0.045), (20.0, 0.001), (0.5, 0.2)] {
-        let k = Brinkmanlet::new(alpha, delta).unwrap();
-        let ex = pisces_models::swimmer::kernel::exact::Exact::new(alpha, delta);
-        let mut w = (0.0f64, 0.0f64, 0.0, 0.0);
-        for i in 0..300 {
-            let r = 1e-5 * 1.05f64.powi(i);
-            if r > 1e3 { break; }
-            let (h1, h2) = k.coefficients(r);
-            let (g1, g2) = ex.coefficients(r);
-            let e1 = (h1 - g1).abs() / g1.abs().max(0.08);
-            let e2 = (h2 - g2).abs() / g2.abs();
-            if e1 > w.0 { w.0 = e1; w.2 = r; }
-            if e2 > w.1 { w.1 = e2; w.3 = r; }
-        }
-        println!("alpha {alpha} delta {delta}: H1 {:.2e} at r {:.3e}, H2 {:.2e} at r {:.3e}", w.0, w.2, w.1, w.3);
-    }
-}
-// TEMP-DIAG-END

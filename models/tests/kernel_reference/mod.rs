@@ -37,34 +37,46 @@ const WGK: [f64; 8] = [
 ];
 const WG: [f64; 4] = [0.129_484_966_168_869_7, 0.279_705_391_489_276_7, 0.381_830_050_505_118_9, 0.417_959_183_673_469_4];
 
-fn gk<F: Fn(f64) -> (f64, f64)>(f: &F, a: f64, b: f64) -> ((f64, f64), f64) {
+/// GK 7/15 of a pair of integrands: (Kronrod values, |Kronrod − Gauss| per component,
+/// Kronrod integrals of |f| per component).
+fn gk<F: Fn(f64) -> (f64, f64)>(f: &F, a: f64, b: f64) -> ((f64, f64), (f64, f64), (f64, f64)) {
     let c = 0.5 * (a + b);
     let h = 0.5 * (b - a);
     let fc = f(c);
     let (mut k1, mut k2) = (fc.0 * WGK[7], fc.1 * WGK[7]);
     let (mut g1, mut g2) = (fc.0 * WG[3], fc.1 * WG[3]);
+    let (mut a1, mut a2) = (fc.0.abs() * WGK[7], fc.1.abs() * WGK[7]);
     for j in 0..7 {
         let x = h * XGK[j];
         let (l, r) = (f(c - x), f(c + x));
         k1 += WGK[j] * (l.0 + r.0);
         k2 += WGK[j] * (l.1 + r.1);
+        a1 += WGK[j] * (l.0.abs() + r.0.abs());
+        a2 += WGK[j] * (l.1.abs() + r.1.abs());
         if j % 2 == 1 {
             g1 += WG[j / 2] * (l.0 + r.0);
             g2 += WG[j / 2] * (l.1 + r.1);
         }
     }
-    ((k1 * h, k2 * h), ((k1 - g1).abs().max((k2 - g2).abs())) * h)
+    let h = h.abs();
+    ((k1 * h, k2 * h), ((k1 - g1).abs() * h, (k2 - g2).abs() * h), (a1 * h, a2 * h))
 }
 
-/// Adaptive GK of a pair of integrands to absolute tolerance `tol`.
-fn adapt<F: Fn(f64) -> (f64, f64)>(f: &F, a: f64, b: f64, tol: f64, depth: u32) -> (f64, f64) {
-    let (v, e) = gk(f, a, b);
-    if e <= tol || depth >= 30 {
+/// Adaptive GK of a pair of integrands, component c to absolute tolerance `tol.c`; a piece
+/// is also accepted once |K − G| is at the noise level of the integrand (1e-13 of ∫|f|
+/// there: `puruspe`'s J0, J1 are accurate to ~1e-14..1e-13 at large arguments), so that an
+/// unreachable tolerance cannot make the bisection run away. (|K − G| estimates the
+/// 7-point Gauss error; the 15-point Kronrod value kept is far more accurate.)
+fn adapt<F: Fn(f64) -> (f64, f64)>(f: &F, a: f64, b: f64, tol: (f64, f64), depth: u32) -> (f64, f64) {
+    let (v, e, abs) = gk(f, a, b);
+    let ok = |e: f64, t: f64, ab: f64| e <= t || e <= 1e-13 * ab;
+    if (ok(e.0, tol.0, abs.0) && ok(e.1, tol.1, abs.1)) || depth >= 20 {
         return v;
     }
     let c = 0.5 * (a + b);
-    let l = adapt(f, a, c, 0.5 * tol, depth + 1);
-    let r = adapt(f, c, b, 0.5 * tol, depth + 1);
+    let half = (0.5 * tol.0, 0.5 * tol.1);
+    let l = adapt(f, a, c, half, depth + 1);
+    let r = adapt(f, c, b, half, depth + 1);
     (l.0 + r.0, l.1 + r.1)
 }
 
@@ -119,15 +131,18 @@ pub fn coefficients(alpha: f64, delta: f64, r: f64) -> (f64, f64) {
     edges.push(k_osc);
     edges.sort_by(|a, b| a.partial_cmp(b).unwrap());
     edges.dedup();
+    // per-component scales: ∫|g| over the non-oscillatory part
     let scale = {
-        let mut s = 0.0;
+        let mut s = (0.0f64, 0.0f64);
         for w in edges.windows(2) {
-            s += gk(&g, w[0], w[1]).0.0.abs();
+            let ab = gk(&g, w[0], w[1]).2;
+            s.0 += ab.0;
+            s.1 += ab.1;
         }
-        s.max(1e-300)
+        (s.0.max(1e-300), s.1.max(1e-300))
     };
     for w in edges.windows(2) {
-        let v = adapt(&g, w[0], w[1], tol * scale, 0);
+        let v = adapt(&g, w[0], w[1], (tol * scale.0, tol * scale.1), 0);
         total.0 += v.0;
         total.1 += v.1;
     }
@@ -139,7 +154,7 @@ pub fn coefficients(alpha: f64, delta: f64, r: f64) -> (f64, f64) {
         loop {
             let b = ((m + 0.25) * PI / r).min(kmax);
             if b > a {
-                pieces.push(adapt(&g, a, b, tol * scale * 1e-2, 0));
+                pieces.push(adapt(&g, a, b, (tol * scale.0 * 1e-2, tol * scale.1 * 1e-2), 0));
             }
             a = b;
             m += 1.0;
@@ -174,6 +189,11 @@ pub fn coefficients(alpha: f64, delta: f64, r: f64) -> (f64, f64) {
         }
     }
     (total.0 / (4.0 * PI) + shift, total.1 / (2.0 * PI))
+}
+
+/// The constant added to the natural H1 (zero at α = 0): (ln(α/2) + γ + 1/2)/(4π).
+pub fn h1_shift(alpha: f64) -> f64 {
+    if alpha == 0.0 { 0.0 } else { ((0.5 * alpha).ln() + EULER_GAMMA + 0.5) / (4.0 * PI) }
 }
 
 /// Reference velocities (targets = sources, self terms included) from per-pair

@@ -177,7 +177,8 @@ pub fn radial_integrals(alpha: f64, delta: f64, r: f64) -> (f64, f64) {
     (as_, cs)
 }
 
-/// Slow exact evaluation of (H1, H2) for one (α, δ); α = 0 is the closed-form Stokeslet.
+/// Slow exact evaluation of (H1, H2) for one (α, δ); α < `ALPHA_STOKES` is the closed-form
+/// Stokeslet.
 #[derive(Debug, Clone)]
 pub struct Exact {
     pub alpha: f64,
@@ -186,13 +187,19 @@ pub struct Exact {
     gamma: Vec<f64>,
 }
 
+/// Below this α the kernel is the closed-form Stokeslet: the Brinkman correction to
+/// force-free velocities is O(α² r² ln(1/α)) < 1e-30 for r ≤ 1e3, far below rounding,
+/// while the radial integrals would need Bessel functions at arguments αρ near the
+/// underflow limit (α = 1e-300).
+pub const ALPHA_STOKES: f64 = 1e-20;
+
 /// Relative s/δ² below which the Taylor expansion at 0 is used.
 pub const TAYLOR_S: f64 = 1.0 / 16.0;
 
 impl Exact {
     pub fn new(alpha: f64, delta: f64) -> Exact {
         let mut gamma = Vec::new();
-        if alpha > 0.0 {
+        if alpha >= ALPHA_STOKES {
             let (_, c0) = radial_integrals(alpha, delta, 0.0);
             gamma = taylor_gamma(alpha, delta, -c0, 40);
         }
@@ -202,7 +209,7 @@ impl Exact {
     /// (H1, H2) at r, with H1's α → 0 divergent constant removed (see `h1_shift`).
     pub fn coefficients(&self, r: f64) -> (f64, f64) {
         let (alpha, delta) = (self.alpha, self.delta);
-        if alpha == 0.0 {
+        if alpha < ALPHA_STOKES {
             return stokes(delta, r);
         }
         let s = r * r;

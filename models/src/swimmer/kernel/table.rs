@@ -2,9 +2,11 @@
 //!
 //! Intervals: octaves [2^e, 2^{e+1}) of s, each cut into `M` equal pieces; the interval of
 //! s is read off the bits of the (clamped) double: `k = (bits(s) >> SHIFT) − base`. Below
-//! `s0` (a power of two ≤ δ²/64) one polynomial covers [0, s0) (entry 0). On each interval
-//! H1 and H2 are interpolated at `NC` Chebyshev nodes and stored as monomial coefficients
-//! in t = s − c, c the interval centre (also read off the bits: no load, no rounding).
+//! `s0` (a power of two ≤ δ²/64) one polynomial covers [0, s0) (entry 0). One polynomial
+//! per interval represents A(s) = H1 − h1_const + s H2 (so H2 = −2A', H1 = A + 2sA'); it is
+//! fitted to H2 (through A' = −H2/2) and to A at `NC` Chebyshev nodes (see `fit`) and
+//! stored as monomial coefficients in t = s − c, c the interval centre (also read off the
+//! bits: no load, no rounding).
 
 use super::bessel::{self, Bessel};
 use super::exact::{self, Blob};
@@ -57,22 +59,44 @@ fn cheb_nodes() -> [f64; NC] {
     x
 }
 
-/// Monomial coefficients (in u ∈ [-1, 1]) of the polynomial interpolating `vals` at the
-/// Chebyshev nodes; then re-expanded in t = s − c where s = mid + half·u.
-fn fit(vals: &[f64; NC], mid: f64, half: f64, c: f64, out: &mut [f64]) {
-    // Chebyshev coefficients a_j = (2/N) Σ_i v_i T_j(x_i) (a_0 halved)
-    let mut a = [0.0; NC];
-    for (j, aj) in a.iter_mut().enumerate() {
-        let mut acc = 0.0;
-        for i in 0..NC {
-            let theta = (2 * (NC - 1 - i) + 1) as f64 * PI / (2 * NC) as f64; // x_i = cos(theta)
-            acc += vals[i] * (j as f64 * theta).cos();
+/// What `fit` needs of the Chebyshev nodes: the nodes u_i and T_j(u_i) (computed once per
+/// table, not per interval).
+struct ChebBasis {
+    u: [f64; NC],
+    t: [[f64; NC]; NC],
+}
+
+impl ChebBasis {
+    fn new() -> ChebBasis {
+        let mut t = [[0.0; NC]; NC];
+        for (j, row) in t.iter_mut().enumerate() {
+            for (i, tji) in row.iter_mut().enumerate() {
+                let theta = (2 * (NC - 1 - i) + 1) as f64 * PI / (2 * NC) as f64; // u_i = cos(theta)
+                *tji = (j as f64 * theta).cos();
+            }
         }
-        *aj = acc * 2.0 / NC as f64;
+        ChebBasis { u: cheb_nodes(), t }
     }
-    a[0] *= 0.5;
-    // Chebyshev -> monomials in u
-    let mut p = [0.0; NC]; // result
+
+    /// Chebyshev coefficients a_j = (2/N) Σ_i v_i T_j(u_i) (a_0 halved) of the polynomial
+    /// interpolating `vals` at the nodes.
+    fn coefs(&self, vals: &[f64; NC]) -> [f64; NC] {
+        let mut a = [0.0; NC];
+        for (j, aj) in a.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (i, v) in vals.iter().enumerate() {
+                acc += v * self.t[j][i];
+            }
+            *aj = acc * 2.0 / NC as f64;
+        }
+        a[0] *= 0.5;
+        a
+    }
+}
+
+/// Chebyshev series -> monomial coefficients (same variable u).
+fn cheb_to_mono(a: &[f64; NC]) -> [f64; NC] {
+    let mut p = [0.0; NC];
     let mut tkm1 = [0.0; NC]; // T_{k-1}
     let mut tk = [0.0; NC]; // T_k
     tkm1[0] = 1.0;
@@ -96,6 +120,35 @@ fn fit(vals: &[f64; NC], mid: f64, half: f64, c: f64, out: &mut [f64]) {
         tkm1 = tk;
         tk = tn;
     }
+    p
+}
+
+/// Monomial coefficients in t = s − c of the degree NC−1 polynomial p(u), s = mid + half·u,
+/// fitted from the values `vals` of A and the values `dvals` of dA/du at the Chebyshev
+/// nodes u_i: p' is the discrete least-squares fit of degree NC−2 to `dvals` (the
+/// Chebyshev interpolant with its last coefficient dropped) and p(0) makes the mean of
+/// vals_i − p(u_i) vanish. Fitting the derivative data instead of interpolating the
+/// values keeps A' = −H2/2 (hence H2) to ~1e-13 relative: differences of rounded values
+/// of A would lose the digits of the large constant part of A (which dominates its
+/// variation over an interval by up to ~1e4) in the derivative.
+fn fit(cb: &ChebBasis, vals: &[f64; NC], dvals: &[f64; NC], mid: f64, half: f64, c: f64, out: &mut [f64]) {
+    let mut b = cb.coefs(dvals);
+    b[NC - 1] = 0.0;
+    let q = cheb_to_mono(&b);
+    let mut p = [0.0; NC];
+    for k in 0..NC - 1 {
+        p[k + 1] = q[k] / (k + 1) as f64;
+    }
+    let u = &cb.u;
+    let mut c0 = 0.0;
+    for i in 0..NC {
+        let mut pu = 0.0;
+        for k in (1..NC).rev() {
+            pu = (pu + p[k]) * u[i];
+        }
+        c0 += vals[i] - pu;
+    }
+    p[0] = c0 / NC as f64;
     // u = (t + c − mid)/half = t/half + e, e = (c − mid)/half: expand Σ p_k u^k in t
     let e = (c - mid) / half;
     // Taylor shift: q(w) = p(w + e), then scale t^k by half^{-k}
@@ -188,7 +241,7 @@ fn integrands_from(b: &Bessel, blob: &Blob, rho: f64) -> (f64, f64) {
 }
 
 impl Table {
-    /// Table for α = 0 (closed-form Stokeslet values) or α > 0.
+    /// Table for α < `ALPHA_STOKES` (closed-form Stokeslet values) or α > 0.
     pub fn new(alpha: f64, delta: f64) -> Table {
         let d2 = delta * delta;
         // s0: power of two <= δ²/64
@@ -217,24 +270,27 @@ impl Table {
                 nodes.push(0.5 * (a + b) + 0.5 * (b - a) * ui);
             }
         }
-        let vals = if alpha == 0.0 {
+        let vals = if alpha < exact::ALPHA_STOKES {
             nodes.iter().map(|&s| exact::stokes(delta, s.sqrt())).collect::<Vec<_>>()
         } else {
             brinkman_values(alpha, delta, &nodes)
         };
+        let cb = ChebBasis::new();
         for (n, &(a, b)) in geom.iter().enumerate() {
             // A(s) = H1 − c + s H2 (= −B'/r − c): H2 = −2 A', H1 − c = A + 2 s A'
+            let (mid, half) = (0.5 * (a + b), 0.5 * (b - a));
             let mut v1 = [0.0; NC];
+            let mut d1 = [0.0; NC];
             for i in 0..NC {
                 let (h1, h2) = vals[n * NC + i];
                 v1[i] = (h1 - h1_const) + nodes[n * NC + i] * h2;
+                d1[i] = -0.5 * half * h2; // dA/du
             }
-            let (mid, half) = (0.5 * (a + b), 0.5 * (b - a));
             let entries: Vec<usize> = if n == 0 { (0..M).collect() } else { vec![M + n - 1] };
             for k in entries {
                 let c = f64::from_bits(((base + k as u64) << SHIFT) | HALF);
                 let off = k * STRIDE;
-                fit(&v1, mid, half, c, &mut flat[off..off + NC]);
+                fit(&cb, &v1, &d1, mid, half, c, &mut flat[off..off + NC]);
             }
         }
         let coef = flat.chunks_exact(STRIDE).map(|c| Line(c.try_into().unwrap())).collect();
