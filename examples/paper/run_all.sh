@@ -12,15 +12,17 @@
 #   --reduced   a quick look at every experiment: T = 4 (10 observation times, 20 outputs),
 #               300 samples per stage, data made afresh at T = 4 with the same seeds into
 #               DIR/data/; runs go to runs/paper-reduced/<experiment>.
-#   --samples N, --T T  override the samples per stage / the final time (implies fresh data
-#               at that T, like --reduced).
+#   --samples N override the samples per stage (on the committed data).
+#   --T T       override the final time; the data are made afresh at that T (same seeds)
+#               into DIR/data-T<T>/.
 #   --only LIST comma-separated experiments (default: all twelve).
 #   --threads N worker threads of each run (RAYON_NUM_THREADS).
 #   --set K=V   further overrides passed to every `pisces run`.
 #
-# Resumable: an experiment whose DIR/<name>/summary.json exists is skipped; an interrupted
-# one is continued from its checkpoint with `pisces run --resume`, giving the same result
-# as an uninterrupted run. Kill the script at any time and start it again with the same
+# Resumable: every experiment is run with `pisces run --resume`, which continues an
+# interrupted run from its checkpoint (same result as an uninterrupted run), rewrites a
+# finished one's files unchanged, and refuses, with exit code 2, a run directory made
+# with other options or data. Kill the script at any time and start it again with the same
 # options. The table is written to DIR/table.txt and DIR/table.md and printed; it can be
 # printed again at any time with
 #
@@ -48,7 +50,7 @@ while [ $# -gt 0 ]; do
         --T) TFINAL=$2; shift 2 ;;
         --threads) THREADS=$2; shift 2 ;;
         --set) SETS+=(--set "$2"); shift 2 ;;
-        -h|--help) sed -n '2,31p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,30p' "$0"; exit 0 ;;
         *) echo "run_all.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -82,7 +84,7 @@ RUN_SETS+=(${SETS[@]+"${SETS[@]}"})
 
 # Data: at a changed T the observations differ, so make them afresh (same seeds).
 if [ -n "$TFINAL" ]; then
-    "$HERE/make_data.sh" --out-dir "$OUT/data" -- "${SYNTH_SETS[@]}"
+    "$HERE/make_data.sh" --out-dir "$OUT/data-T$TFINAL" -- "${SYNTH_SETS[@]}"
 else
     "$HERE/make_data.sh"
 fi
@@ -97,16 +99,12 @@ for name in $LIST; do
     dir="$OUT/$name"
     extra=()
     if [ -n "$TFINAL" ]; then
-        extra+=(--set "data.file=\"$OUT/data/$(basename "$(data_file "$conf")")\"")
+        extra+=(--set "data.file=\"$OUT/data-T$TFINAL/$(basename "$(data_file "$conf")")\"")
     fi
-    if [ -f "$dir/summary.json" ]; then
-        log "$name: done earlier (delete $dir to redo it)"
-    else
-        log "$name: pisces run examples/paper/$name.toml --out $dir --resume ${RUN_SETS[*]:-} ${extra[*]:-}"
-        start=$(date +%s)
-        "$PISCES" run "$conf" --out "$dir" --resume "${RUN_SETS[@]}" ${extra[@]+"${extra[@]}"}
-        log "$name: finished in $(( $(date +%s) - start )) s (this invocation)"
-    fi
+    log "$name: pisces run examples/paper/$name.toml --out $dir --resume ${RUN_SETS[*]:-} ${extra[*]:-}"
+    start=$(date +%s)
+    "$PISCES" run "$conf" --out "$dir" --resume ${RUN_SETS[@]+"${RUN_SETS[@]}"} ${extra[@]+"${extra[@]}"}
+    log "$name: finished in $(( $(date +%s) - start )) s (this invocation)"
     "$PISCES" plot "$dir" > /dev/null
 done
 

@@ -11,7 +11,7 @@ def write(path, values, channel, nominal, sigma, seed, description):
     data = {
         "values": values,
         "channels": [channel] * len(values),
-        "meta": {"noise_level": sigma, "seed": seed, "nominal": nominal, "description": description},
+        "meta": {"seed": seed, "nominal": nominal, "description": description},
     }
     with open(path, "w") as f:
         json.dump(data, f, indent=1)

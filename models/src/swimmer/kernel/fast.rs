@@ -16,6 +16,9 @@ pub enum Path {
     Avx2,
     #[cfg(target_arch = "x86_64")]
     Avx512,
+    /// AVX-512 row by row (u_j through memory), line loads + transpose (for comparison).
+    #[cfg(target_arch = "x86_64")]
+    Avx512Rows,
     /// AVX-512 with gathers instead of line loads + transpose (for comparison).
     #[cfg(target_arch = "x86_64")]
     Avx512Gather,
@@ -29,6 +32,9 @@ impl Path {
                 return Path::Scalar;
             }
             if std::arch::is_x86_feature_detected!("avx512f") && std::env::var_os("PISCES_KERNEL_AVX2").is_none() {
+                if std::env::var_os("PISCES_KERNEL_ROWS").is_some() {
+                    return Path::Avx512Rows;
+                }
                 if std::env::var_os("PISCES_KERNEL_GATHER").is_some() {
                     return Path::Avx512Gather;
                 }
@@ -49,21 +55,12 @@ impl Path {
             match name {
                 "avx512" if avx512 => return Some(Path::Avx512),
                 "avx512-gather" if avx512 => return Some(Path::Avx512Gather),
+                "avx512-rows" if avx512 => return Some(Path::Avx512Rows),
                 "avx2" if avx2 => return Some(Path::Avx2),
                 _ => {}
             }
         }
         if name == "scalar" { Some(Path::Scalar) } else { None }
-    }
-
-    pub fn lanes(self) -> usize {
-        match self {
-            Path::Scalar => 1,
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => 4,
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx512 | Path::Avx512Gather => 8,
-        }
     }
 }
 
@@ -94,7 +91,14 @@ pub fn with_scratch<R>(n: usize, f: impl FnOnce(Scratch<'_>) -> R) -> R {
         let (fx, rest) = rest.split_at_mut(STACK);
         let (fy, rest) = rest.split_at_mut(STACK);
         let (u, v) = rest.split_at_mut(STACK);
-        f(Scratch { x: &mut x[..len], y: &mut y[..len], fx: &mut fx[..len], fy: &mut fy[..len], u: &mut u[..len], v: &mut v[..len] })
+        f(Scratch {
+            x: &mut x[..len],
+            y: &mut y[..len],
+            fx: &mut fx[..len],
+            fy: &mut fy[..len],
+            u: &mut u[..len],
+            v: &mut v[..len],
+        })
     } else {
         let mut buf = vec![0.0f64; 6 * len];
         let (x, rest) = buf.split_at_mut(len);
@@ -120,7 +124,9 @@ pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => unsafe { x86::sym_avx2(tab, n, sc) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { x86::sym_avx512t(tab, n, sc) },
+        Path::Avx512 => unsafe { x86::sym_tiled(tab, n, sc) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512Rows => unsafe { x86::sym_avx512t(tab, n, sc) },
         #[cfg(target_arch = "x86_64")]
         Path::Avx512Gather => unsafe { x86::sym_avx512(tab, n, sc) },
     }
@@ -161,7 +167,16 @@ fn eval_aw(tab: &Table, s: f64) -> (f64, f64) {
 }
 
 /// Targets × sources sum (no symmetry); sources padded in sc, targets plain slices.
-pub fn velocities_targets(path: Path, tab: &Table, tx: &[f64], ty: &[f64], n: usize, sc: &Scratch<'_>, u: &mut [f64], v: &mut [f64]) {
+pub fn velocities_targets(
+    path: Path,
+    tab: &Table,
+    tx: &[f64],
+    ty: &[f64],
+    n: usize,
+    sc: &Scratch<'_>,
+    u: &mut [f64],
+    v: &mut [f64],
+) {
     let _ = path;
     for i in 0..tx.len() {
         let (xi, yi) = (tx[i], ty[i]);
@@ -428,4 +443,305 @@ mod x86 {
 
     #[repr(C, align(64))]
     struct Idx([u64; 8]);
+    #[repr(C, align(64))]
+    struct Kb([Idx; 8]);
+
+    /// Interval offsets (in doubles, relative to the table start) and t = s − centre.
+    #[inline]
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn index8(s_lo: __m512d, base: __m512i, half: __m512i, s: __m512d) -> (__m512i, __m512d) {
+        // s < s_hi is guaranteed by the caller's table-range check (a NaN maps to s_lo)
+        let scl = _mm512_max_pd(s, s_lo);
+        let hi = _mm512_srli_epi64::<{ SHIFT }>(_mm512_castpd_si512(scl));
+        let k = _mm512_slli_epi64::<3>(_mm512_sub_epi64(hi, base));
+        let c = _mm512_castsi512_pd(_mm512_or_si512(_mm512_slli_epi64::<{ SHIFT }>(hi), half));
+        (k, _mm512_sub_pd(s, c))
+    }
+
+    /// (A, 2A') from 8 line offsets in memory at kp.
+    #[inline]
+    #[target_feature(enable = "avx512f,fma")]
+    unsafe fn lines8<const EO: bool>(cf: *const f64, kp: *const u64, t: __m512d) -> (__m512d, __m512d) {
+        unsafe {
+            let ld = |m: usize| std::ptr::read_volatile(kp.add(m)) as usize;
+            let r0 = _mm512_load_pd(cf.add(ld(0)));
+            let r1 = _mm512_load_pd(cf.add(ld(1)));
+            let r2 = _mm512_load_pd(cf.add(ld(2)));
+            let r3 = _mm512_load_pd(cf.add(ld(3)));
+            let r4 = _mm512_load_pd(cf.add(ld(4)));
+            let r5 = _mm512_load_pd(cf.add(ld(5)));
+            let r6 = _mm512_load_pd(cf.add(ld(6)));
+            let r7 = _mm512_load_pd(cf.add(ld(7)));
+            let t0 = _mm512_unpacklo_pd(r0, r1);
+            let t1 = _mm512_unpackhi_pd(r0, r1);
+            let t2 = _mm512_unpacklo_pd(r2, r3);
+            let t3 = _mm512_unpackhi_pd(r2, r3);
+            let t4 = _mm512_unpacklo_pd(r4, r5);
+            let t5 = _mm512_unpackhi_pd(r4, r5);
+            let t6 = _mm512_unpacklo_pd(r6, r7);
+            let t7 = _mm512_unpackhi_pd(r6, r7);
+            let u0 = _mm512_shuffle_f64x2::<0x88>(t0, t2);
+            let u1 = _mm512_shuffle_f64x2::<0xDD>(t0, t2);
+            let u2 = _mm512_shuffle_f64x2::<0x88>(t1, t3);
+            let u3 = _mm512_shuffle_f64x2::<0xDD>(t1, t3);
+            let v0 = _mm512_shuffle_f64x2::<0x88>(t4, t6);
+            let v1 = _mm512_shuffle_f64x2::<0xDD>(t4, t6);
+            let v2 = _mm512_shuffle_f64x2::<0x88>(t5, t7);
+            let v3 = _mm512_shuffle_f64x2::<0xDD>(t5, t7);
+            let c0 = _mm512_shuffle_f64x2::<0x88>(u0, v0);
+            let c4 = _mm512_shuffle_f64x2::<0xDD>(u0, v0);
+            let c2 = _mm512_shuffle_f64x2::<0x88>(u1, v1);
+            let c6 = _mm512_shuffle_f64x2::<0xDD>(u1, v1);
+            let c1 = _mm512_shuffle_f64x2::<0x88>(u2, v2);
+            let c5 = _mm512_shuffle_f64x2::<0xDD>(u2, v2);
+            let c3 = _mm512_shuffle_f64x2::<0x88>(u3, v3);
+            let c7 = _mm512_shuffle_f64x2::<0xDD>(u3, v3);
+            if EO {
+                // A = E(u) + t O(u), u = t²; 2A' = 2O + 4t E'(u) + 4u O'(u): two independent
+                // Horner chains of depth 3 instead of one of depth 8 (the t terms are
+                // ready before the coefficients arrive)
+                let u = _mm512_mul_pd(t, t);
+                let t2 = _mm512_add_pd(t, t);
+                let t4 = _mm512_add_pd(t2, t2);
+                let u4 = _mm512_mul_pd(t2, t2);
+                let mut e = _mm512_fmadd_pd(c6, u, c4);
+                let mut de = _mm512_fmadd_pd(c6, u, e);
+                e = _mm512_fmadd_pd(e, u, c2);
+                de = _mm512_fmadd_pd(de, u, e);
+                e = _mm512_fmadd_pd(e, u, c0);
+                let mut o = _mm512_fmadd_pd(c7, u, c5);
+                let mut dod = _mm512_fmadd_pd(c7, u, o);
+                o = _mm512_fmadd_pd(o, u, c3);
+                dod = _mm512_fmadd_pd(dod, u, o);
+                o = _mm512_fmadd_pd(o, u, c1);
+                let a = _mm512_fmadd_pd(t, o, e);
+                let w2 = _mm512_fmadd_pd(u4, dod, _mm512_fmadd_pd(t4, de, _mm512_add_pd(o, o)));
+                return (a, w2);
+            }
+            let mut a = c7;
+            let mut d = a;
+            a = _mm512_fmadd_pd(a, t, c6);
+            d = _mm512_fmadd_pd(d, t, a);
+            a = _mm512_fmadd_pd(a, t, c5);
+            d = _mm512_fmadd_pd(d, t, a);
+            a = _mm512_fmadd_pd(a, t, c4);
+            d = _mm512_fmadd_pd(d, t, a);
+            a = _mm512_fmadd_pd(a, t, c3);
+            d = _mm512_fmadd_pd(d, t, a);
+            a = _mm512_fmadd_pd(a, t, c2);
+            d = _mm512_fmadd_pd(d, t, a);
+            a = _mm512_fmadd_pd(a, t, c1);
+            d = _mm512_fmadd_pd(d, t, a);
+            a = _mm512_fmadd_pd(a, t, c0);
+            (a, _mm512_add_pd(d, d))
+        }
+    }
+
+    /// Rotation index: lane l takes lane (l + r) mod 8.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn rot_idx(r: usize) -> __m512i {
+        let r = r as i64;
+        _mm512_set_epi64(
+            (7 + r) & 7,
+            (6 + r) & 7,
+            (5 + r) & 7,
+            (4 + r) & 7,
+            (3 + r) & 7,
+            (2 + r) & 7,
+            (1 + r) & 7,
+            r & 7,
+        )
+    }
+
+    /// Tiled symmetric sum: tiles of 8 points; a tile pair (I, J), I < J, is 8 vectors of
+    /// 8 pairs (lane l: point (l + r) mod 8 of I with point l of J, r = 0..8), the J
+    /// accumulators in registers, I's rotated data and accumulators in aligned stack
+    /// arrays; the diagonal tile uses r = 1..3 and half of r = 4. Each block of vectors
+    /// is done in two passes: (1) distances, line offsets and t for all its vectors,
+    /// (2) line loads, transpose, polynomial and the pair updates; so the line loads'
+    /// addresses are known early and the out-of-order window holds independent work.
+    /// No horizontal sums, no misaligned read-modify-write of u_j. Needs buffers of
+    /// length ≥ 8 ⌈n/8⌉ (PAD = 8) with zero forces past n, every pair s below the table
+    /// end, and sc.u, sc.v zero on entry.
+    #[target_feature(enable = "avx512f,fma")]
+    pub unsafe fn sym_tiled(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
+        #[repr(C, align(64))]
+        struct Rot([[__m512d; 8]; 6]);
+        #[repr(C, align(64))]
+        struct Tb([__m512d; 8]);
+        let (h10, _) = tab.eval(0.0);
+        let cf = tab.ptr();
+        let s_lo = _mm512_set1_pd(tab.s_lo);
+        let base = _mm512_set1_epi64(tab.base as i64);
+        let half = _mm512_set1_epi64(HALF as i64);
+        let nt = n / 8;
+        let nr = n.div_ceil(8);
+        assert!(sc.x.len() >= 8 * nr && sc.y.len() >= 8 * nt && sc.fx.len() >= 8 * nt && sc.fy.len() >= 8 * nt);
+        assert!(sc.u.len() >= 8 * nr && sc.v.len() >= 8 * nr);
+        let px = sc.x.as_ptr();
+        let py = sc.y.as_ptr();
+        let pfx = sc.fx.as_ptr();
+        let pfy = sc.fy.as_ptr();
+        let pu = sc.u.as_mut_ptr();
+        let pv = sc.v.as_mut_ptr();
+        let h10v = _mm512_set1_pd(h10);
+        let mut rot = Rot([[_mm512_setzero_pd(); 8]; 6]);
+        let mut kb = Kb([
+            Idx([0; 8]),
+            Idx([0; 8]),
+            Idx([0; 8]),
+            Idx([0; 8]),
+            Idx([0; 8]),
+            Idx([0; 8]),
+            Idx([0; 8]),
+            Idx([0; 8]),
+        ]);
+        let mut tb = Tb([_mm512_setzero_pd(); 8]);
+        // one vector of pairs, pass 2: rotated I data at r against (xj, yj, fxj, fyj)
+        macro_rules! pair {
+            ($r:expr, $xj:expr, $yj:expr, $fxj:expr, $fyj:expr, $auj:ident, $avj:ident, $mask:expr) => {{
+                let r = $r;
+                let (xr, yr, fxr, fyr) = (rot.0[0][r], rot.0[1][r], rot.0[2][r], rot.0[3][r]);
+                let dx = _mm512_sub_pd(xr, $xj);
+                let dy = _mm512_sub_pd(yr, $yj);
+                let (mut a, mut w2) = lines8::<true>(cf, kb.0[r].0.as_ptr(), tb.0[r]);
+                if $mask != 0xFF {
+                    a = _mm512_maskz_mov_pd($mask, a);
+                    w2 = _mm512_maskz_mov_pd($mask, w2);
+                }
+                let wj = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, $fyj, _mm512_mul_pd(dy, $fxj)));
+                let wi = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyr, _mm512_mul_pd(dy, fxr)));
+                rot.0[4][r] = _mm512_fmadd_pd(a, $fxj, _mm512_fnmadd_pd(wj, dy, rot.0[4][r]));
+                rot.0[5][r] = _mm512_fmadd_pd(a, $fyj, _mm512_fmadd_pd(wj, dx, rot.0[5][r]));
+                $auj = _mm512_fmadd_pd(a, fxr, _mm512_fnmadd_pd(wi, dy, $auj));
+                $avj = _mm512_fmadd_pd(a, fyr, _mm512_fmadd_pd(wi, dx, $avj));
+            }};
+        }
+        // pass 1 for vector r
+        macro_rules! prep {
+            ($r:expr, $xj:expr, $yj:expr) => {{
+                let r = $r;
+                let dx = _mm512_sub_pd(rot.0[0][r], $xj);
+                let dy = _mm512_sub_pd(rot.0[1][r], $yj);
+                let s = _mm512_fmadd_pd(dx, dx, _mm512_mul_pd(dy, dy));
+                let (k, t) = index8(s_lo, base, half, s);
+                _mm512_store_si512(kb.0[r].0.as_mut_ptr() as *mut __m512i, k);
+                tb.0[r] = t;
+            }};
+        }
+        for ti in 0..nt {
+            let i0 = 8 * ti;
+            unsafe {
+                let xi = _mm512_loadu_pd(px.add(i0));
+                let yi = _mm512_loadu_pd(py.add(i0));
+                let fxi = _mm512_loadu_pd(pfx.add(i0));
+                let fyi = _mm512_loadu_pd(pfy.add(i0));
+                for r in 0..8 {
+                    let idx = rot_idx(r);
+                    rot.0[0][r] = _mm512_permutexvar_pd(idx, xi);
+                    rot.0[1][r] = _mm512_permutexvar_pd(idx, yi);
+                    rot.0[2][r] = _mm512_permutexvar_pd(idx, fxi);
+                    rot.0[3][r] = _mm512_permutexvar_pd(idx, fyi);
+                    rot.0[4][r] = _mm512_setzero_pd();
+                    rot.0[5][r] = _mm512_setzero_pd();
+                }
+                // diagonal tile: pairs {l, l + r}, r = 1, 2, 3, and l < 4 for r = 4
+                let mut auj = _mm512_loadu_pd(pu.add(i0));
+                let mut avj = _mm512_loadu_pd(pv.add(i0));
+                for r in 1..5 {
+                    prep!(r, xi, yi);
+                }
+                for r in 1..4 {
+                    pair!(r, xi, yi, fxi, fyi, auj, avj, 0xFF);
+                }
+                pair!(4, xi, yi, fxi, fyi, auj, avj, 0x0F);
+                _mm512_storeu_pd(pu.add(i0), auj);
+                _mm512_storeu_pd(pv.add(i0), avj);
+                for tj in ti + 1..nt {
+                    let j0 = 8 * tj;
+                    let xj = _mm512_loadu_pd(px.add(j0));
+                    let yj = _mm512_loadu_pd(py.add(j0));
+                    let fxj = _mm512_loadu_pd(pfx.add(j0));
+                    let fyj = _mm512_loadu_pd(pfy.add(j0));
+                    let mut auj = _mm512_loadu_pd(pu.add(j0));
+                    let mut avj = _mm512_loadu_pd(pv.add(j0));
+                    for r in 0..8 {
+                        prep!(r, xj, yj);
+                    }
+                    for r in 0..8 {
+                        pair!(r, xj, yj, fxj, fyj, auj, avj, 0xFF);
+                    }
+                    _mm512_storeu_pd(pu.add(j0), auj);
+                    _mm512_storeu_pd(pv.add(j0), avj);
+                }
+                // un-rotate the tile's accumulators (lane l of rotation r is point l + r)
+                let mut su = _mm512_loadu_pd(pu.add(i0));
+                let mut sv = _mm512_loadu_pd(pv.add(i0));
+                for r in 0..8 {
+                    let idx = rot_idx(8 - r);
+                    su = _mm512_add_pd(su, _mm512_permutexvar_pd(idx, rot.0[4][r]));
+                    sv = _mm512_add_pd(sv, _mm512_permutexvar_pd(idx, rot.0[5][r]));
+                }
+                su = _mm512_fmadd_pd(h10v, fxi, su);
+                sv = _mm512_fmadd_pd(h10v, fyi, sv);
+                _mm512_storeu_pd(pu.add(i0), su);
+                _mm512_storeu_pd(pv.add(i0), sv);
+            }
+        }
+        // the n mod 8 points past the last full tile: row by row against every earlier
+        // point (chunks of 8, lanes j ≥ i masked), u_j through aligned memory
+        for i in 8 * nt..n {
+            unsafe {
+                let xi = _mm512_set1_pd(*px.add(i));
+                let yi = _mm512_set1_pd(*py.add(i));
+                let fxi = _mm512_set1_pd(*pfx.add(i));
+                let fyi = _mm512_set1_pd(*pfy.add(i));
+                let mut au = _mm512_setzero_pd();
+                let mut av = _mm512_setzero_pd();
+                let nc = i.div_ceil(8);
+                let mut c0 = 0;
+                while c0 < nc {
+                    let c1 = (c0 + 8).min(nc);
+                    for c in c0..c1 {
+                        let j0 = 8 * c;
+                        let dx = _mm512_sub_pd(xi, _mm512_loadu_pd(px.add(j0)));
+                        let dy = _mm512_sub_pd(yi, _mm512_loadu_pd(py.add(j0)));
+                        let s = _mm512_fmadd_pd(dx, dx, _mm512_mul_pd(dy, dy));
+                        let (k, t) = index8(s_lo, base, half, s);
+                        _mm512_store_si512(kb.0[c - c0].0.as_mut_ptr() as *mut __m512i, k);
+                        tb.0[c - c0] = t;
+                    }
+                    for c in c0..c1 {
+                        let j0 = 8 * c;
+                        let xj = _mm512_loadu_pd(px.add(j0));
+                        let yj = _mm512_loadu_pd(py.add(j0));
+                        let fxj = _mm512_loadu_pd(pfx.add(j0));
+                        let fyj = _mm512_loadu_pd(pfy.add(j0));
+                        let dx = _mm512_sub_pd(xi, xj);
+                        let dy = _mm512_sub_pd(yi, yj);
+                        let (mut a, mut w2) = lines8::<true>(cf, kb.0[c - c0].0.as_ptr(), tb.0[c - c0]);
+                        if j0 + 8 > i {
+                            let m: __mmask8 = ((1u32 << (i - j0)) - 1) as __mmask8;
+                            a = _mm512_maskz_mov_pd(m, a);
+                            w2 = _mm512_maskz_mov_pd(m, w2);
+                        }
+                        let wj = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyj, _mm512_mul_pd(dy, fxj)));
+                        let wi = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyi, _mm512_mul_pd(dy, fxi)));
+                        au = _mm512_fmadd_pd(a, fxj, _mm512_fnmadd_pd(wj, dy, au));
+                        av = _mm512_fmadd_pd(a, fyj, _mm512_fmadd_pd(wj, dx, av));
+                        let uj = _mm512_loadu_pd(pu.add(j0));
+                        let vj = _mm512_loadu_pd(pv.add(j0));
+                        _mm512_storeu_pd(pu.add(j0), _mm512_fmadd_pd(a, fxi, _mm512_fnmadd_pd(wi, dy, uj)));
+                        _mm512_storeu_pd(pv.add(j0), _mm512_fmadd_pd(a, fyi, _mm512_fmadd_pd(wi, dx, vj)));
+                    }
+                    c0 = c1;
+                }
+                let su = _mm512_reduce_add_pd(au);
+                let sv = _mm512_reduce_add_pd(av);
+                *pu.add(i) += su + h10 * *pfx.add(i);
+                *pv.add(i) += sv + h10 * *pfy.add(i);
+            }
+        }
+    }
 }
