@@ -11,7 +11,7 @@
 
 use pisces_core::ForwardModel;
 use pisces_models::swimmer::integrate::Workspace;
-use pisces_models::swimmer::kernel::{Brinkmanlet, FluidKernel};
+use pisces_models::swimmer::kernel::Brinkmanlet;
 use pisces_models::swimmer::{Observe, SwimmerConfig, SwimmerModel};
 use std::hint::black_box;
 use std::time::Instant;

@@ -85,20 +85,18 @@ pub fn with_scratch<R>(n: usize, f: impl FnOnce(Scratch<'_>) -> R) -> R {
     const STACK: usize = 256 + PAD;
     let len = n + PAD;
     if len <= STACK {
-        let mut buf = [0.0f64; 6 * STACK];
-        let (x, rest) = buf.split_at_mut(STACK);
-        let (y, rest) = rest.split_at_mut(STACK);
-        let (fx, rest) = rest.split_at_mut(STACK);
-        let (fy, rest) = rest.split_at_mut(STACK);
-        let (u, v) = rest.split_at_mut(STACK);
-        f(Scratch {
-            x: &mut x[..len],
-            y: &mut y[..len],
-            fx: &mut fx[..len],
-            fy: &mut fy[..len],
-            u: &mut u[..len],
-            v: &mut v[..len],
-        })
+        // only the 6 × len doubles used are zeroed (not the whole 12.7 KB array per call)
+        let mut buf = [const { std::mem::MaybeUninit::<f64>::uninit() }; 6 * STACK];
+        for seg in 0..6 {
+            for v in &mut buf[seg * STACK..seg * STACK + len] {
+                v.write(0.0);
+            }
+        }
+        let p = buf.as_mut_ptr() as *mut f64;
+        // SAFETY: the 6 segments [seg·STACK, seg·STACK + len) are disjoint, in bounds and
+        // initialised above.
+        let seg = |k: usize| unsafe { std::slice::from_raw_parts_mut(p.add(k * STACK), len) };
+        f(Scratch { x: seg(0), y: seg(1), fx: seg(2), fy: seg(3), u: seg(4), v: seg(5) })
     } else {
         let mut buf = vec![0.0f64; 6 * len];
         let (x, rest) = buf.split_at_mut(len);
