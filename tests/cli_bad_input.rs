@@ -104,7 +104,11 @@ fn parameters_and_priors() {
     let f = variant(
         dir.path(),
         "named_twice_noise",
-        &[("[\"a\", \"b\"]", "[\"a\", \"sigma\"]"), ("\"gaussian_known\"\nsigma = 0.5", "\"gaussian\""), ("[prior.b]", "[prior.sigma]")],
+        &[
+            ("[\"a\", \"b\"]", "[\"a\", \"sigma\"]"),
+            ("\"gaussian_known\"\nsigma = 0.5", "\"gaussian\""),
+            ("[prior.b]", "[prior.sigma]"),
+        ],
     );
     expect_bad(dir.path(), &f, &[], &["sigma", "named twice"]);
     let f = variant(dir.path(), "empty_support", &[("high = 3.0", "high = -3.0")]);
@@ -147,7 +151,9 @@ fn sampler_options_and_overrides() {
 fn bad_command_lines_exit_2() {
     let dir = tempdir();
     let f = variant(dir.path(), "args", &[]);
-    for args in [vec!["run"], vec!["run", &f, "--threads", "0"], vec!["run", &f, "--seed", "x"], vec!["run", &f, "--bogus"]] {
+    for args in
+        [vec!["run"], vec!["run", &f, "--threads", "0"], vec!["run", &f, "--seed", "x"], vec!["run", &f, "--bogus"]]
+    {
         let o = run_in(dir.path(), &args);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
         assert!(!stderr(&o).contains("panicked"));

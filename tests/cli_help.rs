@@ -17,9 +17,11 @@ fn assert_documented(text: &str, options: &[&str]) {
             .position(|l| l.trim_start().starts_with(opt) || l.contains(&format!(", {opt}")))
             .unwrap_or_else(|| panic!("`{opt}` is not in the help:\n{text}"));
         let lines: Vec<&str> = text.lines().collect();
-        let described = lines[line].split(opt).nth(1).is_some_and(|rest| {
-            rest.trim_start_matches(|c: char| c != ' ').trim().len() > 3
-        }) || lines.get(line + 1).is_some_and(|l| l.trim().len() > 3 && !l.trim_start().starts_with('-'));
+        let described = lines[line]
+            .split(opt)
+            .nth(1)
+            .is_some_and(|rest| rest.trim_start_matches(|c: char| c != ' ').trim().len() > 3)
+            || lines.get(line + 1).is_some_and(|l| l.trim().len() > 3 && !l.trim_start().starts_with('-'));
         assert!(described, "`{opt}` has no description:\n{text}");
     }
 }
@@ -37,7 +39,10 @@ fn top_level_help_lists_subcommands_and_global_options() {
 fn run_help_documents_every_option() {
     let h = help(&["run", "--help"]);
     assert!(h.contains("<CONFIG.toml>"));
-    assert_documented(&h, &["--out", "--seed", "--set", "--resume", "--force", "--bridge", "--quiet", "--threads", "--help"]);
+    assert_documented(
+        &h,
+        &["--out", "--seed", "--set", "--resume", "--force", "--bridge", "--quiet", "--threads", "--help"],
+    );
 }
 
 #[test]

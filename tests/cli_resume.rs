@@ -89,10 +89,8 @@ fn line_run(d: &Path) {
 }
 
 fn snapshot(d: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut v: Vec<(String, Vec<u8>)> = result_files(d)
-        .into_iter()
-        .map(|f| (f.display().to_string(), std::fs::read(d.join(&f)).unwrap()))
-        .collect();
+    let mut v: Vec<(String, Vec<u8>)> =
+        result_files(d).into_iter().map(|f| (f.display().to_string(), std::fs::read(d.join(&f)).unwrap())).collect();
     v.push(("checkpoint.bin".into(), std::fs::read(d.join("checkpoint.bin")).unwrap()));
     v
 }
@@ -148,7 +146,11 @@ fn damaged_checkpoints_are_reported() {
     std::fs::write(&cp, &flipped).unwrap();
     expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.bin", "corrupt"]);
     std::fs::write(&cp, b"this is not a checkpoint at all, but long enough to have a header.....").unwrap();
-    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.bin", "not a Pisces checkpoint"]);
+    expect_refused(
+        d,
+        &["run", "line.toml", "--out", "r", "--resume"],
+        &["r/checkpoint.bin", "not a Pisces checkpoint"],
+    );
 }
 
 #[test]

@@ -53,8 +53,17 @@ fn run_directory_format() {
     let s = read_json(&r.join("summary.json"));
     let keys: Vec<&str> = s.as_object().unwrap().keys().map(String::as_str).collect();
     for k in [
-        "format", "sampler", "seed", "n_samples", "n_steps", "parameters", "correlation", "log_evidence", "evaluations",
-        "steps", "diagnostics",
+        "format",
+        "sampler",
+        "seed",
+        "n_samples",
+        "n_steps",
+        "parameters",
+        "correlation",
+        "log_evidence",
+        "evaluations",
+        "steps",
+        "diagnostics",
     ] {
         assert!(keys.contains(&k), "summary.json lacks `{k}`: {keys:?}");
     }
@@ -93,7 +102,9 @@ fn run_directory_format() {
 
     // Stdout: the summary table.
     let out = stdout(&o);
-    for needle in ["parameter", "mean", "sd", "CoV %", "q05", "q50", "q95", "log-evidence (tmcmc)", "±", "failed evaluations: 0"] {
+    for needle in
+        ["parameter", "mean", "sd", "CoV %", "q05", "q50", "q95", "log-evidence (tmcmc)", "±", "failed evaluations: 0"]
+    {
         assert!(out.contains(needle), "no `{needle}` in:\n{out}");
     }
     assert!(out.lines().any(|l| l.starts_with("a ")) && out.lines().any(|l| l.starts_with("b ")));
@@ -120,7 +131,19 @@ fn set_and_seed_override_the_file() {
     let d = dir.path();
     let o = run_in(
         d,
-        &["run", "line.toml", "--out", "s", "-q", "--set", "sampler.samples=150", "--seed", "77", "--set", "prior.b.high=2.5"],
+        &[
+            "run",
+            "line.toml",
+            "--out",
+            "s",
+            "-q",
+            "--set",
+            "sampler.samples=150",
+            "--seed",
+            "77",
+            "--set",
+            "prior.b.high=2.5",
+        ],
     );
     assert_ok(&o);
     let c = config(&d.join("s"));
@@ -136,7 +159,19 @@ fn set_and_seed_override_the_file() {
     // Overriding the model and noise tables, and a new table ([evidence]) via --set.
     let o = run_in(
         d,
-        &["run", "line.toml", "--out", "s2", "-q", "--set", "noise.sigma=0.25", "--set", "sampler.samples=100", "--set", "evidence.bridge=true"],
+        &[
+            "run",
+            "line.toml",
+            "--out",
+            "s2",
+            "-q",
+            "--set",
+            "noise.sigma=0.25",
+            "--set",
+            "sampler.samples=100",
+            "--set",
+            "evidence.bridge=true",
+        ],
     );
     assert_ok(&o);
     let c = config(&d.join("s2"));

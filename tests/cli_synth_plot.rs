@@ -18,7 +18,10 @@ fn line_config(dir: &Path, per_channel: bool, with_nominal: bool) -> std::path::
     };
     let nominal = if with_nominal { "nominal = [1.0, 2.0]\n" } else { "" };
     let (groups, noise_priors) = if per_channel {
-        ("per_channel", "[prior.s_u]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5\n\n[prior.s_w]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5\n")
+        (
+            "per_channel",
+            "[prior.s_u]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5\n\n[prior.s_w]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5\n",
+        )
     } else {
         ("all", "[prior.s]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5\n")
     };
@@ -100,7 +103,10 @@ fn synth_beta_per_channel_group() {
     assert_eq!(ds.meta.beta.len(), 2);
     assert!((ds.meta.beta["u"] - bu).abs() < 1e-12 && (ds.meta.beta["w"] - bw).abs() < 1e-12, "{:?}", ds.meta.beta);
     // The data run as they are: relative noise finds β for both groups.
-    assert_ok(&run_in(d, &["run", "line_pc.toml", "--set", "data.file=\"pc.json\"", "--set", "sampler.samples=100", "-q"]));
+    assert_ok(&run_in(
+        d,
+        &["run", "line_pc.toml", "--set", "data.file=\"pc.json\"", "--set", "sampler.samples=100", "-q"],
+    ));
 }
 
 #[test]
@@ -117,7 +123,10 @@ fn synth_rejects_bad_input_with_exit_code_2() {
         (&["synth", "line_nonominal.toml", "--noise", "0.1", "--out", "x.json"], "nominal"),
         (&["synth", "missing.toml", "--noise", "0.1", "--out", "x.json"], "missing.toml"),
         (&["synth", "line.toml", "--noise", "0.1", "--set", "model.degre=2", "--out", "x.json"], "degre"),
-        (&["synth", "line.toml", "--noise", "0.1", "--set", "noise.groups=\"by_magic\"", "--out", "x.json"], "by_magic"),
+        (
+            &["synth", "line.toml", "--noise", "0.1", "--set", "noise.groups=\"by_magic\"", "--out", "x.json"],
+            "by_magic",
+        ),
     ];
     for (args, needle) in cases {
         let o = run_in(d, args);

@@ -68,11 +68,13 @@ fn experiment(dir: &Path, config: &str, noise: &str, seed: &str, t: &str) -> (se
     let betas: Vec<f64> = noisy["meta"]["beta"].as_object().unwrap().values().map(|b| b.as_f64().unwrap()).collect();
     assert_eq!(betas.len(), 1, "one noise group");
     let (d_vals, g_vals) = (noisy["values"].as_array().unwrap(), clean["values"].as_array().unwrap());
-    let ss: f64 = d_vals.iter().zip(g_vals).map(|(d, g)| ((d.as_f64().unwrap() - g.as_f64().unwrap()) / betas[0]).powi(2)).sum();
+    let ss: f64 =
+        d_vals.iter().zip(g_vals).map(|(d, g)| ((d.as_f64().unwrap() - g.as_f64().unwrap()) / betas[0]).powi(2)).sum();
     let realised = (ss / d_vals.len() as f64).sqrt();
 
     let data_set = format!("data.file=\"{}\"", data.display());
-    let mut args: Vec<String> = vec!["run".into(), cfg.into(), "--out".into(), out.to_str().unwrap().into(), "-q".into()];
+    let mut args: Vec<String> =
+        vec!["run".into(), cfg.into(), "--out".into(), out.to_str().unwrap().into(), "-q".into()];
     for s in sets.iter().chain(std::iter::once(&data_set)) {
         args.extend(["--set".into(), s.clone()]);
     }
@@ -90,7 +92,8 @@ struct Param {
 }
 
 fn param(s: &serde_json::Value, name: &str) -> Param {
-    let p = s["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap_or_else(|| panic!("no {name}"));
+    let p =
+        s["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap_or_else(|| panic!("no {name}"));
     let f = |k: &str| p[k].as_f64().unwrap();
     Param { mean: f("mean"), sd: f("sd"), cov: f("cov_percent") / 100.0 }
 }
@@ -106,8 +109,18 @@ fn correlation(s: &serde_json::Value, a: &str, b: &str) -> f64 {
 fn check((s, realised): &(serde_json::Value, f64), label: &str, m: usize) -> f64 {
     let alpha = param(s, "alpha");
     let sp = param(s, "s");
-    assert!((alpha.mean - 1.0).abs() <= 2.0 * alpha.sd, "{label}: α = {} ± {} misses the nominal 1", alpha.mean, alpha.sd);
-    assert!((sp.mean - realised).abs() <= 2.0 * sp.sd, "{label}: s = {} ± {} misses the realised noise {realised}", sp.mean, sp.sd);
+    assert!(
+        (alpha.mean - 1.0).abs() <= 2.0 * alpha.sd,
+        "{label}: α = {} ± {} misses the nominal 1",
+        alpha.mean,
+        alpha.sd
+    );
+    assert!(
+        (sp.mean - realised).abs() <= 2.0 * sp.sd,
+        "{label}: s = {} ± {} misses the realised noise {realised}",
+        sp.mean,
+        sp.sd
+    );
     let expected = 1.0 / (2.0 * m as f64).sqrt();
     assert!(
         (0.5 * expected..=1.6 * expected).contains(&sp.cov),
@@ -119,7 +132,12 @@ fn check((s, realised): &(serde_json::Value, f64), label: &str, m: usize) -> f64
     let lz = &s["log_evidence"]["tmcmc"];
     let (v, se) = (lz["value"].as_f64().unwrap(), lz["std_error"].as_f64().unwrap());
     assert!(v.is_finite() && se.is_finite() && se > 0.0, "{label}: log-evidence {v} ± {se}");
-    println!("{label}: CoV(α) {:.4} %, CoV(s) {:.2} % (1/sqrt(2m) = {:.2} %), corr(α, s) {r:+.3}, ln Z {v:.3} ± {se:.3}", 100.0 * alpha.cov, 100.0 * sp.cov, 100.0 * expected);
+    println!(
+        "{label}: CoV(α) {:.4} %, CoV(s) {:.2} % (1/sqrt(2m) = {:.2} %), corr(α, s) {r:+.3}, ln Z {v:.3} ± {se:.3}",
+        100.0 * alpha.cov,
+        100.0 * sp.cov,
+        100.0 * expected
+    );
     alpha.cov
 }
 

@@ -14,7 +14,8 @@ use pisces_samplers::evidence::bridge_sampling;
 
 /// The Metropolis sampler table used on the toy problems: 4 chains of 5000 kept draws after
 /// 3000 adaptive burn-in iterations (about 20 000 draws, ESS ≈ 2000–5000 in 2-6 dimensions).
-const METROPOLIS: &str = "sampler={ type = \"metropolis\", chains = 4, iterations = 5000, burn_in = 3000, block = 1000, seed = 3 }";
+const METROPOLIS: &str =
+    "sampler={ type = \"metropolis\", chains = 4, iterations = 5000, burn_in = 3000, block = 1000, seed = 3 }";
 
 // ---------------------------------------------------------------- TMCMC, linear-Gaussian
 
@@ -60,7 +61,8 @@ fn metropolis_linear_gaussian_2d_and_6d() {
 /// of the exact ln Z (the same budget as TMCMC's own estimate at N = 2000).
 #[test]
 fn bridge_sampling_linear_gaussian() {
-    let mut report = harness::Report { label: "bridge sampling".into(), sampler: "bridge".into(), samples: 0, checks: vec![] };
+    let mut report =
+        harness::Report { label: "bridge sampling".into(), sampler: "bridge".into(), samples: 0, checks: vec![] };
     for name in ["linear_gaussian_2d", "linear_gaussian_6d"] {
         for (label, overrides) in [("tmcmc", vec![]), ("metropolis", vec![METROPOLIS])] {
             let s = Setup::example(name, &overrides);
@@ -192,7 +194,9 @@ fn tmcmc_evidence_se_covers_the_truth() {
     for (seed, c) in (1..).zip(&checks) {
         println!("seed {seed:2}: ln Z error {:+.4}, se {:.4}, z {:+.2}", c.error(), c.se.unwrap(), c.z().unwrap());
     }
-    println!("coverage: truth within 2 se in {covered}/20 runs; max |error| {max_err:.4}, rms error {rms_err:.4}, mean se {mean_se:.4}");
+    println!(
+        "coverage: truth within 2 se in {covered}/20 runs; max |error| {max_err:.4}, rms error {rms_err:.4}, mean se {mean_se:.4}"
+    );
     assert!(covered >= 16, "truth within 2 se in only {covered}/20 runs");
     // The se must not be uselessly large either: the errors' spread matches it.
     assert!(rms_err > 0.5 * mean_se && rms_err < 2.0 * mean_se, "rms error {rms_err} vs mean se {mean_se}");
@@ -238,7 +242,8 @@ fn inflation_se_scales_as_stated() {
 #[test]
 fn model_comparison_picks_the_true_polynomial_degree() {
     use pisces_samplers::{Candidate, compare};
-    let mut report = harness::Report { label: "polynomial classes".into(), sampler: "tmcmc".into(), samples: 0, checks: vec![] };
+    let mut report =
+        harness::Report { label: "polynomial classes".into(), sampler: "tmcmc".into(), samples: 0, checks: vec![] };
     let mut estimated = Vec::new();
     let mut exact = Vec::new();
     for k in 1..=3 {
@@ -258,7 +263,10 @@ fn model_comparison_picks_the_true_polynomial_degree() {
     assert_eq!(c.best, "degree 2");
     assert_eq!(e.best, "degree 2", "the data were made from a degree-2 polynomial");
     for (a, b) in c.rows.iter().zip(&e.rows) {
-        println!("{}: posterior probability {:.4} (exact {:.4})", a.name, a.posterior_probability, b.posterior_probability);
+        println!(
+            "{}: posterior probability {:.4} (exact {:.4})",
+            a.name, a.posterior_probability, b.posterior_probability
+        );
         // ln Z errors ≤ 0.15 each move a log Bayes factor by ≤ 0.3, a probability by ≤ ~0.08
         assert!((a.posterior_probability - b.posterior_probability).abs() < 0.1, "{}", a.name);
     }

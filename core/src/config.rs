@@ -44,7 +44,9 @@ impl ProblemConfig {
     /// Build the likelihood alone (no priors).
     pub fn build_likelihood(&self, ctx: &BuildContext) -> Result<(Box<dyn Likelihood>, Option<PathBuf>), Error> {
         match (&self.target, &self.model) {
-            (Some(_), Some(_)) => Err(Error::config("target", "give either [target] or [model] (+ [noise], [data]), not both")),
+            (Some(_), Some(_)) => {
+                Err(Error::config("target", "give either [target] or [model] (+ [noise], [data]), not both"))
+            }
             (Some(t), None) => {
                 if self.noise.is_some() || self.data.is_some() {
                     return Err(Error::config("target", "an analytic [target] takes no [noise] or [data]"));
@@ -53,17 +55,27 @@ impl ProblemConfig {
             }
             (None, Some(m)) => {
                 let model = m.build(ctx)?;
-                let noise = self.noise.as_ref().ok_or_else(|| Error::config("noise", "missing: a [model] needs a [noise] table"))?;
-                let data = self.data.as_ref().ok_or_else(|| Error::config("data", "missing: a [model] needs a [data] table with `file`"))?;
+                let noise = self
+                    .noise
+                    .as_ref()
+                    .ok_or_else(|| Error::config("noise", "missing: a [model] needs a [noise] table"))?;
+                let data = self
+                    .data
+                    .as_ref()
+                    .ok_or_else(|| Error::config("data", "missing: a [model] needs a [data] table with `file`"))?;
                 let file = ctx.resolve(&data.file);
                 let ds = Dataset::read(&file)?;
                 let noise = noise.build(&ds).map_err(|e| match e {
-                    Error::Config { field, reason } => Error::config(field, format!("{reason} (data file {})", file.display())),
+                    Error::Config { field, reason } => {
+                        Error::config(field, format!("{reason} (data file {})", file.display()))
+                    }
                     other => other,
                 })?;
                 Ok((Box::new(DataLikelihood::new(model, Box::new(noise), ds, &file)?), Some(file)))
             }
-            (None, None) => Err(Error::config("model", "missing: give a [model] (with [noise] and [data]) or a [target]")),
+            (None, None) => {
+                Err(Error::config("model", "missing: give a [model] (with [noise] and [data]) or a [target]"))
+            }
         }
     }
 
@@ -78,8 +90,7 @@ impl ProblemConfig {
 /// Read a TOML file into a table; the error names the file and, from the parser, the line.
 pub fn read_table(path: &Path) -> Result<toml::Table, Error> {
     let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
-    text.parse::<toml::Table>()
-        .map_err(|e| Error::config(path.display().to_string(), format!("not valid TOML: {e}")))
+    text.parse::<toml::Table>().map_err(|e| Error::config(path.display().to_string(), format!("not valid TOML: {e}")))
 }
 
 /// Apply `section.field=value` overrides: the value is read as a TOML value
@@ -129,7 +140,12 @@ mod tests {
         let mut t: toml::Table = "[sampler]\nsamples = 10\n".parse().unwrap();
         apply_overrides(
             &mut t,
-            &["sampler.samples=200".into(), "model.name=swim".into(), "prior.a.low = -1.5".into(), "x.list=[1,2]".into()],
+            &[
+                "sampler.samples=200".into(),
+                "model.name=swim".into(),
+                "prior.a.low = -1.5".into(),
+                "x.list=[1,2]".into(),
+            ],
         )
         .unwrap();
         assert_eq!(t["sampler"]["samples"].as_integer(), Some(200));

@@ -91,13 +91,15 @@ impl Dataset {
     /// Write JSON or CSV (by extension).
     pub fn write(&self, path: &Path) -> Result<(), Error> {
         let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-        let text = if is_csv { self.to_csv() } else { serde_json::to_string_pretty(self).expect("dataset serialises") + "\n" };
+        let text =
+            if is_csv { self.to_csv() } else { serde_json::to_string_pretty(self).expect("dataset serialises") + "\n" };
         std::fs::write(path, text).map_err(|source| Error::Io { path: path.into(), source })
     }
 
     /// CSV text: metadata comment line, header, `channel,value` rows.
     pub fn to_csv(&self) -> String {
-        let mut s = format!("# pisces-meta: {}\nchannel,value\n", serde_json::to_string(&self.meta).expect("meta serialises"));
+        let mut s =
+            format!("# pisces-meta: {}\nchannel,value\n", serde_json::to_string(&self.meta).expect("meta serialises"));
         for (c, v) in self.channels.iter().zip(&self.values) {
             s.push_str(&format!("{c},{v:e}\n"));
         }

@@ -43,7 +43,10 @@ impl DataLikelihood {
         let mut seen: Vec<&String> = Vec::new();
         for n in mp.iter().chain(&np) {
             if seen.contains(&n) {
-                return Err(Error::config("model", format!("parameter `{n}` is named twice (model and noise parameters share one namespace)")));
+                return Err(Error::config(
+                    "model",
+                    format!("parameter `{n}` is named twice (model and noise parameters share one namespace)"),
+                ));
             }
             seen.push(n);
         }

@@ -162,7 +162,10 @@ impl NoiseConfig {
 enum Scale {
     Known(Vec<f64>),
     /// σ_g = parameter_g · beta_g.
-    Estimated { names: Vec<String>, beta: Vec<f64> },
+    Estimated {
+        names: Vec<String>,
+        beta: Vec<f64>,
+    },
 }
 
 /// Independent Gaussian noise with one σ per group of outputs.

@@ -110,7 +110,10 @@ impl Posterior {
 
     /// Evaluations and failures so far.
     pub fn counts(&self) -> EvalCounts {
-        EvalCounts { evaluations: self.evaluations.load(Ordering::Relaxed), failures: self.failures.load(Ordering::Relaxed) }
+        EvalCounts {
+            evaluations: self.evaluations.load(Ordering::Relaxed),
+            failures: self.failures.load(Ordering::Relaxed),
+        }
     }
 
     /// Restore counts (when resuming from a checkpoint).

@@ -1,7 +1,7 @@
 //! Priors: the `Prior` trait and a product of independent one-dimensional families.
 
-use crate::rng::Stream;
 use crate::Error;
+use crate::rng::Stream;
 use rand::RngExt;
 use rand_distr::Distribution;
 use serde::{Deserialize, Serialize};
@@ -136,12 +136,12 @@ impl Univariate {
             Univariate::TruncatedNormal { mean, sd, low, high } => {
                 normal_ln_pdf(x, mean, sd) - TruncNormal::new(mean, sd, low, high).mass.ln()
             }
-            Univariate::Gamma { shape, rate } => statrs::distribution::Gamma::new(shape, rate)
-                .map(|g| g.ln_pdf(x))
-                .unwrap_or(f64::NEG_INFINITY),
-            Univariate::Beta { a, b } => statrs::distribution::Beta::new(a, b)
-                .map(|d| d.ln_pdf(x))
-                .unwrap_or(f64::NEG_INFINITY),
+            Univariate::Gamma { shape, rate } => {
+                statrs::distribution::Gamma::new(shape, rate).map(|g| g.ln_pdf(x)).unwrap_or(f64::NEG_INFINITY)
+            }
+            Univariate::Beta { a, b } => {
+                statrs::distribution::Beta::new(a, b).map(|d| d.ln_pdf(x)).unwrap_or(f64::NEG_INFINITY)
+            }
         }
     }
 
@@ -157,12 +157,10 @@ impl Univariate {
                 let z: f64 = rand_distr::StandardNormal.sample(rng);
                 (mu + sigma * z).exp()
             }
-            Univariate::TruncatedNormal { mean, sd, low, high } => {
-                TruncNormal::new(mean, sd, low, high).sample(rng)
+            Univariate::TruncatedNormal { mean, sd, low, high } => TruncNormal::new(mean, sd, low, high).sample(rng),
+            Univariate::Gamma { shape, rate } => {
+                rand_distr::Gamma::new(shape, 1.0 / rate).map(|g| g.sample(rng)).unwrap_or(f64::NAN)
             }
-            Univariate::Gamma { shape, rate } => rand_distr::Gamma::new(shape, 1.0 / rate)
-                .map(|g| g.sample(rng))
-                .unwrap_or(f64::NAN),
             Univariate::Beta { a, b } => rand_distr::Beta::new(a, b).map(|d| d.sample(rng)).unwrap_or(f64::NAN),
         }
     }

@@ -64,8 +64,13 @@ fn main() {
     let t = cpu_now();
     black_box(Brinkmanlet::new(0.0, delta).unwrap());
     let st0 = cpu_now() - t;
-    println!("setup (delta = {delta}, thread cpu time): median over 20 alpha in [0.1, 2]: {:.3} ms (min {:.3}, max {:.3}); alpha = 0: {:.3} ms",
-        1e3 * median(setup.clone()), 1e3 * setup.iter().cloned().fold(f64::INFINITY, f64::min), 1e3 * setup.iter().cloned().fold(0.0, f64::max), 1e3 * st0);
+    println!(
+        "setup (delta = {delta}, thread cpu time): median over 20 alpha in [0.1, 2]: {:.3} ms (min {:.3}, max {:.3}); alpha = 0: {:.3} ms",
+        1e3 * median(setup.clone()),
+        1e3 * setup.iter().cloned().fold(f64::INFINITY, f64::min),
+        1e3 * setup.iter().cloned().fold(0.0, f64::max),
+        1e3 * st0
+    );
 
     let alpha = 1.0;
     let kern = Brinkmanlet::new(alpha, delta).unwrap();
@@ -112,7 +117,11 @@ fn main() {
         let err = u.iter().zip(&ue).chain(v.iter().zip(&ve)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
         println!(
             "velocities N = {n:3} ({nsw} swimmer(s), alpha = {alpha}): {:.2} us/call (cpu median; wall min {:.2}), {:.3} ns/pair, {:.3e} pairs/s, 200k steps: {:.3} s; max |u - u_exact| / max |u_exact| = {err:.2e}",
-            1e6 * per_call, 1e6 * wall_min, ns_pair, 1e9 / ns_pair, 2e5 * per_call
+            1e6 * per_call,
+            1e6 * wall_min,
+            ns_pair,
+            1e9 / ns_pair,
+            2e5 * per_call
         );
     }
 }

@@ -46,21 +46,31 @@ fn coefficients_match_hankel_reference() {
                 let e2 = (h2 - g2).abs() / g2.abs();
                 worst.0 = worst.0.max(e1);
                 worst.1 = worst.1.max(e2);
-                assert!(e1 < 1e-11 && e2 < 1e-10, "alpha {alpha} delta {delta} r {r}: H1 {h1} vs {g1} ({e1:.1e}), H2 {h2} vs {g2} ({e2:.1e})");
+                assert!(
+                    e1 < 1e-11 && e2 < 1e-10,
+                    "alpha {alpha} delta {delta} r {r}: H1 {h1} vs {g1} ({e1:.1e}), H2 {h2} vs {g2} ({e2:.1e})"
+                );
             }
         }
     }
-    println!("table vs Hankel reference: max error H1 {:.2e} (of max(|H1|, 1/4π)), H2 {:.2e} (relative)", worst.0, worst.1);
+    println!(
+        "table vs Hankel reference: max error H1 {:.2e} (of max(|H1|, 1/4π)), H2 {:.2e} (relative)",
+        worst.0, worst.1
+    );
 }
 
 #[test]
 fn exact_slow_path_matches_hankel_reference() {
-    let cases: &[(f64, f64, f64)] = &[(1.0, 0.045, 0.03), (1.0, 0.045, 0.7), (20.0, 0.01, 0.5), (0.01, 0.2, 5.0), (2.0, 0.001, 0.002)];
+    let cases: &[(f64, f64, f64)] =
+        &[(1.0, 0.045, 0.03), (1.0, 0.045, 0.7), (20.0, 0.01, 0.5), (0.01, 0.2, 5.0), (2.0, 0.001, 0.002)];
     for &(alpha, delta, r) in cases {
         let k = Brinkmanlet::new(alpha, delta).unwrap();
         let (h1, h2) = k.coefficients_exact(r);
         let (g1, g2) = reference::coefficients(alpha, delta, r);
-        assert!((h1 - g1).abs() < 1e-12 * g1.abs().max(0.1) && (h2 - g2).abs() < 1e-11 * g2.abs(), "{alpha} {delta} {r}: ({h1}, {h2}) vs ({g1}, {g2})");
+        assert!(
+            (h1 - g1).abs() < 1e-12 * g1.abs().max(0.1) && (h2 - g2).abs() < 1e-11 * g2.abs(),
+            "{alpha} {delta} {r}: ({h1}, {h2}) vs ({g1}, {g2})"
+        );
     }
 }
 
@@ -74,7 +84,8 @@ fn point_sets(rng: &mut Rng, delta: f64) -> Vec<(Vec<f64>, Vec<f64>)> {
         sets.push((x, y));
     }
     // a swimmer-like line plus a cluster
-    let x: Vec<f64> = (0..n).map(|i| if i < n / 2 { i as f64 / n as f64 } else { 0.55 + 0.05 * (i as f64).cos() }).collect();
+    let x: Vec<f64> =
+        (0..n).map(|i| if i < n / 2 { i as f64 / n as f64 } else { 0.55 + 0.05 * (i as f64).cos() }).collect();
     let y: Vec<f64> = (0..n).map(|i| if i < n / 2 { 0.0 } else { 0.05 * (i as f64).sin() }).collect();
     sets.push((x, y));
     sets
@@ -117,7 +128,10 @@ fn alpha_zero_is_the_closed_form_stokeslet() {
             let (h1, h2) = b.coefficients(r);
             let (g1, g2) = reference::stokes(delta, r);
             let (c1, c2) = s.coefficients(r);
-            assert!((c1 - g1).abs() <= 1e-14 * g1.abs().max(0.08) && (c2 - g2).abs() <= 1e-14 * g2.abs(), "Stokeslet closed form at r {r}");
+            assert!(
+                (c1 - g1).abs() <= 1e-14 * g1.abs().max(0.08) && (c2 - g2).abs() <= 1e-14 * g2.abs(),
+                "Stokeslet closed form at r {r}"
+            );
             let e = ((h1 - g1).abs() / g1.abs().max(0.08)).max((h2 - g2).abs() / g2.abs());
             worst = worst.max(e);
         }
@@ -168,10 +182,15 @@ fn point_force_satisfies_the_brinkman_equations() {
         for &(x, y) in &[(0.01, 0.02), (0.05, -0.03), (0.2, 0.1), (-0.7, 0.4)] {
             let h = 2e-3 * (x * x + y * y + delta * delta).sqrt();
             let d1 = |g: &dyn Fn(f64, f64) -> f64, ex: f64, ey: f64| {
-                (-g(x + 2.0 * h * ex, y + 2.0 * h * ey) + 8.0 * g(x + h * ex, y + h * ey) - 8.0 * g(x - h * ex, y - h * ey) + g(x - 2.0 * h * ex, y - 2.0 * h * ey)) / (12.0 * h)
+                (-g(x + 2.0 * h * ex, y + 2.0 * h * ey) + 8.0 * g(x + h * ex, y + h * ey)
+                    - 8.0 * g(x - h * ex, y - h * ey)
+                    + g(x - 2.0 * h * ex, y - 2.0 * h * ey))
+                    / (12.0 * h)
             };
             let d2 = |g: &dyn Fn(f64, f64) -> f64, ex: f64, ey: f64| {
-                (-g(x + 2.0 * h * ex, y + 2.0 * h * ey) + 16.0 * g(x + h * ex, y + h * ey) - 30.0 * g(x, y) + 16.0 * g(x - h * ex, y - h * ey) - g(x - 2.0 * h * ex, y - 2.0 * h * ey))
+                (-g(x + 2.0 * h * ex, y + 2.0 * h * ey) + 16.0 * g(x + h * ex, y + h * ey) - 30.0 * g(x, y)
+                    + 16.0 * g(x - h * ex, y - h * ey)
+                    - g(x - 2.0 * h * ex, y - 2.0 * h * ey))
                     / (12.0 * h * h)
             };
             let u = |a: f64, b: f64| velp(a, b).0;
@@ -188,8 +207,14 @@ fn point_force_satisfies_the_brinkman_equations() {
             let scale = lap_u.abs().max(lap_v.abs()).max(f.0.abs() * ph).max(1e-3);
             let div = d1(&u, 1.0, 0.0) + d1(&v, 0.0, 1.0);
             let dscale = d1(&u, 1.0, 0.0).abs().max(d1(&v, 0.0, 1.0).abs()).max(1e-6);
-            assert!(res_u.abs() < 1e-5 * scale && res_v.abs() < 1e-5 * scale, "alpha {alpha} at ({x}, {y}): momentum residual ({res_u:.2e}, {res_v:.2e}) on scale {scale:.2e}");
-            assert!(div.abs() < 1e-6 * dscale, "alpha {alpha} at ({x}, {y}): divergence {div:.2e} on scale {dscale:.2e}");
+            assert!(
+                res_u.abs() < 1e-5 * scale && res_v.abs() < 1e-5 * scale,
+                "alpha {alpha} at ({x}, {y}): momentum residual ({res_u:.2e}, {res_v:.2e}) on scale {scale:.2e}"
+            );
+            assert!(
+                div.abs() < 1e-6 * dscale,
+                "alpha {alpha} at ({x}, {y}): divergence {div:.2e} on scale {dscale:.2e}"
+            );
         }
     }
 }
@@ -261,7 +286,10 @@ fn far_points_beyond_the_table_use_the_exact_path() {
     let (u, v) = vel(&k, &x, &y, &fx, &fy);
     let (ur, vr) = reference::velocities(1.0, 0.045, &x[..2], &y[..2], &fx[..2], &fy[..2]);
     // the two pairs are 3000 apart: each pair's velocity is its own up to ~e^{-3000}/r² terms
-    assert!((u[0] - ur[0]).abs() < 1e-9 * ur[0].abs().max(vr[0].abs()) && (v[1] - vr[1]).abs() < 1e-9 * ur[0].abs().max(vr[0].abs()));
+    assert!(
+        (u[0] - ur[0]).abs() < 1e-9 * ur[0].abs().max(vr[0].abs())
+            && (v[1] - vr[1]).abs() < 1e-9 * ur[0].abs().max(vr[0].abs())
+    );
     let (h1, h2) = k.coefficients(2500.0);
     let (g1, g2) = k.coefficients_exact(2500.0);
     assert!((h1 - g1).abs() < 1e-12 && (h2 - g2).abs() < 1e-10 * g2.abs());

@@ -28,7 +28,8 @@ fn elastic(k_c: f64) -> Elastic {
 /// of them (so every term has a non-trivial gradient).
 fn deformed(swimmers: usize) -> (Layout, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
     let layout = Layout::new(50, 24).unwrap();
-    let shape = Shape { layout, head_radius: 0.05, neck_gap: layout.ds(), swimmers, separation: 2.0, origin: [0.3, -0.2] };
+    let shape =
+        Shape { layout, head_radius: 0.05, neck_gap: layout.ds(), swimmers, separation: 2.0, origin: [0.3, -0.2] };
     let (mut x0, mut y0) = (Vec::new(), Vec::new());
     shape.initial_points(&mut x0, &mut y0);
     let (mut x, mut y) = (x0.clone(), y0.clone());
@@ -123,7 +124,10 @@ fn zero_total_force_and_torque_per_swimmer() {
         let torque: f64 = (0..n).map(|k| p.x[k] * gy[k] - p.y[k] * gx[k]).sum();
         let tscale: f64 = (0..n).map(|k| p.x[k].hypot(p.y[k]) * gx[k].hypot(gy[k])).sum();
         assert!(fscale > 1.0);
-        assert!(fx.abs() <= 1e-12 * fscale && fy.abs() <= 1e-12 * fscale, "swimmer {i}: net force ({fx}, {fy}), scale {fscale}");
+        assert!(
+            fx.abs() <= 1e-12 * fscale && fy.abs() <= 1e-12 * fscale,
+            "swimmer {i}: net force ({fx}, {fy}), scale {fscale}"
+        );
         assert!(torque.abs() <= 1e-12 * tscale, "swimmer {i}: net torque {torque}, scale {tscale}");
     }
 }
@@ -151,8 +155,9 @@ fn rest_shape_energies() {
     // The spec's wave formula, evaluated directly and on a grid.
     let w = TravelingWave { amplitude: 0.1, wavenumber: 2.0 * PI, omega: 4.0 * PI, phase: 0.0 };
     let (s, t) = (0.3, 0.05);
-    let want = -0.1 * (2.0 * 2.0 * PI * (2.0 * PI * s - 4.0 * PI * t).cos()
-        + (1.0 - s) * 4.0 * PI * PI * (2.0 * PI * s - 4.0 * PI * t).sin());
+    let want = -0.1
+        * (2.0 * 2.0 * PI * (2.0 * PI * s - 4.0 * PI * t).cos()
+            + (1.0 - s) * 4.0 * PI * PI * (2.0 * PI * s - 4.0 * PI * t).sin());
     assert!((w.curvature(s, t) - want).abs() < 1e-12);
 }
 
@@ -214,11 +219,14 @@ fn config_errors_name_the_field() {
     assert_eq!(bad(&|c| c.infer = vec!["dt".into()]), "infer");
     assert_eq!(bad(&|c| c.t_final = 1.0 + 0.1), "T");
     assert_eq!(bad(&|c| c.dt_obs = 0.4 + 0.5e-4), "T"); // T no longer a multiple
-    assert_eq!(bad(&|c| {
-        c.dt_obs = 0.25;
-        c.t_final = 1.0;
-        c.dt = 0.3
-    }), "dt_obs");
+    assert_eq!(
+        bad(&|c| {
+            c.dt_obs = 0.25;
+            c.t_final = 1.0;
+            c.dt = 0.3
+        }),
+        "dt_obs"
+    );
     assert_eq!(bad(&|c| c.dt = -1.0), "dt");
     assert_eq!(bad(&|c| c.swimmers = 0), "swimmers");
     assert_eq!(bad(&|c| c.n_f = 2), "N_F");
@@ -327,7 +335,10 @@ fn far_apart_swimmers_move_like_one() {
     assert!(worst < 1e-4 * scale, "mismatch {worst} vs scale {scale}");
     let near_cfg = SwimmerConfig { swimmers: 2, d: 2.0, observe: Some(Observe::HeadVelocity), ..config(t) };
     let near = SwimmerModel::new(&near_cfg).unwrap().evaluate(&[1.0, 8.0]).unwrap();
-    let near_worst = one.chunks(2).zip(near.chunks(4)).fold(0.0_f64, |m, (v, w)| m.max((v[0] - w[0]).abs()).max((v[1] - w[1]).abs()));
+    let near_worst = one
+        .chunks(2)
+        .zip(near.chunks(4))
+        .fold(0.0_f64, |m, (v, w)| m.max((v[0] - w[0]).abs()).max((v[1] - w[1]).abs()));
     eprintln!("at d = 2: mismatch {near_worst:e}");
     assert!(near_worst > 10.0 * worst, "d = 2 should interact visibly: {near_worst} vs {worst}");
 }

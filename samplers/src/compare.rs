@@ -185,7 +185,8 @@ mod tests {
         assert!((c.rows[0].posterior_probability - 0.5).abs() < 1e-12);
         assert!((c.rows[0].prior_probability - 0.75).abs() < 1e-12);
         // Three models, huge differences: no overflow.
-        let c = compare(&[cand("x", -1e5, 0.1, 1.0), cand("y", -1e5 + 6.0, 0.1, 1.0), cand("z", -2e5, 0.1, 1.0)]).unwrap();
+        let c =
+            compare(&[cand("x", -1e5, 0.1, 1.0), cand("y", -1e5 + 6.0, 0.1, 1.0), cand("z", -2e5, 0.1, 1.0)]).unwrap();
         assert_eq!(c.best, "y");
         let e6 = 6f64.exp();
         assert!((c.rows[1].posterior_probability - e6 / (1.0 + e6)).abs() < 1e-9);
@@ -205,7 +206,9 @@ mod tests {
         assert!(compare(&[cand("a", 0.0, 0.1, -1.0)]).is_err());
         assert!(compare(&[cand("a", f64::NAN, 0.1, 1.0)]).is_err());
         assert!(compare(&[cand("a", 0.0, -0.1, 1.0)]).is_err());
-        assert!(compare(&[cand("a", 0.0, 0.1, 1.0), cand("a", 1.0, 0.1, 1.0)]).unwrap_err().to_string().contains("twice"));
+        assert!(
+            compare(&[cand("a", 0.0, 0.1, 1.0), cand("a", 1.0, 0.1, 1.0)]).unwrap_err().to_string().contains("twice")
+        );
     }
 
     #[test]

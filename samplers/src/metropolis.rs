@@ -16,8 +16,8 @@
 use crate::diagnostics::param_diagnostics;
 use crate::linalg::{Cholesky, mean_cov};
 use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError};
-use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::Posterior;
+use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -414,11 +414,15 @@ impl Sampler for Metropolis {
         s
     }
 
-    fn finish(&self, post: &Posterior, st: &MetropolisState, blocks: &[MetropolisBlock]) -> Result<RunResult, SamplerError> {
+    fn finish(
+        &self,
+        post: &Posterior,
+        st: &MetropolisState,
+        blocks: &[MetropolisBlock],
+    ) -> Result<RunResult, SamplerError> {
         let chains: Vec<Vec<Vec<f64>>> = st.chains.iter().map(|c| c.draws.clone()).collect();
         let params = param_diagnostics(post.names(), &chains);
-        let acceptance: Vec<f64> =
-            st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect();
+        let acceptance: Vec<f64> = st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect();
         let diagnostics = serde_json::json!({
             "chains": st.chains.len(),
             "draws_per_chain": st.chains.first().map_or(0, |c| c.draws.len()),

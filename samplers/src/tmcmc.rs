@@ -114,7 +114,10 @@ impl TmcmcOptions {
             return Err(SamplerError::options("samples", "too large"));
         }
         if !(self.target_cov.is_finite() && self.target_cov > 0.0) {
-            return Err(SamplerError::options("target_cov", format!("must be finite and > 0, got {}", self.target_cov)));
+            return Err(SamplerError::options(
+                "target_cov",
+                format!("must be finite and > 0, got {}", self.target_cov),
+            ));
         }
         if !(self.scale.is_finite() && self.scale > 0.0) {
             return Err(SamplerError::options("scale", format!("must be finite and > 0, got {}", self.scale)));
@@ -381,10 +384,7 @@ impl Sampler for Tmcmc {
             })
             .collect();
         let init_counts = post.counts() - before;
-        progress.end(&format!(
-            "stage 0: {n} prior samples, {} failed evaluations",
-            init_counts.failures
-        ));
+        progress.end(&format!("stage 0: {n} prior samples, {} failed evaluations", init_counts.failures));
         Ok(TmcmcState {
             stage: 0,
             q: 0.0,
@@ -543,7 +543,11 @@ impl Sampler for Tmcmc {
     }
 
     fn snapshot(&self, st: &TmcmcState) -> SampleSet {
-        SampleSet { samples: st.samples.clone(), ln_likelihood: st.ln_likelihood.clone(), ln_prior: st.ln_prior.clone() }
+        SampleSet {
+            samples: st.samples.clone(),
+            ln_likelihood: st.ln_likelihood.clone(),
+            ln_prior: st.ln_prior.clone(),
+        }
     }
 
     fn finish(&self, post: &Posterior, st: &TmcmcState, stages: &[TmcmcStage]) -> Result<RunResult, SamplerError> {

@@ -28,7 +28,12 @@ impl<S: Sampler> Sampler for Interrupt<S> {
     fn init(&self, post: &Posterior, p: &dyn Progress) -> Result<S::State, SamplerError> {
         self.inner.init(post, p)
     }
-    fn step(&self, post: &Posterior, st: S::State, p: &dyn Progress) -> Result<(S::State, S::Diagnostics), SamplerError> {
+    fn step(
+        &self,
+        post: &Posterior,
+        st: S::State,
+        p: &dyn Progress,
+    ) -> Result<(S::State, S::Diagnostics), SamplerError> {
         if self.left.fetch_sub(1, Ordering::SeqCst) == 0 {
             // Spend some evaluations first, as a real crash would.
             post.ln_likelihood(&vec![0.0; post.dim()]);
@@ -77,8 +82,15 @@ fn tmcmc() -> Tmcmc {
 }
 
 fn metropolis() -> Metropolis {
-    Metropolis::new(MetropolisOptions { chains: 3, iterations: 600, burn_in: 400, block: 250, seed: 2, ..Default::default() })
-        .unwrap()
+    Metropolis::new(MetropolisOptions {
+        chains: 3,
+        iterations: 600,
+        burn_in: 400,
+        block: 250,
+        seed: 2,
+        ..Default::default()
+    })
+    .unwrap()
 }
 
 fn resume_identity<S: Sampler + Clone>(sampler: S, crash_at: usize) {
@@ -216,7 +228,13 @@ fn results_do_not_depend_on_the_number_of_threads() {
     };
     for cfg in [
         SamplerConfig::Tmcmc(TmcmcOptions { samples: 500, seed: 3, ..Default::default() }),
-        SamplerConfig::Metropolis(MetropolisOptions { chains: 4, iterations: 500, burn_in: 300, block: 200, ..Default::default() }),
+        SamplerConfig::Metropolis(MetropolisOptions {
+            chains: 4,
+            iterations: 500,
+            burn_in: 300,
+            block: 200,
+            ..Default::default()
+        }),
     ] {
         same(&run_with(1, &cfg), &run_with(2, &cfg));
         same(&run_with(1, &cfg), &run_with(3, &cfg));

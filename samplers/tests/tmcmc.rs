@@ -50,7 +50,12 @@ fn explore_coverage() {
             ses.push(ev.std_error);
             let dg = &r.diagnostics;
             accs.push(dg["acceptance_mean"].as_f64().unwrap());
-            rows.push((dg["std_error_iid"].as_f64().unwrap(), dg["std_error_parent"].as_f64().unwrap(), dg["stages"].as_u64().unwrap(), dg["eve_lineages"].as_u64().unwrap()));
+            rows.push((
+                dg["std_error_iid"].as_f64().unwrap(),
+                dg["std_error_parent"].as_f64().unwrap(),
+                dg["stages"].as_u64().unwrap(),
+                dg["eve_lineages"].as_u64().unwrap(),
+            ));
         }
         let n = reps as f64;
         let mean_err = errs.iter().sum::<f64>() / n;
@@ -64,10 +69,16 @@ fn explore_coverage() {
         let max_abs = errs.iter().fold(0.0f64, |a, e| a.max(e.abs()));
         println!(
             "d={d}: truth {truth:.4} mean err {mean_err:.4} sd err {sd_err:.4} max|err| {max_abs:.4} | eve se {rms_se:.4} cover {cover}/{reps} | iid se {rms_iid:.4} cover {cover_iid} | parent se {rms_par:.4} cover {cover_par} | stages {} lineages {} acc {:.3}",
-            rows[0].2, rows[0].3, accs.iter().sum::<f64>() / n
+            rows[0].2,
+            rows[0].3,
+            accs.iter().sum::<f64>() / n
         );
-        println!("   worst |mean err|/sd: max {:.3}, worst |var ratio - 1|: max {:.3}; evals {}",
-            mom.iter().map(|m| m.0).fold(0.0, f64::max), mom.iter().map(|m| m.1).fold(0.0, f64::max), evals);
+        println!(
+            "   worst |mean err|/sd: max {:.3}, worst |var ratio - 1|: max {:.3}; evals {}",
+            mom.iter().map(|m| m.0).fold(0.0, f64::max),
+            mom.iter().map(|m| m.1).fold(0.0, f64::max),
+            evals
+        );
     }
 }
 
@@ -147,5 +158,7 @@ fn explore_stages() {
     }
     let (m, c) = p.posterior_moments();
     let (sm, sc) = moments(&r.posterior.samples);
-    for k in 0..6 { println!("{k}: mean {:.4} vs {:.4}; sd {:.4} vs {:.4}", sm[k], m[k], sc[k][k].sqrt(), c[k][k].sqrt()); }
+    for k in 0..6 {
+        println!("{k}: mean {:.4} vs {:.4}; sd {:.4} vs {:.4}", sm[k], m[k], sc[k][k].sqrt(), c[k][k].sqrt());
+    }
 }

@@ -64,7 +64,10 @@ fn model_names(args: &Args) -> anyhow::Result<Vec<String>> {
         .runs
         .iter()
         .map(|r| {
-            output::absolute(r).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| r.display().to_string())
+            output::absolute(r)
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| r.display().to_string())
         })
         .collect())
 }
@@ -96,7 +99,11 @@ fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
             let p: f64 = p.trim().parse().map_err(|e| bad_input(format!("--prior `{s}`: {e}")))?;
             check(&format!("--prior `{s}`"), p)?;
             let i = names.iter().position(|m| m == name.trim()).ok_or_else(|| {
-                bad_input(format!("--prior `{s}`: no model named `{}`; the models are {}", name.trim(), names.join(", ")))
+                bad_input(format!(
+                    "--prior `{s}`: no model named `{}`; the models are {}",
+                    name.trim(),
+                    names.join(", ")
+                ))
             })?;
             if given[i].is_some() {
                 return Err(bad_input(format!("--prior: model `{}` given twice", names[i])));
@@ -106,7 +113,9 @@ fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
         let sum: f64 = given.iter().flatten().sum();
         let rest = given.iter().filter(|g| g.is_none()).count();
         if rest > 0 && sum > 1.0 {
-            return Err(bad_input(format!("--prior: the probabilities given sum to {sum} > 1, leaving nothing for the other models")));
+            return Err(bad_input(format!(
+                "--prior: the probabilities given sum to {sum} > 1, leaving nothing for the other models"
+            )));
         }
         let share = if rest > 0 { (1.0 - sum) / rest as f64 } else { 0.0 };
         given.into_iter().map(|g| g.unwrap_or(share)).collect()

@@ -9,7 +9,9 @@
 
 use super::bad_input;
 use pisces_core::config::{apply_overrides, read_table};
-use pisces_core::{BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, Problem, ProblemConfig, TargetConfig, Univariate};
+use pisces_core::{
+    BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, Problem, ProblemConfig, TargetConfig, Univariate,
+};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -56,7 +58,9 @@ pub struct LoadedConfig {
 pub fn core_error(file: &Path, err: Error) -> anyhow::Error {
     let f = file.display().to_string();
     match err {
-        Error::Io { path, source } if path == file => bad_input(format!("cannot read configuration file {f}: {source}")),
+        Error::Io { path, source } if path == file => {
+            bad_input(format!("cannot read configuration file {f}: {source}"))
+        }
         Error::Io { path, source } => bad_input(format!("{f}: cannot read {}: {source}", path.display())),
         Error::Config { field, reason } if field == f => bad_input(format!("{f}: {reason}")),
         other => bad_input(format!("{f}: {other}")),
@@ -72,9 +76,7 @@ impl LoadedConfig {
     pub fn load(file: &Path, sets: &[String]) -> anyhow::Result<Self> {
         let mut table = read_table(file).map_err(|e| core_error(file, e))?;
         apply_overrides(&mut table, sets).map_err(|e| match e {
-            Error::Config { field, reason } => {
-                bad_input(format!("{}: --set `{field}`: {reason}", file.display()))
-            }
+            Error::Config { field, reason } => bad_input(format!("{}: --set `{field}`: {reason}", file.display())),
             other => core_error(file, other),
         })?;
         let file_dir = super::output::absolute(file).parent().map(Path::to_path_buf).unwrap_or_default();

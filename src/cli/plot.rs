@@ -112,9 +112,7 @@ pub fn nominal_values(run_dir: &Path, names: &[String]) -> anyhow::Result<Vec<Op
             }
             match &noise {
                 Some(NoiseConfig::Relative { .. }) if n == "s" || n.starts_with("s_") => gamma,
-                Some(NoiseConfig::Gaussian { .. }) if n == "sigma" => {
-                    Some(gamma? * ds.meta.beta.get("all").copied()?)
-                }
+                Some(NoiseConfig::Gaussian { .. }) if n == "sigma" => Some(gamma? * ds.meta.beta.get("all").copied()?),
                 Some(NoiseConfig::Gaussian { .. }) if n.starts_with("sigma_") => {
                     Some(gamma? * ds.meta.beta.get(&n["sigma_".len()..]).copied()?)
                 }
@@ -138,7 +136,8 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
     };
     let (names, samples) = read_samples(&samples_file)?;
     let summary = if dir.join(SUMMARY).exists() {
-        let text = std::fs::read_to_string(dir.join(SUMMARY)).with_context(|| format!("reading {}", dir.join(SUMMARY).display()))?;
+        let text = std::fs::read_to_string(dir.join(SUMMARY))
+            .with_context(|| format!("reading {}", dir.join(SUMMARY).display()))?;
         Some(
             serde_json::from_str::<Summary>(&text)
                 .map_err(|e| bad_input(format!("{}: {e}", dir.join(SUMMARY).display())))?,
@@ -158,7 +157,10 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
 }
 
 fn run_name(dir: &Path) -> String {
-    output::absolute(dir).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| dir.display().to_string())
+    output::absolute(dir)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string())
 }
 
 fn corner_data(run: &RunData, names: &[String], set: &SampleSet, what: &str) -> CornerData {
@@ -250,9 +252,9 @@ pub fn read_reference(path: &Path) -> anyhow::Result<BTreeMap<String, ReferenceE
                 ("note", toml::Value::String(s)) => e.note = Some(s.clone()),
                 (_, toml::Value::Table(p)) => {
                     let num = |f: &str| {
-                        p.get(f).and_then(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64))).ok_or_else(|| {
-                            bad_input(format!("{}: `{name}.{k}.{f}` must be a number", path.display()))
-                        })
+                        p.get(f)
+                            .and_then(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)))
+                            .ok_or_else(|| bad_input(format!("{}: `{name}.{k}.{f}` must be a number", path.display())))
                     };
                     e.values.insert(k.clone(), Reported { mean: num("mean")?, cov: num("cov")? });
                 }
@@ -403,7 +405,10 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
     };
     let mut out = String::new();
     if markdown {
-        let _ = writeln!(out, "| experiment | parameter | nominal | mean | CoV % | paper mean | paper CoV % | (mean − nominal)/sd |");
+        let _ = writeln!(
+            out,
+            "| experiment | parameter | nominal | mean | CoV % | paper mean | paper CoV % | (mean − nominal)/sd |"
+        );
         let _ = writeln!(out, "|---|---|---:|---:|---:|---:|---:|---:|");
         let mut last = String::new();
         for row in &rows {
@@ -423,7 +428,10 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
             );
         }
         let _ = writeln!(out);
-        let _ = writeln!(out, "| experiment | log-evidence ± s.e. | correlations | stages | samples/stage | evaluations (failed) | wall clock |");
+        let _ = writeln!(
+            out,
+            "| experiment | log-evidence ± s.e. | correlations | stages | samples/stage | evaluations (failed) | wall clock |"
+        );
         let _ = writeln!(out, "|---|---|---|---:|---:|---:|---|");
         for l in &lines {
             let _ = writeln!(
@@ -444,7 +452,13 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
         }
         return out;
     }
-    let lw = rows.iter().map(|r| r.label.chars().count()).chain(lines.iter().map(|l| l.label.chars().count())).max().unwrap_or(0).max(10);
+    let lw = rows
+        .iter()
+        .map(|r| r.label.chars().count())
+        .chain(lines.iter().map(|l| l.label.chars().count()))
+        .max()
+        .unwrap_or(0)
+        .max(10);
     let pw = rows.iter().map(|r| pretty_name(&r.param).chars().count()).max().unwrap_or(0).max(9);
     let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
     let _ = writeln!(

@@ -4,11 +4,11 @@
 //! model, data, an existing checkpoint when resuming) before the run directory is created
 //! or touched, so bad input never leaves files behind.
 
+use super::bad_input;
 use super::config::{EvidenceConfig, LoadedConfig, Overrides};
 use super::output::{self, CONFIG, SAMPLES, STAGES, SUMMARY, TIMING};
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
-use super::bad_input;
 use anyhow::Context as _;
 use pisces_samplers::driver::{self, CHECKPOINT_FILE, Checkpointing};
 use pisces_samplers::{Metropolis, RunResult, SampleSet, SamplerConfig, SamplerError, Tmcmc, bridge_sampling};
@@ -101,7 +101,8 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let config_text = cfg.text_for(&out, &extra);
 
     let data_bytes = match &problem.data_file {
-        Some(f) => std::fs::read(f).map_err(|e| bad_input(format!("{}: cannot read data file {}: {e}", file.display(), f.display())))?,
+        Some(f) => std::fs::read(f)
+            .map_err(|e| bad_input(format!("{}: cannot read data file {}: {e}", file.display(), f.display())))?,
         None => Vec::new(),
     };
     let fingerprint = pisces_core::config::fingerprint(&[config_text.as_bytes(), &data_bytes]);
@@ -120,8 +121,7 @@ fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpoi
         return Err(bad_input(format!("--out {}: exists and is not a directory", out.display())));
     }
     let checkpoint = out.join(CHECKPOINT_FILE);
-    let earlier: Vec<&str> =
-        [CHECKPOINT_FILE, SUMMARY, SAMPLES].into_iter().filter(|f| out.join(f).exists()).collect();
+    let earlier: Vec<&str> = [CHECKPOINT_FILE, SUMMARY, SAMPLES].into_iter().filter(|f| out.join(f).exists()).collect();
     if args.resume {
         if checkpoint.exists() {
             // Read it now (fingerprint, integrity), before anything in DIR is replaced.
@@ -129,11 +129,10 @@ fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpoi
                 SamplerConfig::Tmcmc(o) => {
                     driver::load(cp, &Tmcmc::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?).map(|_| ())
                 }
-                SamplerConfig::Metropolis(o) => driver::load(
-                    cp,
-                    &Metropolis::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?,
-                )
-                .map(|_| ()),
+                SamplerConfig::Metropolis(o) => {
+                    driver::load(cp, &Metropolis::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?)
+                        .map(|_| ())
+                }
             };
             loaded.map_err(|e| sampler_error(&args.config, e))?;
         } else if !earlier.is_empty() {
@@ -203,10 +202,8 @@ struct Timing {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
-    let started_unix = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0);
+    let started_unix =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     let p = prepare(&args)?;
     let out = &p.out;
 
@@ -214,7 +211,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.force {
         clear_out_dir(out)?;
     }
-    std::fs::create_dir_all(out.join(STAGES)).with_context(|| format!("cannot create {}", out.join(STAGES).display()))?;
+    std::fs::create_dir_all(out.join(STAGES))
+        .with_context(|| format!("cannot create {}", out.join(STAGES).display()))?;
     let config_path = out.join(CONFIG);
     output::write_atomic(&config_path, p.config_text.as_bytes()).with_context(|| io_context(&config_path))?;
 
@@ -233,9 +231,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let result = p.sampler.run(&p.problem.posterior, Some(&p.checkpoint), &progress, &mut observer);
     progress.flush();
-    let result = result
-        .map_err(|e| sampler_error(&args.config, e))
-        .with_context(|| format!("the run in {} did not finish (its checkpoint and stage files are kept)", out.display()))?;
+    let result = result.map_err(|e| sampler_error(&args.config, e)).with_context(|| {
+        format!("the run in {} did not finish (its checkpoint and stage files are kept)", out.display())
+    })?;
 
     let mut log_evidence = BTreeMap::new();
     if let Some(e) = result.log_evidence {
@@ -274,7 +272,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         first_failure: p.problem.posterior.first_failure(),
     };
     let timing_path = out.join(TIMING);
-    output::write_atomic(&timing_path, output::json_text(&timing).as_bytes()).with_context(|| io_context(&timing_path))?;
+    output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
+        .with_context(|| io_context(&timing_path))?;
     let summary_path = out.join(SUMMARY);
     output::write_atomic(&summary_path, output::json_text(&s).as_bytes()).with_context(|| io_context(&summary_path))?;
 
@@ -284,11 +283,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 /// The reproducible summary of a finished run.
-pub fn make_summary(
-    result: &RunResult,
-    seed: u64,
-    log_evidence: BTreeMap<String, summary::EvidenceEntry>,
-) -> Summary {
+pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String, summary::EvidenceEntry>) -> Summary {
     let cols = summary::columns(&result.posterior.samples, result.names.len());
     Summary {
         format: summary::FORMAT.to_string(),

@@ -16,7 +16,9 @@
 
 use super::bad_input;
 use super::config::{LoadedConfig, Overrides};
-use crate::plot::swimmer::{Arrows, Outline, PressureGrid, Scene, grid_points, picture_bounds, write_flow, write_scene, write_series};
+use crate::plot::swimmer::{
+    Arrows, Outline, PressureGrid, Scene, grid_points, picture_bounds, write_flow, write_scene, write_series,
+};
 use anyhow::Context;
 use pisces_core::{Dataset, DatasetMeta, ForwardModel, ModelError};
 use pisces_models::swimmer::observe::Trajectory;
@@ -120,7 +122,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let elapsed = started.elapsed();
     let outputs = model.outputs_from(&traj)?;
 
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create output directory {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create output directory {}", args.out.display()))?;
     let out = |name: &str| args.out.join(name);
     let mut written: Vec<PathBuf> = Vec::new();
 
@@ -172,7 +175,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let l = traj.layout;
     let n = l.len();
     let centres: Vec<Vec<(f64, f64)>> = (0..traj.swimmers)
-        .map(|i| (0..traj.len()).map(|f| { let c = traj.frame(f).head_centre(i); (c[0], c[1]) }).collect())
+        .map(|i| {
+            (0..traj.len())
+                .map(|f| {
+                    let c = traj.frame(f).head_centre(i);
+                    (c[0], c[1])
+                })
+                .collect()
+        })
         .collect();
 
     if !args.no_plots {
@@ -185,7 +195,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 })
                 .collect(),
             tail_traces: (0..traj.swimmers)
-                .map(|i| (0..traj.len()).map(|f| { let p = traj.frame(f).tail_end(i); (p[0], p[1]) }).collect())
+                .map(|i| {
+                    (0..traj.len())
+                        .map(|f| {
+                            let p = traj.frame(f).tail_end(i);
+                            (p[0], p[1])
+                        })
+                        .collect()
+                })
                 .collect(),
             head_traces: centres.clone(),
         };

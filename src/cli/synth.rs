@@ -8,8 +8,8 @@
 //! `[noise] type = "relative"` can use β and a reader can tell how the data were made.
 
 use super::bad_input;
-use anyhow::Context;
 use super::config::LoadedConfig;
+use anyhow::Context;
 use pisces_core::{DataConfig, Dataset, DatasetMeta, ForwardModel, ModelConfig, ModelError, NoiseConfig, Univariate};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -53,7 +53,13 @@ pub struct Synthetic {
 /// Build the model of `config` (after `sets`), evaluate it at its nominal parameters and add
 /// relative noise. Errors in the input are bad input (exit code 2); a failing model run is a
 /// runtime error (exit code 1).
-pub fn synthesize(config: &Path, sets: &[String], noise: f64, seed: u64, description: &str) -> anyhow::Result<Synthetic> {
+pub fn synthesize(
+    config: &Path,
+    sets: &[String],
+    noise: f64,
+    seed: u64,
+    description: &str,
+) -> anyhow::Result<Synthetic> {
     if !(noise.is_finite() && noise > 0.0) {
         return Err(bad_input(format!("--noise must be a finite number > 0 (0.01 is 1%), got {noise}")));
     }

@@ -157,7 +157,8 @@ pub fn density_2d(xs: &[f64], ys: &[f64], rx: (f64, f64), ry: (f64, f64), n: usi
                     let mut acc = 0.0;
                     for (t, kv) in k.iter().enumerate() {
                         let d = t as isize - r;
-                        let (ii, jj) = if along_x { (i as isize + d, j as isize) } else { (i as isize, j as isize + d) };
+                        let (ii, jj) =
+                            if along_x { (i as isize + d, j as isize) } else { (i as isize, j as isize + d) };
                         if ii >= 0 && jj >= 0 && (ii as usize) < n && (jj as usize) < n {
                             acc += kv * src[jj as usize * n + ii as usize];
                         }
@@ -190,7 +191,15 @@ pub fn likelihood_levels(ln_l: &[f64]) -> Vec<f64> {
     let lo = finite[(0.05 * (finite.len() - 1) as f64) as usize];
     let hi = finite[finite.len() - 1];
     ln_l.iter()
-        .map(|&v| if !v.is_finite() { 0.0 } else if hi > lo { ((v - lo) / (hi - lo)).clamp(0.0, 1.0) } else { 1.0 })
+        .map(|&v| {
+            if !v.is_finite() {
+                0.0
+            } else if hi > lo {
+                ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            }
+        })
         .collect()
 }
 
@@ -332,7 +341,11 @@ where
 
 /// A thin black frame around the plot area.
 fn frame<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     rx: (f64, f64),
     ry: (f64, f64),
 ) -> DrawResult

@@ -131,7 +131,8 @@ where
 {
     let n_max = s.points.iter().map(|p| p.0).fold(1.0, f64::max);
     let xr = 0.5..n_max + 0.5;
-    let (mut lo, mut hi) = s.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (mut lo, mut hi) =
+        s.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
     if let Some(r) = s.y_range {
         lo = lo.min(r.0);
         hi = hi.max(r.1);

@@ -111,7 +111,8 @@ pub fn grid_points(bounds: Bounds, spacing: f64) -> Vec<(f64, f64)> {
     let (w, h) = bounds.size();
     let nx = (w / spacing).floor().max(1.0) as usize;
     let ny = (h / spacing).floor().max(1.0) as usize;
-    let (ox, oy) = (bounds.x.0 + 0.5 * (w - (nx - 1) as f64 * spacing), bounds.y.0 + 0.5 * (h - (ny - 1) as f64 * spacing));
+    let (ox, oy) =
+        (bounds.x.0 + 0.5 * (w - (nx - 1) as f64 * spacing), bounds.y.0 + 0.5 * (h - (ny - 1) as f64 * spacing));
     (0..ny).flat_map(|j| (0..nx).map(move |i| (ox + i as f64 * spacing, oy + j as f64 * spacing))).collect()
 }
 
@@ -127,11 +128,7 @@ fn swimmer_colour(i: usize) -> RGBColor {
 /// Diverging colour map: −1 blue, 0 white, +1 red (clamped).
 pub fn diverging(v: f64) -> RGBColor {
     let v = if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 };
-    let (r, g, b) = if v >= 0.0 {
-        (1.0, 1.0 - 0.75 * v, 1.0 - 0.8 * v)
-    } else {
-        (1.0 + 0.8 * v, 1.0 + 0.6 * v, 1.0)
-    };
+    let (r, g, b) = if v >= 0.0 { (1.0, 1.0 - 0.75 * v, 1.0 - 0.8 * v) } else { (1.0 + 0.8 * v, 1.0 + 0.6 * v, 1.0) };
     RGBColor((255.0 * r) as u8, (255.0 * g) as u8, (255.0 * b) as u8)
 }
 
@@ -192,7 +189,11 @@ pub fn picture_bounds(scene: &Scene, margin: f64) -> Bounds {
 }
 
 fn draw_scene_on<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     scene: &Scene,
     with_traces: bool,
 ) -> DrawResult
@@ -257,17 +258,19 @@ pub fn write_scene(stem: &Path, scene: &Scene) -> anyhow::Result<Vec<PathBuf>> {
 }
 
 /// Pressure colour map, velocity arrows and the swimmers (with tail-end paths).
-pub fn write_flow(stem: &Path, scene: &Scene, pressure: &PressureGrid, arrows: &Arrows) -> anyhow::Result<Vec<PathBuf>> {
+pub fn write_flow(
+    stem: &Path,
+    scene: &Scene,
+    pressure: &PressureGrid,
+    arrows: &Arrows,
+) -> anyhow::Result<Vec<PathBuf>> {
     let bounds = pressure.bounds;
     let bar_w = 90;
     let (w, h) = size_for(bounds, 900, bar_w);
     // Colour limits: clip at the 97th percentile of |p| (the blobs' peaks would swamp it).
     let pmax = abs_quantile(&pressure.values, 0.97).max(f64::MIN_POSITIVE);
-    let vmax = abs_quantile(
-        &arrows.velocity.iter().map(|(u, v)| u.hypot(*v)).collect::<Vec<_>>(),
-        0.95,
-    )
-    .max(f64::MIN_POSITIVE);
+    let vmax = abs_quantile(&arrows.velocity.iter().map(|(u, v)| u.hypot(*v)).collect::<Vec<_>>(), 0.95)
+        .max(f64::MIN_POSITIVE);
     let title = format!("flow and pressure at t = {:.3}", scene.time);
     png_and_svg!(stem, (w, h), |root| {
         root.fill(&WHITE)?;

@@ -90,13 +90,13 @@ impl Setup {
         let ctx = BuildContext { base_dir: base_dir.to_path_buf() };
         let mut problem_table = table.clone();
         let sampler_value = problem_table.remove("sampler").unwrap_or_else(|| panic!("{label}: no [sampler] table"));
-        let sampler: SamplerConfig =
-            sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
+        let sampler: SamplerConfig = sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
         sampler.validate().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
         let problem: ProblemConfig = toml::Value::Table(problem_table.clone())
             .try_into()
             .unwrap_or_else(|e| panic!("{label}: problem tables: {e}"));
-        let posterior = problem.build(&ctx).unwrap_or_else(|e| panic!("{label}: building the posterior: {e}")).posterior;
+        let posterior =
+            problem.build(&ctx).unwrap_or_else(|e| panic!("{label}: building the posterior: {e}")).posterior;
         let reference: Reference =
             toy::analytic(&problem_table, &ctx).unwrap_or_else(|e| panic!("{label}: analytic reference: {e}")).into();
         assert_eq!(reference.names, posterior.names(), "{label}: reference and posterior parameters differ");
@@ -170,7 +170,9 @@ impl Tolerances {
     /// The defaults for a run: Stan ESS over Metropolis chains, batch means for TMCMC.
     pub fn for_sampler(result: &RunResult) -> Tolerances {
         let ess = match result.sampler.as_str() {
-            "metropolis" => EssMethod::Chains(result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize),
+            "metropolis" => {
+                EssMethod::Chains(result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize)
+            }
             _ => EssMethod::BatchMeans(20, 40),
         };
         Tolerances { k_sigma: 4.0, ess, log_evidence: 0.15, mode_weight: 0.05, rhat: 0.05 }
@@ -232,14 +234,29 @@ impl Report {
     /// Print the report and panic if it passed (negative controls).
     pub fn assert_failed(&self) {
         println!("{self}");
-        assert!(!self.passed(), "{}: a negative control passed, so the harness cannot detect this error:\n{self}", self.label);
+        assert!(
+            !self.passed(),
+            "{}: a negative control passed, so the harness cannot detect this error:\n{self}",
+            self.label
+        );
     }
 }
 
 impl fmt::Display for Report {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "== {} ({}, {} samples): {}", self.label, self.sampler, self.samples, if self.passed() { "PASS" } else { "FAIL" })?;
-        writeln!(f, "   {:<22} {:>12} {:>12} {:>11} {:>10} {:>10} {:>7}", "check", "estimate", "exact", "error", "se", "tolerance", "z")?;
+        writeln!(
+            f,
+            "== {} ({}, {} samples): {}",
+            self.label,
+            self.sampler,
+            self.samples,
+            if self.passed() { "PASS" } else { "FAIL" }
+        )?;
+        writeln!(
+            f,
+            "   {:<22} {:>12} {:>12} {:>11} {:>10} {:>10} {:>7}",
+            "check", "estimate", "exact", "error", "se", "tolerance", "z"
+        )?;
         for c in &self.checks {
             writeln!(
                 f,
@@ -323,13 +340,25 @@ pub fn check(label: &str, result: &RunResult, reference: &Reference, tol: &Toler
             } else {
                 format!("cov {},{}", reference.names[i], reference.names[j])
             };
-            checks.push(Check { name, estimate: mean(&g), exact: reference.cov[i][j], se: Some(se), tolerance: tol.k_sigma * se });
+            checks.push(Check {
+                name,
+                estimate: mean(&g),
+                exact: reference.cov[i][j],
+                se: Some(se),
+                tolerance: tol.k_sigma * se,
+            });
         }
     }
     // A sampler that reports split R-hat must also say it converged: a moment check with an
     // ESS-based se alone passes an unconverged run, whose se is huge.
     if let Some(rhat) = result.diagnostics.get("max_rhat").and_then(|v| v.as_f64()) {
-        checks.push(Check { name: "max split R-hat".into(), estimate: rhat, exact: 1.0, se: None, tolerance: tol.rhat });
+        checks.push(Check {
+            name: "max split R-hat".into(),
+            estimate: rhat,
+            exact: 1.0,
+            se: None,
+            tolerance: tol.rhat,
+        });
     }
     if let (Some(est), Some(exact)) = (result.log_evidence, reference.log_evidence) {
         checks.push(evidence_check("ln Z", est, exact, tol.log_evidence));

@@ -59,7 +59,11 @@ fn pressure_impl(delta: f64, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &
             let s = dx * dx + dy * dy;
             // G'(r)/r = (1 − δ³/R³)/(2π r²), finite at r = 0 (limit 3/(4π δ²))
             let q = s * inv_d2;
-            let g = if q > 1e-300 { -(-1.5 * q.ln_1p()).exp_m1() / (2.0 * std::f64::consts::PI * s) } else { 1.5 * inv_d2 / (2.0 * std::f64::consts::PI) };
+            let g = if q > 1e-300 {
+                -(-1.5 * q.ln_1p()).exp_m1() / (2.0 * std::f64::consts::PI * s)
+            } else {
+                1.5 * inv_d2 / (2.0 * std::f64::consts::PI)
+            };
             acc += g * (fx[j] * dx + fy[j] * dy);
         }
         p[i] = acc;
@@ -130,7 +134,17 @@ impl FluidKernel for Stokeslet {
     fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
         velocities_at_generic(|r| exact::stokes(self.delta, r), x, y, x, y, fx, fy, u, v)
     }
-    fn velocities_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+    fn velocities_at(
+        &self,
+        tx: &[f64],
+        ty: &[f64],
+        x: &[f64],
+        y: &[f64],
+        fx: &[f64],
+        fy: &[f64],
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
         velocities_at_generic(|r| exact::stokes(self.delta, r), tx, ty, x, y, fx, fy, u, v)
     }
     fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
@@ -252,7 +266,17 @@ impl FluidKernel for Brinkmanlet {
             }
         })
     }
-    fn velocities_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+    fn velocities_at(
+        &self,
+        tx: &[f64],
+        ty: &[f64],
+        x: &[f64],
+        y: &[f64],
+        fx: &[f64],
+        fy: &[f64],
+        u: &mut [f64],
+        v: &mut [f64],
+    ) {
         let n = x.len();
         check_lengths(tx.len(), &[ty.len(), u.len(), v.len()]);
         check_lengths(n, &[y.len(), fx.len(), fy.len()]);

@@ -183,11 +183,7 @@ impl Default for SwimmerConfig {
 
 impl Clone for SwimmerConfig {
     fn clone(&self) -> Self {
-        SwimmerConfig {
-            infer: self.infer.clone(),
-            fluid: self.fluid.clone_box(),
-            ..*self
-        }
+        SwimmerConfig { infer: self.infer.clone(), fluid: self.fluid.clone_box(), ..*self }
     }
 }
 
@@ -203,9 +199,8 @@ impl ModelConfig for SwimmerConfig {
 // ---------------------------------------------------------------------------------------
 
 /// Names of the swimmer's own inferable fields, index = position in [`Values`].
-const VALUE_NAMES: [&str; 13] = [
-    "K_C", "K_T", "K_HC", "K_HT", "K_NT", "K_NA", "a", "eta", "omega", "phase", "H_r", "neck_gap", "d",
-];
+const VALUE_NAMES: [&str; 13] =
+    ["K_C", "K_T", "K_HC", "K_HT", "K_NT", "K_NA", "a", "eta", "omega", "phase", "H_r", "neck_gap", "d"];
 /// Fields that exist but are not real-valued parameters of the physics.
 const FIXED_NAMES: [&str; 10] =
     ["infer", "observe", "swimmers", "N_F", "N_H", "origin", "dt", "T", "dt_obs", "length_limits"];

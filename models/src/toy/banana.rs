@@ -102,7 +102,13 @@ impl Banana {
         let mut s = [0.0f64; 6];
         for i in 0..=n {
             let x = x0 + i as f64 * h;
-            let wq = if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 };
+            let wq = if i == 0 || i == n {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
             let (m2, e2, v2) = truncated_normal(b * (x * x - a * a), c, lo[1], hi[1]);
             let w = wq * ln_normal(x, 0.0, a).exp() * m2;
             s[0] += w;
@@ -196,9 +202,24 @@ mod tests {
 
     #[test]
     fn config_errors_name_the_field() {
-        assert!(BananaConfig { a: 0.0, b: 1.0, c: 1.0, names: None }.build_banana().unwrap_err().to_string().contains("`a`"));
-        assert!(BananaConfig { a: 1.0, b: f64::NAN, c: 1.0, names: None }.build_banana().unwrap_err().to_string().contains("`b`"));
-        let e = BananaConfig { a: 1.0, b: 1.0, c: 1.0, names: Some(vec!["x".into()]) }.build_banana().unwrap_err().to_string();
+        assert!(
+            BananaConfig { a: 0.0, b: 1.0, c: 1.0, names: None }
+                .build_banana()
+                .unwrap_err()
+                .to_string()
+                .contains("`a`")
+        );
+        assert!(
+            BananaConfig { a: 1.0, b: f64::NAN, c: 1.0, names: None }
+                .build_banana()
+                .unwrap_err()
+                .to_string()
+                .contains("`b`")
+        );
+        let e = BananaConfig { a: 1.0, b: 1.0, c: 1.0, names: Some(vec!["x".into()]) }
+            .build_banana()
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`names`"), "{e}");
         assert!(matches!(banana(1.0, 1.0, 1.0).ln_likelihood(&[1.0]), Err(ModelError::Dimension { .. })));
     }

@@ -15,7 +15,9 @@
 use super::{Analytic, Channels, check_finite, default_names, param_names, section};
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
-use pisces_core::{BuildContext, Dataset, ForwardModel, ModelConfig, ModelError, NoiseConfig, OutputLayout, Univariate};
+use pisces_core::{
+    BuildContext, Dataset, ForwardModel, ModelConfig, ModelError, NoiseConfig, OutputLayout, Univariate,
+};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -81,7 +83,10 @@ impl LinearModel {
             flat.extend_from_slice(row);
         }
         if channels.len() != design.len() {
-            return Err(ModelError::config("channels", format!("{} channels for {} outputs", channels.len(), design.len())));
+            return Err(ModelError::config(
+                "channels",
+                format!("{} channels for {} outputs", channels.len(), design.len()),
+            ));
         }
         if let Some(nom) = &nominal {
             if nom.len() != p {
@@ -139,7 +144,10 @@ fn read_design(path: &Path) -> Result<(Vec<Vec<f64>>, Option<Vec<String>>), Mode
             Ok(row) => rows.push(row),
             Err(_) if i == 0 => header = Some(rec.iter().map(str::to_string).collect()),
             Err(e) => {
-                return Err(ModelError::config(field, format!("{}: record {}: not a number ({e})", path.display(), i + 1)));
+                return Err(ModelError::config(
+                    field,
+                    format!("{}: record {}: not a number ({e})", path.display(), i + 1),
+                ));
             }
         }
     }
@@ -209,7 +217,10 @@ pub fn analytic_posterior(
         return Err(ModelError::config("prior_mean", "no parameters"));
     }
     if let Some(i) = design.iter().position(|r| r.len() != p) {
-        return Err(ModelError::config("design", format!("row {} has {} entries, expected {p}", i + 1, design[i].len())));
+        return Err(ModelError::config(
+            "design",
+            format!("row {} has {} entries, expected {p}", i + 1, design[i].len()),
+        ));
     }
     if sigma.len() != n {
         return Err(ModelError::config("sigma", format!("{} values for {n} outputs", sigma.len())));
@@ -229,13 +240,15 @@ pub fn analytic_posterior(
         return Err(ModelError::config("sigma", format!("value {} is {} (must be finite and > 0)", i + 1, sigma[i])));
     }
     if let Some(i) = prior_sd.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
-        return Err(ModelError::config("prior_sd", format!("value {} is {} (must be finite and > 0)", i + 1, prior_sd[i])));
+        return Err(ModelError::config(
+            "prior_sd",
+            format!("value {} is {} (must be finite and > 0)", i + 1, prior_sd[i]),
+        ));
     }
 
     let b = Mat::<f64>::from_fn(n, p, |i, j| design[i][j] * prior_sd[j] / sigma[i]);
-    let r: Vec<f64> = (0..n)
-        .map(|i| (y[i] - design[i].iter().zip(prior_mean).map(|(x, m)| x * m).sum::<f64>()) / sigma[i])
-        .collect();
+    let r: Vec<f64> =
+        (0..n).map(|i| (y[i] - design[i].iter().zip(prior_mean).map(|(x, m)| x * m).sum::<f64>()) / sigma[i]).collect();
     let prec = Mat::<f64>::from_fn(p, p, |j, k| {
         let btb: f64 = (0..n).map(|i| b[(i, j)] * b[(i, k)]).sum();
         btb + if j == k { 1.0 } else { 0.0 }
@@ -340,7 +353,14 @@ mod tests {
     }
 
     /// Brute force: ∫ L π on a grid (trapezoid in each dimension) over ±10 prior sd.
-    fn grid(design: &[Vec<f64>], sigma: &[f64], y: &[f64], m: &[f64], s: &[f64], k: usize) -> (f64, Vec<f64>, Vec<Vec<f64>>) {
+    fn grid(
+        design: &[Vec<f64>],
+        sigma: &[f64],
+        y: &[f64],
+        m: &[f64],
+        s: &[f64],
+        k: usize,
+    ) -> (f64, Vec<f64>, Vec<Vec<f64>>) {
         let p = m.len();
         let axes: Vec<Vec<f64>> =
             (0..p).map(|j| (0..=k).map(|i| m[j] - 10.0 * s[j] + 20.0 * s[j] * i as f64 / k as f64).collect()).collect();
@@ -418,8 +438,11 @@ mod tests {
     #[test]
     fn evidence_matches_marginal_likelihood_at_extreme_scales() {
         let (n, p) = (40, 6);
-        let design: Vec<Vec<f64>> =
-            (0..n).map(|i| (0..p).map(|j| ((i * 7 + j * 3) as f64 * 0.37).sin() + if i % p == j { 1.0 } else { 0.0 }).collect()).collect();
+        let design: Vec<Vec<f64>> = (0..n)
+            .map(|i| {
+                (0..p).map(|j| ((i * 7 + j * 3) as f64 * 0.37).sin() + if i % p == j { 1.0 } else { 0.0 }).collect()
+            })
+            .collect();
         let sigma = vec![1e-3; n];
         let truth: Vec<f64> = (0..p).map(|j| 0.3 * j as f64 - 0.5).collect();
         let y: Vec<f64> = (0..n)
@@ -446,7 +469,13 @@ mod tests {
     #[test]
     fn config_errors_name_the_field() {
         let ctx = BuildContext::default();
-        let cfg = |design: Vec<Vec<f64>>| LinearGaussianConfig { design: Some(design), design_file: None, names: None, channels: None, nominal: None };
+        let cfg = |design: Vec<Vec<f64>>| LinearGaussianConfig {
+            design: Some(design),
+            design_file: None,
+            names: None,
+            channels: None,
+            nominal: None,
+        };
         let e = cfg(vec![vec![1.0, 2.0], vec![1.0]]).build_linear(&ctx).unwrap_err().to_string();
         assert!(e.contains("`design`") && e.contains("row 2"), "{e}");
         let e = cfg(vec![]).build_linear(&ctx).unwrap_err().to_string();
@@ -474,7 +503,8 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("pisces-toy-lg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("X.csv"), "# a design\nalpha, beta\n1.0, 0.5\n0.25, -1\n").unwrap();
-        let t: toml::Table = "type = \"linear_gaussian\"\ndesign_file = \"X.csv\"\nchannels = [\"u\", \"v\"]\n".parse().unwrap();
+        let t: toml::Table =
+            "type = \"linear_gaussian\"\ndesign_file = \"X.csv\"\nchannels = [\"u\", \"v\"]\n".parse().unwrap();
         let cfg: Box<dyn ModelConfig> = toml::Value::Table(t).try_into().unwrap();
         let m = cfg.build(&BuildContext { base_dir: dir.clone() }).unwrap();
         assert_eq!(m.param_names(), vec!["alpha", "beta"]);
@@ -482,7 +512,13 @@ mod tests {
         assert_eq!(m.evaluate(&[2.0, 4.0]).unwrap(), vec![4.0, -3.5]);
         assert!(matches!(m.evaluate(&[1.0]), Err(ModelError::Dimension { expected: 2, got: 1 })));
         std::fs::write(dir.join("bad.csv"), "1, 2\n3, x\n").unwrap();
-        let c = LinearGaussianConfig { design: None, design_file: Some("bad.csv".into()), names: None, channels: None, nominal: None };
+        let c = LinearGaussianConfig {
+            design: None,
+            design_file: Some("bad.csv".into()),
+            names: None,
+            channels: None,
+            nominal: None,
+        };
         let e = c.build_linear(&BuildContext { base_dir: dir.clone() }).unwrap_err().to_string();
         assert!(e.contains("design_file") && e.contains("record 2"), "{e}");
         let t: toml::Table = "type = \"linear_gaussian\"\ndesign = [[1.0]]\ndesgin_file = \"x\"\n".parse().unwrap();

@@ -13,7 +13,9 @@
 //! Under a uniform box prior the posterior is a mixture of truncated normals, so its
 //! evidence, moments and the mass of each mode are exact ([`GaussianMixture::analytic_box`]).
 
-use super::{Analytic, ModeWeights, check_finite, default_names, ln_normal, normal_mass, param_names, truncated_normal};
+use super::{
+    Analytic, ModeWeights, check_finite, default_names, ln_normal, normal_mass, param_names, truncated_normal,
+};
 use pisces_core::{BuildContext, Likelihood, ModelError, TargetConfig};
 use serde::{Deserialize, Serialize};
 
@@ -58,7 +60,10 @@ impl GaussianMixtureConfig {
             return Err(ModelError::config("weights", "no components"));
         }
         if let Some(i) = self.weights.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
-            return Err(ModelError::config("weights", format!("weight {} is {} (must be finite and > 0)", i + 1, self.weights[i])));
+            return Err(ModelError::config(
+                "weights",
+                format!("weight {} is {} (must be finite and > 0)", i + 1, self.weights[i]),
+            ));
         }
         if self.means.len() != k {
             return Err(ModelError::config("means", format!("{} means for {k} weights", self.means.len())));
@@ -72,7 +77,10 @@ impl GaussianMixtureConfig {
         }
         for (i, m) in self.means.iter().enumerate() {
             if m.len() != d {
-                return Err(ModelError::config("means", format!("mean {} has {} coordinates, mean 1 has {d}", i + 1, m.len())));
+                return Err(ModelError::config(
+                    "means",
+                    format!("mean {} has {} coordinates, mean 1 has {d}", i + 1, m.len()),
+                ));
             }
             check_finite("means", m, |j| format!("mean {} coordinate {}", i + 1, j + 1))?;
         }
@@ -82,17 +90,28 @@ impl GaussianMixtureConfig {
                 Sds::Isotropic(v) => vec![*v; d],
                 Sds::Diagonal(v) if v.len() == d => v.clone(),
                 Sds::Diagonal(v) => {
-                    return Err(ModelError::config("sds", format!("entry {} has {} values, the means have {d} coordinates", i + 1, v.len())));
+                    return Err(ModelError::config(
+                        "sds",
+                        format!("entry {} has {} values, the means have {d} coordinates", i + 1, v.len()),
+                    ));
                 }
             };
             if let Some(j) = v.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
-                return Err(ModelError::config("sds", format!("entry {} value {} is {} (must be finite and > 0)", i + 1, j + 1, v[j])));
+                return Err(ModelError::config(
+                    "sds",
+                    format!("entry {} value {} is {} (must be finite and > 0)", i + 1, j + 1, v[j]),
+                ));
             }
             sds.push(v);
         }
         let names = param_names("names", self.names.as_ref(), d, default_names("theta", d))?;
         let total: f64 = self.weights.iter().sum();
-        Ok(GaussianMixture { names, weights: self.weights.iter().map(|w| w / total).collect(), means: self.means.clone(), sds })
+        Ok(GaussianMixture {
+            names,
+            weights: self.weights.iter().map(|w| w / total).collect(),
+            means: self.means.clone(),
+            sds,
+        })
     }
 }
 
@@ -111,7 +130,8 @@ impl GaussianMixture {
 
     /// ln of component k's density at θ, including its weight.
     fn ln_component(&self, k: usize, theta: &[f64]) -> f64 {
-        self.weights[k].ln() + theta.iter().zip(&self.means[k]).zip(&self.sds[k]).map(|((x, m), s)| ln_normal(*x, *m, *s)).sum::<f64>()
+        self.weights[k].ln()
+            + theta.iter().zip(&self.means[k]).zip(&self.sds[k]).map(|((x, m), s)| ln_normal(*x, *m, *s)).sum::<f64>()
     }
 
     /// The exact posterior under independent uniform priors on `[lo[i], hi[i]]`.
@@ -124,13 +144,18 @@ impl GaussianMixture {
     pub fn analytic_box(&self, lo: &[f64], hi: &[f64]) -> Result<Analytic, ModelError> {
         let d = self.dim();
         if lo.len() != d || hi.len() != d {
-            return Err(ModelError::config("prior", format!("the box has {} / {} bounds for {d} coordinates", lo.len(), hi.len())));
+            return Err(ModelError::config(
+                "prior",
+                format!("the box has {} / {} bounds for {d} coordinates", lo.len(), hi.len()),
+            ));
         }
         let kk = self.weights.len();
         // Per component and coordinate: (mass, mean, var) of the truncated normal.
-        let tn: Vec<Vec<(f64, f64, f64)>> =
-            (0..kk).map(|k| (0..d).map(|i| truncated_normal(self.means[k][i], self.sds[k][i], lo[i], hi[i])).collect()).collect();
-        let ln_mass: Vec<f64> = (0..kk).map(|k| self.weights[k].ln() + tn[k].iter().map(|t| t.0.ln()).sum::<f64>()).collect();
+        let tn: Vec<Vec<(f64, f64, f64)>> = (0..kk)
+            .map(|k| (0..d).map(|i| truncated_normal(self.means[k][i], self.sds[k][i], lo[i], hi[i])).collect())
+            .collect();
+        let ln_mass: Vec<f64> =
+            (0..kk).map(|k| self.weights[k].ln() + tn[k].iter().map(|t| t.0.ln()).sum::<f64>()).collect();
         let top = ln_mass.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         if !top.is_finite() {
             return Err(ModelError::config("prior", "the prior box holds no likelihood mass"));
@@ -306,7 +331,8 @@ mod tests {
         let mut c = ok.clone();
         c.names = Some(vec!["a".into(), "b".into(), "c".into()]);
         assert!(c.build_mixture().unwrap_err().to_string().contains("`names`"));
-        let t: toml::Table = "type = \"gaussian_mixture\"\nweights = [1.0]\nmeans = [[0.0]]\nsds = [1.0]\nsd = 2\n".parse().unwrap();
+        let t: toml::Table =
+            "type = \"gaussian_mixture\"\nweights = [1.0]\nmeans = [[0.0]]\nsds = [1.0]\nsd = 2\n".parse().unwrap();
         let r: Result<Box<dyn TargetConfig>, _> = toml::Value::Table(t).try_into();
         assert!(r.is_err(), "unknown field `sd` must be rejected");
     }

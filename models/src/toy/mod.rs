@@ -62,11 +62,12 @@ impl ModeWeights {
 /// `[noise] type = "gaussian_known"` and normal priors; `[target] type = "gaussian_mixture"`
 /// or `"banana"` with uniform priors.
 pub fn analytic(table: &toml::Table, ctx: &BuildContext) -> Result<Analytic, ModelError> {
-    let kind = |section: &str| -> Option<String> {
-        table.get(section)?.as_table()?.get("type")?.as_str().map(str::to_string)
-    };
+    let kind =
+        |section: &str| -> Option<String> { table.get(section)?.as_table()?.get("type")?.as_str().map(str::to_string) };
     match (kind("model"), kind("target")) {
-        (Some(m), None) if m == "linear_gaussian" || m == "polynomial" => linear_gaussian::analytic_from_config(table, ctx),
+        (Some(m), None) if m == "linear_gaussian" || m == "polynomial" => {
+            linear_gaussian::analytic_from_config(table, ctx)
+        }
         (None, Some(t)) if t == "gaussian_mixture" => mixture::analytic_from_config(table),
         (None, Some(t)) if t == "banana" => banana::analytic_from_config(table),
         (m, t) => Err(ModelError::config(
@@ -87,10 +88,18 @@ pub(crate) fn default_names(prefix: &str, n: usize) -> Vec<String> {
 }
 
 /// Parameter names: the configured ones (checked: count, non-empty, distinct) or defaults.
-pub(crate) fn param_names(field: &str, given: Option<&Vec<String>>, n: usize, default: Vec<String>) -> Result<Vec<String>, ModelError> {
+pub(crate) fn param_names(
+    field: &str,
+    given: Option<&Vec<String>>,
+    n: usize,
+    default: Vec<String>,
+) -> Result<Vec<String>, ModelError> {
     let Some(names) = given else { return Ok(default) };
     if names.len() != n {
-        return Err(ModelError::config(field, format!("{} names given, but the model has {n} parameters", names.len())));
+        return Err(ModelError::config(
+            field,
+            format!("{} names given, but the model has {n} parameters", names.len()),
+        ));
     }
     for (i, name) in names.iter().enumerate() {
         if name.trim().is_empty() {
@@ -154,7 +163,9 @@ pub(crate) fn section<T: serde::de::DeserializeOwned>(table: &toml::Table, name:
 pub(crate) fn priors(table: &toml::Table) -> Result<BTreeMap<String, Univariate>, ModelError> {
     match table.get("prior") {
         None => Ok(BTreeMap::new()),
-        Some(v) => v.clone().try_into().map_err(|e: toml::de::Error| ModelError::config("prior", e.message().to_string())),
+        Some(v) => {
+            v.clone().try_into().map_err(|e: toml::de::Error| ModelError::config("prior", e.message().to_string()))
+        }
     }
 }
 
@@ -234,7 +245,9 @@ mod tests {
 
     #[test]
     fn truncated_normal_matches_quadrature() {
-        for &(mu, sd, lo, hi) in &[(0.0, 1.0, -1.0, 2.0), (3.0, 0.5, 2.0, 10.0), (0.0, 2.0, 5.0, 9.0), (0.0, 1.0, -40.0, 40.0)] {
+        for &(mu, sd, lo, hi) in
+            &[(0.0, 1.0, -1.0, 2.0), (3.0, 0.5, 2.0, 10.0), (0.0, 2.0, 5.0, 9.0), (0.0, 1.0, -40.0, 40.0)]
+        {
             let (m, mean, var) = truncated_normal(mu, sd, lo, hi);
             let n = 200_000;
             let h = (hi - lo) / n as f64;
@@ -262,12 +275,24 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/toy");
         let ctx = BuildContext { base_dir: dir.clone() };
         let mut lz = Vec::new();
-        for name in ["linear_gaussian_2d", "linear_gaussian_6d", "mixture", "banana", "polynomial_1", "polynomial_2", "polynomial_3"] {
+        for name in [
+            "linear_gaussian_2d",
+            "linear_gaussian_6d",
+            "mixture",
+            "banana",
+            "polynomial_1",
+            "polynomial_2",
+            "polynomial_3",
+        ] {
             let text = std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap();
             let table: toml::Table = text.parse().unwrap();
             let a = analytic(&table, &ctx).unwrap_or_else(|e| panic!("{name}: {e}"));
-            println!("{name}: ln Z = {:.6}, mean = {:.5?}, sd = {:.5?}", a.log_evidence, a.mean,
-                (0..a.mean.len()).map(|i| a.cov[i][i].sqrt()).collect::<Vec<_>>());
+            println!(
+                "{name}: ln Z = {:.6}, mean = {:.5?}, sd = {:.5?}",
+                a.log_evidence,
+                a.mean,
+                (0..a.mean.len()).map(|i| a.cov[i][i].sqrt()).collect::<Vec<_>>()
+            );
             if let Some(m) = &a.modes {
                 println!("  modes along {}: cuts {:?}, weights {:.6?}", m.axis, m.cuts, m.weights);
             }

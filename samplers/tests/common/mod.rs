@@ -36,7 +36,8 @@ impl Likelihood for LinearGaussian {
                 (y - p).powi(2)
             })
             .sum();
-        Ok(-0.5 * ss / (self.sigma * self.sigma) - 0.5 * m * (2.0 * std::f64::consts::PI * self.sigma * self.sigma).ln())
+        Ok(-0.5 * ss / (self.sigma * self.sigma)
+            - 0.5 * m * (2.0 * std::f64::consts::PI * self.sigma * self.sigma).ln())
     }
 }
 
@@ -125,9 +126,8 @@ impl LinearGaussian {
                     .collect()
             })
             .collect();
-        let r: Vec<f64> = (0..m)
-            .map(|i| self.y[i] - (0..d).map(|k| self.a[i][k] * self.prior_mean[k]).sum::<f64>())
-            .collect();
+        let r: Vec<f64> =
+            (0..m).map(|i| self.y[i] - (0..d).map(|k| self.a[i][k] * self.prior_mean[k]).sum::<f64>()).collect();
         let (sol, ln_det) = spd_solve(&cov, std::slice::from_ref(&r));
         let quad: f64 = sol[0].iter().zip(&r).map(|(a, b)| a * b).sum();
         -0.5 * (quad + ln_det + m as f64 * (2.0 * std::f64::consts::PI).ln())

@@ -118,7 +118,12 @@ fn bend_partials(w: f64, z: f64, ax: f64, ay: f64, bx: f64, by: f64) -> (f64, f6
 
 impl Bending {
     /// `E = weight · Σ_i (κ_i − ζ_i(t))²`, `weight = K · h`.
-    pub fn new(name: impl Into<String>, triples: Vec<[usize; 3]>, weight: f64, target: Box<dyn CurvatureTarget>) -> Self {
+    pub fn new(
+        name: impl Into<String>,
+        triples: Vec<[usize; 3]>,
+        weight: f64,
+        target: Box<dyn CurvatureTarget>,
+    ) -> Self {
         let chain = match triples.first() {
             Some(&[a, _, _]) if triples.iter().enumerate().all(|(k, &t)| t == [a + k, a + k + 1, a + k + 2]) => Some(a),
             _ => None,

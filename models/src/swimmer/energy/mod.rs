@@ -128,13 +128,7 @@ pub fn standard_terms(layout: &Layout, e: &Elastic, rest: Points<'_>) -> Vec<Box
 
     // Neck springs: X_N–Y_{h−1}, X_N–Y_h, X_N–Y_{h+1}, X_{N−1}–Y_{h−1}, X_{N−1}–Y_{h+1}.
     let (xn, xn1) = (layout.neck(), layout.neck() - 1);
-    let pairs = vec![
-        [xn, h(half - 1)],
-        [xn, h(half)],
-        [xn, h(half + 1)],
-        [xn1, h(half - 1)],
-        [xn1, h(half + 1)],
-    ];
+    let pairs = vec![[xn, h(half - 1)], [xn, h(half)], [xn, h(half + 1)], [xn1, h(half - 1)], [xn1, h(half + 1)]];
     let neck_springs = Springs::at_rest("neck_springs", pairs, e.k_nt, rest);
 
     // Neck angle: z1 = Y_h − X_N, z2 = Y_{h+1} − Y_{h−1}, weight K_NA ds.

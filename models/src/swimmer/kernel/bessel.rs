@@ -117,15 +117,7 @@ impl Bessel {
             let (i0, i1z, q, k0, p) = series(z);
             let ez = z.exp();
             let emz = 1.0 / ez;
-            Bessel {
-                k0,
-                k0s: k0 * ez,
-                zk1s: (1.0 + z * z * p) * ez,
-                i0s: i0 * emz,
-                i1zs: i1z * emz,
-                qs: q * emz,
-                p,
-            }
+            Bessel { k0, k0s: k0 * ez, zk1s: (1.0 + z * z * p) * ez, i0s: i0 * emz, i1zs: i1z * emz, qs: q * emz, p }
         } else if z <= LARGE {
             let ez = z.exp();
             let emz = (-z).exp();
@@ -172,7 +164,8 @@ mod tests {
         // series vs puruspe at the SMALL boundary, puruspe vs Hankel at LARGE. The two
         // arguments differ by 2e-12 relative, which moves these functions by up to ~4e-12
         // relative (|d ln f / d ln z| ≤ 2 here); a wrong branch is off by far more.
-        for &(a, b) in &[(SMALL * (1.0 - 1e-12), SMALL * (1.0 + 1e-12)), (LARGE * (1.0 - 1e-12), LARGE * (1.0 + 1e-12))] {
+        for &(a, b) in &[(SMALL * (1.0 - 1e-12), SMALL * (1.0 + 1e-12)), (LARGE * (1.0 - 1e-12), LARGE * (1.0 + 1e-12))]
+        {
             let x = Bessel::at(a);
             let y = Bessel::at(b);
             for (u, v) in [(x.k0s, y.k0s), (x.zk1s, y.zk1s), (x.i0s, y.i0s), (x.i1zs, y.i1zs), (x.qs, y.qs)] {
