@@ -178,7 +178,7 @@ impl Brinkmanlet {
     pub fn delta(&self) -> f64 {
         self.delta
     }
-    /// Force a code path of the pair loop ("scalar", "avx2", "avx512", "avx512-gather");
+    /// Force a code path of the pair loop ("scalar", "avx2", "avx512", "avx512-rows");
     /// false (and nothing changed) when this CPU lacks it. For tests and benches.
     #[doc(hidden)]
     pub fn set_code_path(&mut self, name: &str) -> bool {

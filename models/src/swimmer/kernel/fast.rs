@@ -19,9 +19,6 @@ pub enum Path {
     /// AVX-512 row by row (u_j through memory), line loads + transpose (for comparison).
     #[cfg(target_arch = "x86_64")]
     Avx512Rows,
-    /// AVX-512 with gathers instead of line loads + transpose (for comparison).
-    #[cfg(target_arch = "x86_64")]
-    Avx512Gather,
 }
 
 impl Path {
@@ -34,9 +31,6 @@ impl Path {
             if std::arch::is_x86_feature_detected!("avx512f") && std::env::var_os("PISCES_KERNEL_AVX2").is_none() {
                 if std::env::var_os("PISCES_KERNEL_ROWS").is_some() {
                     return Path::Avx512Rows;
-                }
-                if std::env::var_os("PISCES_KERNEL_GATHER").is_some() {
-                    return Path::Avx512Gather;
                 }
                 return Path::Avx512;
             }
@@ -54,7 +48,6 @@ impl Path {
             let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
             match name {
                 "avx512" if avx512 => return Some(Path::Avx512),
-                "avx512-gather" if avx512 => return Some(Path::Avx512Gather),
                 "avx512-rows" if avx512 => return Some(Path::Avx512Rows),
                 "avx2" if avx2 => return Some(Path::Avx2),
                 _ => {}
@@ -125,8 +118,6 @@ pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         Path::Avx512 => unsafe { x86::sym_tiled(tab, n, sc) },
         #[cfg(target_arch = "x86_64")]
         Path::Avx512Rows => unsafe { x86::sym_avx512t(tab, n, sc) },
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512Gather => unsafe { x86::sym_avx512(tab, n, sc) },
     }
 }
 
@@ -270,70 +261,6 @@ mod x86 {
         let s = _mm_add_pd(lo, hi);
         let h = _mm_unpackhi_pd(s, s);
         _mm_cvtsd_f64(_mm_add_sd(s, h))
-    }
-
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn sym_avx512(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
-        let (h10, _) = tab.eval(0.0);
-        let cf = tab.ptr();
-        let s_lo = _mm512_set1_pd(tab.s_lo);
-        let s_hi = _mm512_set1_pd(tab.s_hi);
-        let base = _mm512_set1_epi64(tab.base as i64);
-        let half = _mm512_set1_epi64(HALF as i64);
-        let stride = _mm512_set1_epi64(STRIDE as i64);
-        let px = sc.x.as_ptr();
-        let py = sc.y.as_ptr();
-        let pfx = sc.fx.as_ptr();
-        let pfy = sc.fy.as_ptr();
-        let pu = sc.u.as_mut_ptr();
-        let pv = sc.v.as_mut_ptr();
-        for i in 0..n {
-            unsafe {
-                let xi = _mm512_set1_pd(*px.add(i));
-                let yi = _mm512_set1_pd(*py.add(i));
-                let fxi = _mm512_set1_pd(*pfx.add(i));
-                let fyi = _mm512_set1_pd(*pfy.add(i));
-                let mut au = _mm512_setzero_pd();
-                let mut av = _mm512_setzero_pd();
-                let mut j = i + 1;
-                while j < n {
-                    let dx = _mm512_sub_pd(xi, _mm512_loadu_pd(px.add(j)));
-                    let dy = _mm512_sub_pd(yi, _mm512_loadu_pd(py.add(j)));
-                    let s = _mm512_fmadd_pd(dx, dx, _mm512_mul_pd(dy, dy));
-                    let scl = _mm512_max_pd(_mm512_min_pd(s, s_hi), s_lo);
-                    let hi = _mm512_srli_epi64::<{ SHIFT }>(_mm512_castpd_si512(scl));
-                    let k = _mm512_sub_epi64(hi, base);
-                    let idx = _mm512_mul_epu32(k, stride);
-                    let c = _mm512_castsi512_pd(_mm512_or_si512(_mm512_slli_epi64::<{ SHIFT }>(hi), half));
-                    let t = _mm512_sub_pd(s, c);
-                    let mut a = _mm512_i64gather_pd::<8>(idx, cf.add(NC - 1));
-                    let mut d = a;
-                    a = _mm512_fmadd_pd(a, t, _mm512_i64gather_pd::<8>(idx, cf.add(NC - 2)));
-                    let mut m = NC - 2;
-                    while m > 0 {
-                        m -= 1;
-                        d = _mm512_fmadd_pd(d, t, a);
-                        a = _mm512_fmadd_pd(a, t, _mm512_i64gather_pd::<8>(idx, cf.add(m)));
-                    }
-                    let w2 = _mm512_add_pd(d, d);
-                    let fxj = _mm512_loadu_pd(pfx.add(j));
-                    let fyj = _mm512_loadu_pd(pfy.add(j));
-                    let wj = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyj, _mm512_mul_pd(dy, fxj)));
-                    let wi = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyi, _mm512_mul_pd(dy, fxi)));
-                    au = _mm512_fmadd_pd(a, fxj, _mm512_fnmadd_pd(wj, dy, au));
-                    av = _mm512_fmadd_pd(a, fyj, _mm512_fmadd_pd(wj, dx, av));
-                    let uj = _mm512_loadu_pd(pu.add(j));
-                    let vj = _mm512_loadu_pd(pv.add(j));
-                    _mm512_storeu_pd(pu.add(j), _mm512_fmadd_pd(a, fxi, _mm512_fnmadd_pd(wi, dy, uj)));
-                    _mm512_storeu_pd(pv.add(j), _mm512_fmadd_pd(a, fyi, _mm512_fmadd_pd(wi, dx, vj)));
-                    j += 8;
-                }
-                let su = _mm512_reduce_add_pd(au);
-                let sv = _mm512_reduce_add_pd(av);
-                *pu.add(i) += su + h10 * *pfx.add(i);
-                *pv.add(i) += sv + h10 * *pfy.add(i);
-            }
-        }
     }
 
     #[target_feature(enable = "avx512f")]
