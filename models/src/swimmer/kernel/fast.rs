@@ -295,7 +295,9 @@ mod x86 {
                     let k = _mm512_sub_epi64(hi, base);
                     let c = _mm512_castsi512_pd(_mm512_or_si512(_mm512_slli_epi64::<{ SHIFT }>(hi), half));
                     let t = _mm512_sub_pd(s, c);
-                    // fetch the 8 coefficient lines (one cache line each) and transpose them
+                    // fetch the 8 coefficient lines (one cache line each) and transpose them;
+                    // written out here rather than calling `lines8`, whose volatile offset
+                    // reads suit the tiled loop but made this baseline loop 1.5× slower
                     let mut ks = Idx([0; 8]);
                     _mm512_store_si512(ks.0.as_mut_ptr() as *mut __m512i, k);
                     let r0 = _mm512_load_pd(cf.add(ks.0[0] as usize * STRIDE));
