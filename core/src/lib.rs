@@ -19,7 +19,7 @@ pub mod rng;
 pub use config::{DataConfig, Problem, ProblemConfig};
 pub use dataset::{Dataset, DatasetMeta};
 pub use error::Error;
-pub use likelihood::{DataLikelihood, Likelihood, TargetConfig};
+pub use likelihood::{DataLikelihood, Factored, Likelihood, TargetConfig};
 pub use model::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
 pub use noise::{GaussianNoise, Groups, NoiseConfig, NoiseModel, Sigma};
 pub use posterior::{EvalCounts, Posterior};

@@ -9,6 +9,28 @@ pub trait Likelihood: Send + Sync + std::fmt::Debug {
     fn param_names(&self) -> Vec<String>;
     /// ln L(θ); `Err` for a failed evaluation (the posterior counts it and uses −∞).
     fn ln_likelihood(&self, theta: &[f64]) -> Result<f64, ModelError>;
+    /// The split into an expensive model and a cheap rest, if the likelihood has one (for
+    /// emulators; see [`Factored`]). Default: none, the whole ln L is the expensive part.
+    fn factored(&self) -> Option<&dyn Factored> {
+        None
+    }
+}
+
+/// A likelihood ln L(θ) = ℓ(g(θ_m), θ_r): an expensive vector function g (a forward model)
+/// of the leading `n_model` parameters θ_m and a cheap ℓ of its outputs and the rest θ_r
+/// (noise parameters). Emulators approximate g; they never run it for a change in θ_r.
+pub trait Factored: Send + Sync {
+    /// How many leading parameters g takes.
+    fn n_model(&self) -> usize;
+    /// How many outputs g has.
+    fn n_outputs(&self) -> usize;
+    /// g(θ_m): the expensive run; `Err` for a failed run (wrong length or non-finite
+    /// outputs included).
+    fn outputs(&self, model_params: &[f64]) -> Result<Vec<f64>, ModelError>;
+    /// ℓ(outputs, θ_r).
+    fn ln_likelihood_given(&self, outputs: &[f64], rest: &[f64]) -> f64;
+    /// A bound on |ℓ(g, θ_r) − ℓ(ĝ, θ_r)| when g = ĝ + ε with independent ε_i ~ N(0, sd_i²).
+    fn ln_likelihood_error(&self, outputs: &[f64], sd: &[f64], rest: &[f64]) -> f64;
 }
 
 /// The `[target]` table: an analytic likelihood used instead of model + noise + data
@@ -72,7 +94,26 @@ impl Likelihood for DataLikelihood {
 
     fn ln_likelihood(&self, theta: &[f64]) -> Result<f64, ModelError> {
         let (m, n) = theta.split_at(self.n_model);
-        let pred = self.model.evaluate(m)?;
+        let pred = self.outputs(m)?;
+        Ok(self.noise.ln_likelihood(&self.data.values, &pred, n))
+    }
+
+    fn factored(&self) -> Option<&dyn Factored> {
+        Some(self)
+    }
+}
+
+impl Factored for DataLikelihood {
+    fn n_model(&self) -> usize {
+        self.n_model
+    }
+
+    fn n_outputs(&self) -> usize {
+        self.data.len()
+    }
+
+    fn outputs(&self, model_params: &[f64]) -> Result<Vec<f64>, ModelError> {
+        let pred = self.model.evaluate(model_params)?;
         if pred.len() != self.data.len() {
             return Err(ModelError::Evaluation(format!(
                 "model returned {} outputs, expected {}",
@@ -83,6 +124,14 @@ impl Likelihood for DataLikelihood {
         if let Some(i) = pred.iter().position(|v| !v.is_finite()) {
             return Err(ModelError::Evaluation(format!("output {} is {}", i + 1, pred[i])));
         }
-        Ok(self.noise.ln_likelihood(&self.data.values, &pred, n))
+        Ok(pred)
+    }
+
+    fn ln_likelihood_given(&self, outputs: &[f64], rest: &[f64]) -> f64 {
+        self.noise.ln_likelihood(&self.data.values, outputs, rest)
+    }
+
+    fn ln_likelihood_error(&self, outputs: &[f64], sd: &[f64], rest: &[f64]) -> f64 {
+        self.noise.ln_likelihood_error(&self.data.values, outputs, sd, rest)
     }
 }

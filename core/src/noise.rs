@@ -10,6 +10,31 @@ pub trait NoiseModel: Send + Sync + std::fmt::Debug {
     fn param_names(&self) -> Vec<String>;
     /// ln p(data | predictions, noise parameters). −∞ for non-positive σ.
     fn ln_likelihood(&self, data: &[f64], predictions: &[f64], noise: &[f64]) -> f64;
+    /// A bound on the change of ln p when each prediction is off by an independent
+    /// N(0, sd_i²) error (emulators use it). Default: one-sided finite differences of ln p
+    /// at ±sd_i, combined in quadrature, plus their mean (the curvature's shift).
+    fn ln_likelihood_error(&self, data: &[f64], predictions: &[f64], sd: &[f64], noise: &[f64]) -> f64 {
+        let base = self.ln_likelihood(data, predictions, noise);
+        if !base.is_finite() {
+            return 0.0;
+        }
+        let mut p = predictions.to_vec();
+        let (mut lin, mut curv) = (0.0, 0.0);
+        for i in 0..p.len() {
+            if sd[i] == 0.0 {
+                continue;
+            }
+            p[i] = predictions[i] + sd[i];
+            let up = self.ln_likelihood(data, &p, noise) - base;
+            p[i] = predictions[i] - sd[i];
+            let down = self.ln_likelihood(data, &p, noise) - base;
+            p[i] = predictions[i];
+            let slope = 0.5 * (up - down);
+            lin += slope * slope;
+            curv += 0.5 * (up + down);
+        }
+        lin.sqrt() + curv.abs()
+    }
 }
 
 /// How outputs are grouped for noise: `"all"` (one group named `all`), `"per_channel"`
@@ -212,6 +237,29 @@ impl NoiseModel for GaussianNoise {
             total += z * z + ln_2pi + 2.0 * s.ln();
         }
         -0.5 * total
+    }
+
+    /// With r = d − ĝ and g = ĝ + ε: ln p changes by Σ r_i ε_i/σ_i² − ½ Σ ε_i²/σ_i², whose
+    /// sd is about sqrt(Σ (r_i s_i/σ_i²)² + ½ Σ s_i⁴/σ_i⁴) and mean −½ Σ s_i²/σ_i²; the bound
+    /// is the sd plus |mean|.
+    fn ln_likelihood_error(&self, data: &[f64], predictions: &[f64], sd: &[f64], noise: &[f64]) -> f64 {
+        let sigma: Vec<f64> = match &self.scale {
+            Scale::Known(s) => s.clone(),
+            Scale::Estimated { beta, .. } => noise.iter().zip(beta).map(|(p, b)| p * b).collect(),
+        };
+        if sigma.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
+            return 0.0;
+        }
+        let (mut lin, mut quad, mut shift) = (0.0, 0.0, 0.0);
+        for (((d, g), s), &k) in data.iter().zip(predictions).zip(sd).zip(&self.group_of) {
+            let v = sigma[k] * sigma[k];
+            let a = (d - g) * s / v;
+            let b = s * s / v;
+            lin += a * a;
+            quad += 0.5 * b * b;
+            shift += 0.5 * b;
+        }
+        (lin + quad).sqrt() + shift
     }
 }
 

@@ -108,6 +108,59 @@ impl Posterior {
         f64::NEG_INFINITY
     }
 
+    /// How many leading parameters the expensive part of the likelihood takes (the model's;
+    /// all of them when the likelihood has no [`Factored`](crate::Factored) split).
+    pub fn n_model(&self) -> usize {
+        self.likelihood.factored().map_or(self.names.len(), |f| f.n_model())
+    }
+
+    /// Number of values an emulator has to reproduce: the model's outputs, or 1 (ln L
+    /// itself) without a split.
+    pub fn n_outputs(&self) -> usize {
+        self.likelihood.factored().map_or(1, |f| f.n_outputs())
+    }
+
+    /// The expensive part at the model parameters `m` (the first [`n_model`](Self::n_model)
+    /// coordinates): the model's outputs, or `[ln L(m)]` without a split. Counted as an
+    /// evaluation; a failed run (error, non-finite value) is counted and gives `None`.
+    pub fn model_outputs(&self, m: &[f64]) -> Option<Vec<f64>> {
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
+        let out = match self.likelihood.factored() {
+            Some(f) => f.outputs(m),
+            None => self.likelihood.ln_likelihood(m).map(|v| vec![v]),
+        };
+        match out {
+            Ok(v) if v.iter().all(|x| x.is_finite()) => Some(v),
+            Ok(v) => {
+                self.fail(format!("non-finite value {}", v.iter().find(|x| !x.is_finite()).copied().unwrap_or(0.0)));
+                None
+            }
+            Err(e) => {
+                self.fail(e.to_string());
+                None
+            }
+        }
+    }
+
+    /// ln L from the expensive part's values (exact or emulated) and the remaining
+    /// parameters `rest` (not counted: it runs no model).
+    pub fn ln_likelihood_given(&self, outputs: &[f64], rest: &[f64]) -> f64 {
+        let v = match self.likelihood.factored() {
+            Some(f) => f.ln_likelihood_given(outputs, rest),
+            None => outputs[0],
+        };
+        if v.is_nan() { f64::NEG_INFINITY } else { v }
+    }
+
+    /// A bound on the error of [`ln_likelihood_given`](Self::ln_likelihood_given) when the
+    /// values are off by independent errors with these standard deviations.
+    pub fn ln_likelihood_error(&self, outputs: &[f64], sd: &[f64], rest: &[f64]) -> f64 {
+        match self.likelihood.factored() {
+            Some(f) => f.ln_likelihood_error(outputs, sd, rest),
+            None => sd[0],
+        }
+    }
+
     /// Evaluations and failures so far.
     pub fn counts(&self) -> EvalCounts {
         EvalCounts {

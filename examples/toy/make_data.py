@@ -48,5 +48,17 @@ cp = [0.5, -1.0, 1.5]
 yp = [round(cp[0] + cp[1] * x + cp[2] * x * x + rng.gauss(0.0, 0.25), 6) for x in xp]
 write("polynomial_data.json", yp, "y", {"c0": 0.5, "c1": -1.0, "c2": 1.5}, 0.25, 13,
       "y = 0.5 - x + 1.5 x^2 at x = -1, -0.9, ..., 1 plus N(0, 0.25^2) noise (make_data.py)")
+# Linear-Gaussian, 4 parameters, concentrated: a 30 x 4 design with N(0,1) entries (seed 14,
+# written into linear_gaussian_4d.toml); theta = (0.5, -1, 0.25, 1.5); sigma = 0.5; with the
+# N(0, 5^2) priors of the configuration the posterior sd is about 50x below the prior's.
+rng = random.Random(14)
+design4 = [[round(rng.gauss(0.0, 1.0), 4) for _ in range(4)] for _ in range(30)]
+theta4 = [0.5, -1.0, 0.25, 1.5]
+y4 = [round(sum(a * t for a, t in zip(row, theta4)) + rng.gauss(0.0, 0.5), 6) for row in design4]
+write("linear_gaussian_4d.json", y4, "y", {f"theta{i+1}": t for i, t in enumerate(theta4)}, 0.5, 14,
+      "y = X theta plus N(0, 0.5^2) noise, X in linear_gaussian_4d.toml (make_data.py)")
+print("design4 rows:")
+for row in design4:
+    print("  [" + ", ".join(f"{v:.4f}" for v in row) + "],")
 print("design2 y:", y2)
 print("poly y:", yp)

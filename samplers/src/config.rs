@@ -10,6 +10,7 @@
 use crate::driver::{self, Checkpointing, Observer};
 use crate::metropolis::{Metropolis, MetropolisOptions};
 use crate::sampler::{Progress, RunResult, SamplerError};
+use crate::surrogate::SurrogateTmcmc;
 use crate::tmcmc::{Tmcmc, TmcmcOptions};
 use pisces_core::Posterior;
 use serde::{Deserialize, Serialize};
@@ -63,6 +64,18 @@ impl SamplerConfig {
         }
     }
 
+    /// Read and check the checkpoint in `cp.dir` (integrity, sampler, fingerprint) without
+    /// running anything; `Ok` also when there is none.
+    pub fn check_checkpoint(&self, cp: &Checkpointing) -> Result<(), SamplerError> {
+        match self {
+            SamplerConfig::Tmcmc(o) if o.surrogate.is_some() => {
+                driver::load(cp, &SurrogateTmcmc::new(o.clone())?).map(|_| ())
+            }
+            SamplerConfig::Tmcmc(o) => driver::load(cp, &Tmcmc::new(o.clone())?).map(|_| ()),
+            SamplerConfig::Metropolis(o) => driver::load(cp, &Metropolis::new(o.clone())?).map(|_| ()),
+        }
+    }
+
     /// Run the sampler through [`driver::run`].
     pub fn run(
         &self,
@@ -72,6 +85,9 @@ impl SamplerConfig {
         observer: &mut Observer,
     ) -> Result<RunResult, SamplerError> {
         match self {
+            SamplerConfig::Tmcmc(o) if o.surrogate.is_some() => {
+                driver::run(&SurrogateTmcmc::new(o.clone())?, post, checkpoint, progress, observer)
+            }
             SamplerConfig::Tmcmc(o) => driver::run(&Tmcmc::new(o.clone())?, post, checkpoint, progress, observer),
             SamplerConfig::Metropolis(o) => {
                 driver::run(&Metropolis::new(o.clone())?, post, checkpoint, progress, observer)

@@ -20,6 +20,8 @@ pub mod evidence;
 pub(crate) mod linalg;
 pub mod metropolis;
 pub mod sampler;
+pub mod surrogate;
+pub mod target;
 pub mod tmcmc;
 
 pub use compare::{Candidate, Comparison, compare};
@@ -28,4 +30,6 @@ pub use driver::{Checkpointing, Observer};
 pub use evidence::bridge_sampling;
 pub use metropolis::{Metropolis, MetropolisOptions};
 pub use sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError, Silent};
+pub use surrogate::{Cost, SurrogateOptions, SurrogateTmcmc};
+pub use target::Target;
 pub use tmcmc::{Tmcmc, TmcmcOptions};

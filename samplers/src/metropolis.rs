@@ -439,6 +439,7 @@ impl Sampler for Metropolis {
             steps: blocks.iter().map(|b| serde_json::to_value(b).unwrap_or(serde_json::Value::Null)).collect(),
             diagnostics,
             counts: post.counts(),
+            cost: None,
         })
     }
 }

@@ -58,8 +58,12 @@ pub struct RunResult {
     pub steps: Vec<serde_json::Value>,
     /// Whole-run diagnostics (e.g. split R-hat and ESS per parameter).
     pub diagnostics: serde_json::Value,
-    /// Likelihood evaluations and failures over the whole run.
+    /// Likelihood evaluations and failures over the whole run (exact model runs for the
+    /// surrogate sampler).
     pub counts: EvalCounts,
+    /// The surrogate sampler's exact runs beside plain TMCMC's (none for other samplers).
+    #[serde(default)]
+    pub cost: Option<crate::surrogate::Cost>,
 }
 
 /// Progress inside one step (e.g. a TMCMC stage's chains), for a progress bar or log lines.

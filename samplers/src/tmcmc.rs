@@ -52,6 +52,8 @@
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
 use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::surrogate::SurrogateOptions;
+use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::{EvalCounts, Posterior};
 use rand::RngExt;
@@ -86,6 +88,10 @@ pub struct TmcmcOptions {
     pub max_stages: usize,
     /// Seed of every random stream of the run.
     pub seed: u64,
+    /// Run the stages on an emulator of the model, refined by exact runs, with an exact
+    /// correction at the end (`[sampler.surrogate]`; unset: plain TMCMC).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surrogate: Option<SurrogateOptions>,
 }
 
 impl Default for TmcmcOptions {
@@ -100,6 +106,7 @@ impl Default for TmcmcOptions {
             max_chain_length: None,
             max_stages: 100,
             seed: 1,
+            surrogate: None,
         }
     }
 }
@@ -134,6 +141,9 @@ impl TmcmcOptions {
         if self.max_stages < 1 {
             return Err(SamplerError::options("max_stages", "must be at least 1"));
         }
+        if let Some(s) = &self.surrogate {
+            s.validate()?;
+        }
         Ok(())
     }
 }
@@ -152,223 +162,9 @@ impl Tmcmc {
     }
 }
 
-/// The state between stages: plain data, the checkpoint.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TmcmcState {
-    /// Index j of the current stage (0 = prior samples).
-    pub stage: usize,
-    /// Its exponent q_j.
-    pub q: f64,
-    pub samples: Vec<Vec<f64>>,
-    pub ln_likelihood: Vec<f64>,
-    pub ln_prior: Vec<f64>,
-    /// Stage-0 ancestor of each sample.
-    pub eve: Vec<u32>,
-    /// Previous-stage sample each sample's chain started from.
-    pub parent: Vec<u32>,
-    /// ln S_j of every completed stage.
-    pub ln_s: Vec<f64>,
-    /// Σ_j Σ_{i: E(i)=e} d_{j,i} for each Eve index e (see the module docs).
-    pub influence: Vec<f64>,
-    /// Σ_j Σ_i d_{j,i}²: the variance as if all samples were independent.
-    pub var_iid: f64,
-    /// Σ_j Σ_parents (Σ_{i in parent} d_{j,i})²: clustered by parent, stage by stage.
-    pub var_parent: f64,
-    /// Evaluations of stage 0 (the prior samples).
-    pub init_counts: EvalCounts,
-    /// Proposal scale b for the next stage.
-    pub scale: f64,
-}
-
-/// What one stage reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TmcmcStage {
-    /// Index of the stage produced (1, 2, …).
-    pub stage: usize,
-    /// Exponent of the previous stage.
-    pub q_previous: f64,
-    /// Exponent of this stage.
-    pub q: f64,
-    /// ln S of the weights from the previous stage to this one.
-    pub ln_s: f64,
-    /// Running log-evidence Σ ln S.
-    pub log_evidence: f64,
-    /// Coefficient of variation the weights reached.
-    pub weight_cov: f64,
-    /// Kish effective sample size of the weights.
-    pub weight_ess: f64,
-    /// Distinct samples chosen by the resampling.
-    pub distinct: usize,
-    /// Chains run (distinct samples, more if chains were split).
-    pub chains: usize,
-    /// Accepted / proposed Metropolis moves.
-    pub acceptance: f64,
-    /// Proposal scale b used in this stage.
-    pub scale: f64,
-    /// Proposals outside the prior support (rejected without evaluation).
-    pub out_of_support: u64,
-    /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
-    pub proposal_jitter: f64,
-    /// Distinct stage-0 ancestors among this stage's samples.
-    pub eve_lineages: usize,
-    /// Likelihood evaluations during the stage.
-    pub evaluations: u64,
-    /// Failed evaluations during the stage.
-    pub failures: u64,
-}
-
-/// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
-/// (a warning in the run's diagnostics).
-pub const MIN_LINEAGES: usize = 30;
-
-/// Choose the next exponent: the largest q' ∈ (q, 1] with CoV(L^{q'−q}) ≤ `target_cov`
-/// (bisection on the increment after bracketing by halving; the CoV is non-decreasing in
-/// the increment). Samples with ln L = −∞ get weight 0; if they alone already push the
-/// CoV above the target (more than a fraction target²/(1+target²) failed), the CoV is
-/// taken over the finite samples only. Returns 1 when the whole remaining step fits.
-pub fn next_exponent(ln_l: &[f64], q: f64, target_cov: f64) -> Result<f64, SamplerError> {
-    if ln_l.contains(&f64::INFINITY) {
-        return Err(SamplerError::Failed("a log-likelihood is +inf".into()));
-    }
-    let max = ln_l.iter().copied().filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
-    if !max.is_finite() {
-        return Err(SamplerError::Failed(
-            "every sample has zero likelihood (all evaluations failed or gave ln L = -inf)".into(),
-        ));
-    }
-    let n_finite = ln_l.iter().filter(|v| v.is_finite()).count();
-    let p0 = 1.0 - n_finite as f64 / ln_l.len() as f64;
-    let finite_only = p0 > 0.0 && (p0 / (1.0 - p0)).sqrt() >= target_cov;
-    let cov = |dq: f64| -> f64 {
-        let (mut s1, mut s2, mut n) = (0.0, 0.0, 0.0);
-        for &l in ln_l {
-            if l.is_finite() {
-                let w = (dq * (l - max)).exp();
-                s1 += w;
-                s2 += w * w;
-                n += 1.0;
-            } else if !finite_only {
-                n += 1.0;
-            }
-        }
-        let m = s1 / n;
-        (s2 / n - m * m).max(0.0).sqrt() / m
-    };
-    let room = 1.0 - q;
-    if room <= 0.0 || cov(room) <= target_cov {
-        return Ok(1.0);
-    }
-    // Bracket: halve until the CoV is at or below the target.
-    let mut hi = room;
-    let mut lo;
-    loop {
-        lo = 0.5 * hi;
-        if lo == 0.0 {
-            return Err(SamplerError::Failed("cannot find a tempering increment (likelihoods overflow)".into()));
-        }
-        if cov(lo) <= target_cov {
-            break;
-        }
-        hi = lo;
-    }
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
-            break;
-        }
-        if cov(mid) > target_cov { hi = mid } else { lo = mid }
-    }
-    let next = q + lo;
-    Ok(if next >= 1.0 { 1.0 } else { next })
-}
-
-/// Multinomial resampling: `n` draws with probabilities ∝ `weights` (non-negative, at
-/// least one positive); returns the count of each index.
-pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<usize> {
-    let mut cum = Vec::with_capacity(weights.len());
-    let mut total = 0.0;
-    for &w in weights {
-        total += w.max(0.0);
-        cum.push(total);
-    }
-    let last_positive = weights.iter().rposition(|w| *w > 0.0).unwrap_or(weights.len() - 1);
-    let mut counts = vec![0usize; weights.len()];
-    for _ in 0..n {
-        let u = rng.random::<f64>() * total;
-        let idx = cum.partition_point(|c| *c <= u).min(last_positive);
-        counts[idx] += 1;
-    }
-    counts
-}
-
-struct ChainOut {
-    samples: Vec<Vec<f64>>,
-    ln_l: Vec<f64>,
-    ln_p: Vec<f64>,
-    accepted: u64,
-    proposed: u64,
-    outside: u64,
-}
-
-#[allow(clippy::too_many_arguments)]
-fn run_chain(
-    post: &Posterior,
-    chol: &Cholesky,
-    q: f64,
-    start: (&[f64], f64, f64),
-    burn_in: usize,
-    length: usize,
-    rng: &mut Stream,
-) -> ChainOut {
-    let (mut x, mut ll, mut lp) = (start.0.to_vec(), start.1, start.2);
-    let mut out = ChainOut {
-        samples: Vec::with_capacity(length),
-        ln_l: Vec::with_capacity(length),
-        ln_p: Vec::with_capacity(length),
-        accepted: 0,
-        proposed: 0,
-        outside: 0,
-    };
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
-    for it in 0..burn_in + length {
-        let y = chol.sample(&x, rng);
-        let u: f64 = rng.random();
-        out.proposed += 1;
-        if post.in_support(&y) {
-            let lpy = post.ln_prior(&y);
-            if lpy > f64::NEG_INFINITY {
-                let lly = post.ln_likelihood(&y);
-                let log_alpha = target(lly, lpy) - target(ll, lp);
-                if u.ln() < log_alpha {
-                    x = y;
-                    ll = lly;
-                    lp = lpy;
-                    out.accepted += 1;
-                }
-            } else {
-                out.outside += 1;
-            }
-        } else {
-            out.outside += 1;
-        }
-        if it >= burn_in {
-            out.samples.push(x.clone());
-            out.ln_l.push(ll);
-            out.ln_p.push(lp);
-        }
-    }
-    out
-}
-
-impl Sampler for Tmcmc {
-    type State = TmcmcState;
-    type Diagnostics = TmcmcStage;
-
-    fn name(&self) -> &'static str {
-        "tmcmc"
-    }
-
-    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
+impl Tmcmc {
+    /// Stage 0 on any target (the sampler's `init`).
+    pub fn init_with<T: Target>(&self, post: &T, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
         let n = self.options.samples;
         let before = post.counts();
         let mut rng = stream(self.options.seed, 0, STAGE_STREAM);
@@ -402,10 +198,14 @@ impl Sampler for Tmcmc {
         })
     }
 
-    fn step(
+    /// One stage on any target (the sampler's `step`). `offset`, if given, adds a log-weight
+    /// per current sample: q_j·(ln L_new − ln L_old) when the target's likelihood changed
+    /// since the samples were drawn (their `ln_likelihood` must already be ln L_new).
+    pub fn step_with<T: Target>(
         &self,
-        post: &Posterior,
+        post: &T,
         mut st: TmcmcState,
+        offset: Option<&[f64]>,
         progress: &dyn Progress,
     ) -> Result<(TmcmcState, TmcmcStage), SamplerError> {
         let o = &self.options;
@@ -413,10 +213,18 @@ impl Sampler for Tmcmc {
         let d = post.dim();
         let before = post.counts();
         let next_stage = st.stage + 1;
-        let q_next = next_exponent(&st.ln_likelihood, st.q, o.target_cov)?;
+        let q_next = next_exponent_offset(&st.ln_likelihood, offset, st.q, o.target_cov)?;
         let dq = q_next - st.q;
-        let ln_w: Vec<f64> =
-            st.ln_likelihood.iter().map(|&l| if l == f64::NEG_INFINITY { l } else { dq * l }).collect();
+        let ln_w: Vec<f64> = st
+            .ln_likelihood
+            .iter()
+            .enumerate()
+            .map(|(k, &l)| match offset {
+                _ if l == f64::NEG_INFINITY => l,
+                Some(off) => off[k] + dq * l,
+                None => dq * l,
+            })
+            .collect();
         let ws = weight_stats(&ln_w);
         let ln_s = ws.ln_mean;
         // Normalised weights w/w̄ and the evidence-error terms.
@@ -537,6 +345,293 @@ impl Sampler for Tmcmc {
         };
         Ok((st, diag))
     }
+}
+
+/// The state between stages: plain data, the checkpoint.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcState {
+    /// Index j of the current stage (0 = prior samples).
+    pub stage: usize,
+    /// Its exponent q_j.
+    pub q: f64,
+    pub samples: Vec<Vec<f64>>,
+    pub ln_likelihood: Vec<f64>,
+    pub ln_prior: Vec<f64>,
+    /// Stage-0 ancestor of each sample.
+    pub eve: Vec<u32>,
+    /// Previous-stage sample each sample's chain started from.
+    pub parent: Vec<u32>,
+    /// ln S_j of every completed stage.
+    pub ln_s: Vec<f64>,
+    /// Σ_j Σ_{i: E(i)=e} d_{j,i} for each Eve index e (see the module docs).
+    pub influence: Vec<f64>,
+    /// Σ_j Σ_i d_{j,i}²: the variance as if all samples were independent.
+    pub var_iid: f64,
+    /// Σ_j Σ_parents (Σ_{i in parent} d_{j,i})²: clustered by parent, stage by stage.
+    pub var_parent: f64,
+    /// Evaluations of stage 0 (the prior samples).
+    pub init_counts: EvalCounts,
+    /// Proposal scale b for the next stage.
+    pub scale: f64,
+}
+
+/// What one stage reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcStage {
+    /// Index of the stage produced (1, 2, …).
+    pub stage: usize,
+    /// Exponent of the previous stage.
+    pub q_previous: f64,
+    /// Exponent of this stage.
+    pub q: f64,
+    /// ln S of the weights from the previous stage to this one.
+    pub ln_s: f64,
+    /// Running log-evidence Σ ln S.
+    pub log_evidence: f64,
+    /// Coefficient of variation the weights reached.
+    pub weight_cov: f64,
+    /// Kish effective sample size of the weights.
+    pub weight_ess: f64,
+    /// Distinct samples chosen by the resampling.
+    pub distinct: usize,
+    /// Chains run (distinct samples, more if chains were split).
+    pub chains: usize,
+    /// Accepted / proposed Metropolis moves.
+    pub acceptance: f64,
+    /// Proposal scale b used in this stage.
+    pub scale: f64,
+    /// Proposals outside the prior support (rejected without evaluation).
+    pub out_of_support: u64,
+    /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
+    pub proposal_jitter: f64,
+    /// Distinct stage-0 ancestors among this stage's samples.
+    pub eve_lineages: usize,
+    /// Likelihood evaluations during the stage.
+    pub evaluations: u64,
+    /// Failed evaluations during the stage.
+    pub failures: u64,
+}
+
+/// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
+/// (a warning in the run's diagnostics).
+pub const MIN_LINEAGES: usize = 30;
+
+/// Choose the next exponent: the largest q' ∈ (q, 1] with CoV(L^{q'−q}) ≤ `target_cov`
+/// (bisection on the increment after bracketing by halving; the CoV is non-decreasing in
+/// the increment). Samples with ln L = −∞ get weight 0; if they alone already push the
+/// CoV above the target (more than a fraction target²/(1+target²) failed), the CoV is
+/// taken over the finite samples only. Returns 1 when the whole remaining step fits.
+pub fn next_exponent(ln_l: &[f64], q: f64, target_cov: f64) -> Result<f64, SamplerError> {
+    next_exponent_offset(ln_l, None, q, target_cov)
+}
+
+/// [`next_exponent`] for weights exp(offset_k + (q' − q)·ln L_k): the offsets carry a
+/// change of target at fixed q (the surrogate's emulator refined between stages). If the
+/// offsets alone exceed the target CoV, returns q (a stage that only re-weights and moves).
+pub fn next_exponent_offset(
+    ln_l: &[f64],
+    offset: Option<&[f64]>,
+    q: f64,
+    target_cov: f64,
+) -> Result<f64, SamplerError> {
+    if let Some(off) = offset {
+        return next_exponent_shifted(ln_l, off, q, target_cov);
+    }
+    if ln_l.contains(&f64::INFINITY) {
+        return Err(SamplerError::Failed("a log-likelihood is +inf".into()));
+    }
+    let max = ln_l.iter().copied().filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return Err(SamplerError::Failed(
+            "every sample has zero likelihood (all evaluations failed or gave ln L = -inf)".into(),
+        ));
+    }
+    let n_finite = ln_l.iter().filter(|v| v.is_finite()).count();
+    let p0 = 1.0 - n_finite as f64 / ln_l.len() as f64;
+    let finite_only = p0 > 0.0 && (p0 / (1.0 - p0)).sqrt() >= target_cov;
+    let cov = |dq: f64| -> f64 {
+        let (mut s1, mut s2, mut n) = (0.0, 0.0, 0.0);
+        for &l in ln_l {
+            if l.is_finite() {
+                let w = (dq * (l - max)).exp();
+                s1 += w;
+                s2 += w * w;
+                n += 1.0;
+            } else if !finite_only {
+                n += 1.0;
+            }
+        }
+        let m = s1 / n;
+        (s2 / n - m * m).max(0.0).sqrt() / m
+    };
+    let room = 1.0 - q;
+    if room <= 0.0 || cov(room) <= target_cov {
+        return Ok(1.0);
+    }
+    // Bracket: halve until the CoV is at or below the target.
+    let mut hi = room;
+    let mut lo;
+    loop {
+        lo = 0.5 * hi;
+        if lo == 0.0 {
+            return Err(SamplerError::Failed("cannot find a tempering increment (likelihoods overflow)".into()));
+        }
+        if cov(lo) <= target_cov {
+            break;
+        }
+        hi = lo;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if cov(mid) > target_cov { hi = mid } else { lo = mid }
+    }
+    let next = q + lo;
+    Ok(if next >= 1.0 { 1.0 } else { next })
+}
+
+fn next_exponent_shifted(ln_l: &[f64], off: &[f64], q: f64, target_cov: f64) -> Result<f64, SamplerError> {
+    if ln_l.contains(&f64::INFINITY) || off.iter().any(|v| v.is_nan() || *v == f64::INFINITY) {
+        return Err(SamplerError::Failed("a log-likelihood is +inf or NaN".into()));
+    }
+    if !ln_l.iter().any(|v| v.is_finite()) {
+        return Err(SamplerError::Failed(
+            "every sample has zero likelihood (all evaluations failed or gave ln L = -inf)".into(),
+        ));
+    }
+    // Weights of failed samples (ln L = −∞) are 0 and counted, as in `next_exponent`.
+    let cov = |dq: f64| -> f64 {
+        let lw = |k: usize| if ln_l[k].is_finite() { off[k] + dq * ln_l[k] } else { f64::NEG_INFINITY };
+        let max = (0..ln_l.len()).map(lw).fold(f64::NEG_INFINITY, f64::max);
+        let (mut s1, mut s2) = (0.0, 0.0);
+        for k in 0..ln_l.len() {
+            let w = (lw(k) - max).exp();
+            s1 += w;
+            s2 += w * w;
+        }
+        let n = ln_l.len() as f64;
+        let m = s1 / n;
+        (s2 / n - m * m).max(0.0).sqrt() / m
+    };
+    let room = 1.0 - q;
+    if room <= 0.0 || cov(room) <= target_cov {
+        return Ok(1.0);
+    }
+    if cov(0.0) > target_cov {
+        return Ok(q);
+    }
+    let (mut lo, mut hi) = (0.0, room);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if cov(mid) > target_cov { hi = mid } else { lo = mid }
+    }
+    let next = q + lo;
+    Ok(if next >= 1.0 { 1.0 } else { next })
+}
+
+/// Multinomial resampling: `n` draws with probabilities ∝ `weights` (non-negative, at
+/// least one positive); returns the count of each index.
+pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<usize> {
+    let mut cum = Vec::with_capacity(weights.len());
+    let mut total = 0.0;
+    for &w in weights {
+        total += w.max(0.0);
+        cum.push(total);
+    }
+    let last_positive = weights.iter().rposition(|w| *w > 0.0).unwrap_or(weights.len() - 1);
+    let mut counts = vec![0usize; weights.len()];
+    for _ in 0..n {
+        let u = rng.random::<f64>() * total;
+        let idx = cum.partition_point(|c| *c <= u).min(last_positive);
+        counts[idx] += 1;
+    }
+    counts
+}
+
+struct ChainOut {
+    samples: Vec<Vec<f64>>,
+    ln_l: Vec<f64>,
+    ln_p: Vec<f64>,
+    accepted: u64,
+    proposed: u64,
+    outside: u64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_chain<T: Target>(
+    post: &T,
+    chol: &Cholesky,
+    q: f64,
+    start: (&[f64], f64, f64),
+    burn_in: usize,
+    length: usize,
+    rng: &mut Stream,
+) -> ChainOut {
+    let (mut x, mut ll, mut lp) = (start.0.to_vec(), start.1, start.2);
+    let mut out = ChainOut {
+        samples: Vec::with_capacity(length),
+        ln_l: Vec::with_capacity(length),
+        ln_p: Vec::with_capacity(length),
+        accepted: 0,
+        proposed: 0,
+        outside: 0,
+    };
+    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    for it in 0..burn_in + length {
+        let y = chol.sample(&x, rng);
+        let u: f64 = rng.random();
+        out.proposed += 1;
+        if post.in_support(&y) {
+            let lpy = post.ln_prior(&y);
+            if lpy > f64::NEG_INFINITY {
+                let lly = post.ln_likelihood(&y);
+                let log_alpha = target(lly, lpy) - target(ll, lp);
+                if u.ln() < log_alpha {
+                    x = y;
+                    ll = lly;
+                    lp = lpy;
+                    out.accepted += 1;
+                }
+            } else {
+                out.outside += 1;
+            }
+        } else {
+            out.outside += 1;
+        }
+        if it >= burn_in {
+            out.samples.push(x.clone());
+            out.ln_l.push(ll);
+            out.ln_p.push(lp);
+        }
+    }
+    out
+}
+
+impl Sampler for Tmcmc {
+    type State = TmcmcState;
+    type Diagnostics = TmcmcStage;
+
+    fn name(&self) -> &'static str {
+        "tmcmc"
+    }
+
+    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
+        self.init_with(post, progress)
+    }
+
+    fn step(
+        &self,
+        post: &Posterior,
+        st: TmcmcState,
+        progress: &dyn Progress,
+    ) -> Result<(TmcmcState, TmcmcStage), SamplerError> {
+        self.step_with(post, st, None, progress)
+    }
 
     fn is_finished(&self, st: &TmcmcState) -> bool {
         st.q >= 1.0 || st.stage >= self.options.max_stages
@@ -590,6 +685,7 @@ impl Sampler for Tmcmc {
             steps: stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect(),
             diagnostics,
             counts: post.counts(),
+            cost: None,
         })
     }
 }

@@ -10,8 +10,8 @@ use super::output::{self, CONFIG, SAMPLES, STAGES, SUMMARY, TIMING};
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
-use pisces_samplers::driver::{self, CHECKPOINT_FILE, Checkpointing};
-use pisces_samplers::{Metropolis, RunResult, SampleSet, SamplerConfig, SamplerError, Tmcmc, bridge_sampling};
+use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing};
+use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -125,15 +125,7 @@ fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpoi
     if args.resume {
         if checkpoint.exists() {
             // Read it now (fingerprint, integrity), before anything in DIR is replaced.
-            let loaded = match sampler {
-                SamplerConfig::Tmcmc(o) => {
-                    driver::load(cp, &Tmcmc::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?).map(|_| ())
-                }
-                SamplerConfig::Metropolis(o) => {
-                    driver::load(cp, &Metropolis::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?)
-                        .map(|_| ())
-                }
-            };
+            let loaded = sampler.check_checkpoint(cp);
             loaded.map_err(|e| sampler_error(&args.config, e))?;
         } else if !earlier.is_empty() {
             return Err(bad_input(format!(
@@ -295,6 +287,7 @@ pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String
         correlation: summary::correlation(&result.names, &cols),
         log_evidence,
         evaluations: result.counts,
+        cost: result.cost,
         steps: result.steps.clone(),
         diagnostics: result.diagnostics.clone(),
     }

@@ -100,6 +100,9 @@ pub struct Summary {
     pub log_evidence: BTreeMap<String, EvidenceEntry>,
     /// Likelihood evaluations and failed evaluations over the whole run.
     pub evaluations: EvalCounts,
+    /// The surrogate sampler's exact model runs beside plain TMCMC's (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost: Option<pisces_samplers::Cost>,
     /// The sampler's per-step diagnostics (one object per step).
     pub steps: Vec<serde_json::Value>,
     /// The sampler's whole-run diagnostics.
@@ -234,11 +237,28 @@ pub fn table(s: &Summary) -> String {
     for (method, e) in &s.log_evidence {
         let _ = writeln!(out, "log-evidence ({method}): {} ± {}", fmt_g(e.value, 8), fmt_g(e.std_error, 3));
     }
-    let _ = writeln!(
-        out,
-        "samples: {}, steps: {}, likelihood evaluations: {}, failed evaluations: {}",
-        s.n_samples, s.n_steps, s.evaluations.evaluations, s.evaluations.failures
-    );
+    match &s.cost {
+        Some(c) => {
+            let _ = writeln!(
+                out,
+                "samples: {}, steps: {}, exact model runs: {} ({} failed), emulator calls: {}",
+                s.n_samples, s.n_steps, c.exact_runs, s.evaluations.failures, c.emulator_calls
+            );
+            let _ = writeln!(
+                out,
+                "plain TMCMC with the same N and stages: {} model runs ({}x the surrogate's)",
+                c.plain_tmcmc_runs,
+                fmt_g(c.plain_tmcmc_runs as f64 / c.exact_runs.max(1) as f64, 3)
+            );
+        }
+        None => {
+            let _ = writeln!(
+                out,
+                "samples: {}, steps: {}, likelihood evaluations: {}, failed evaluations: {}",
+                s.n_samples, s.n_steps, s.evaluations.evaluations, s.evaluations.failures
+            );
+        }
+    }
     out
 }
 

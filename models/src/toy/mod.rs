@@ -278,6 +278,7 @@ mod tests {
         for name in [
             "linear_gaussian_2d",
             "linear_gaussian_6d",
+            "linear_gaussian_4d",
             "mixture",
             "banana",
             "polynomial_1",
@@ -298,7 +299,7 @@ mod tests {
             }
             lz.push(a.log_evidence);
         }
-        let (p1, p2, p3) = (lz[4], lz[5], lz[6]);
+        let (p1, p2, p3) = (lz[5], lz[6], lz[7]);
         assert!(p2 > p3 + 1.0 && p3 > p1, "polynomial evidences {p1} {p2} {p3}");
     }
 

@@ -1,0 +1,239 @@
+//! Surrogate-accelerated TMCMC (`[sampler.surrogate]`) on analytic targets, through the
+//! shared harness (tests/harness): moments within the harness's Monte Carlo tolerances
+//! (4 batch-means standard errors), ln Z within 0.15 of the exact value, and at most 10 %
+//! of the model evaluations of a plain TMCMC run with the same N (the paper's kernel, the
+//! cheapest plain setting). Also: bit-identical output for 1 and 2 threads, byte-identical
+//! resume, and a model the emulator cannot represent (a jump), where the exact correction
+//! must catch what the uncorrected emulator gets wrong (the negative control).
+//!
+//! `cargo test --release --test surrogate -- --nocapture` prints the reports and ratios.
+
+mod harness;
+
+use harness::{Reference, Setup, Tolerances, check};
+use pisces_core::{
+    DataLikelihood, Dataset, DatasetMeta, ForwardModel, ModelError, NoiseConfig, OutputLayout, Posterior, ProductPrior,
+    Sigma, Univariate,
+};
+use pisces_models as _;
+use pisces_samplers::driver::Checkpointing;
+use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, Silent};
+use std::collections::BTreeMap;
+
+/// The mutation of the surrogate runs: each resampled copy makes 5 Metropolis moves with an
+/// adapted scale (the "SMC-style" setting of docs/evidence.md). The moves run on the
+/// emulator, so they cost no model runs.
+const SURROGATE: [&str; 6] = [
+    "sampler.max_chain_length=1",
+    "sampler.burn_in=4",
+    "sampler.adapt_scale=true",
+    "sampler.target_acceptance=0.3",
+    "sampler.scale=0.5",
+    "sampler.surrogate.tolerance=0.1",
+];
+
+fn cost_of(r: &RunResult) -> pisces_samplers::Cost {
+    r.cost.expect("the surrogate sampler reports its cost")
+}
+
+/// One toy case: harness checks, and exact runs ≤ 10 % of plain TMCMC's evaluations.
+fn toy_case(name: &str) {
+    let s = Setup::example(name, &SURROGATE);
+    let r = s.run();
+    assert_eq!(r.sampler, "tmcmc_surrogate");
+    let report = check(&s.label, &r, &s.reference, &Tolerances::for_sampler(&r));
+    println!("{report}");
+    report.assert_passed();
+    let plain = Setup::example(name, &[]).run();
+    let cost = cost_of(&r);
+    let ratio = cost.exact_runs as f64 / plain.counts.evaluations as f64;
+    println!(
+        "{name}: {} exact runs, plain TMCMC (paper kernel) {} evaluations: {:.1} %; plain TMCMC with the surrogate's \
+         settings and stages: {} ({:.1} %)",
+        cost.exact_runs,
+        plain.counts.evaluations,
+        100.0 * ratio,
+        cost.plain_tmcmc_runs,
+        100.0 * cost.exact_runs as f64 / cost.plain_tmcmc_runs as f64
+    );
+    assert!(ratio <= 0.10, "{name}: {} exact runs is {:.1} % of plain TMCMC's", cost.exact_runs, 100.0 * ratio);
+    assert_eq!(r.counts.evaluations, cost.exact_runs);
+}
+
+#[test]
+fn surrogate_linear_gaussian_2d() {
+    toy_case("linear_gaussian_2d");
+}
+
+#[test]
+fn surrogate_linear_gaussian_4d_concentrated() {
+    toy_case("linear_gaussian_4d");
+}
+
+#[test]
+fn surrogate_banana() {
+    toy_case("banana");
+}
+
+/// Both modes with the right weights (harness: ±0.05 on each mode's mass).
+#[test]
+fn surrogate_bimodal_mixture() {
+    toy_case("mixture");
+}
+
+// ------------------------------------------------------------ reproducibility and resume
+
+fn run_in_pool(s: &Setup, threads: usize) -> RunResult {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| s.run())
+}
+
+/// The same seed gives the same bits for 1 and 2 threads (samples, ln L, ln Z, counts).
+#[test]
+fn surrogate_is_bit_identical_across_thread_counts() {
+    let s = Setup::example("banana", &[&SURROGATE[..], &["sampler.samples=500"]].concat());
+    let a = run_in_pool(&s, 1);
+    let b = run_in_pool(&s, 2);
+    assert_eq!(a.posterior, b.posterior);
+    assert_eq!(a.log_evidence.unwrap().value.to_bits(), b.log_evidence.unwrap().value.to_bits());
+    assert_eq!(a.counts, b.counts);
+    assert_eq!(a.steps, b.steps);
+}
+
+/// A run stopped after two steps and resumed from its checkpoint equals an uninterrupted one.
+#[test]
+fn surrogate_resume_is_identical() {
+    let s = Setup::example("mixture", &[&SURROGATE[..], &["sampler.samples=500"]].concat());
+    let whole = s.run();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "surrogate-test".into(), resume: false };
+    let mut stop = |step: usize, _: &SampleSet, _: &serde_json::Value| {
+        if step == 2 { Err(SamplerError::Failed("stop here".into())) } else { Ok(()) }
+    };
+    let e = s.sampler.run(&s.posterior, Some(&cp), &Silent, &mut stop).unwrap_err();
+    assert!(e.to_string().contains("stop here"));
+    let cp = Checkpointing { resume: true, ..cp };
+    let mut none = |_: usize, _: &SampleSet, _: &serde_json::Value| Ok(());
+    let resumed = s.sampler.run(&s.posterior, Some(&cp), &Silent, &mut none).unwrap();
+    assert_eq!(whole.posterior, resumed.posterior);
+    assert_eq!(whole.log_evidence, resumed.log_evidence);
+    assert_eq!(whole.counts, resumed.counts);
+    assert_eq!(whole.steps, resumed.steps);
+}
+
+// ------------------------------------------------------- a model the emulator cannot fit
+
+/// g_i(θ) = θ + J·[a < θ < b] for 10 identical outputs: a narrow step up and down inside
+/// the posterior's bulk, which a smooth emulator misses or smooths over.
+#[derive(Debug)]
+struct Jump;
+
+const JUMP: f64 = 1.0;
+const STEP: (f64, f64) = (0.25, 0.35);
+/// The truth the data are made at (inside the step: the posterior has a hole there).
+const THETA0: f64 = 0.3;
+
+fn jump_model(t: f64) -> f64 {
+    t + if t > STEP.0 && t < STEP.1 { JUMP } else { 0.0 }
+}
+
+impl ForwardModel for Jump {
+    fn param_names(&self) -> Vec<String> {
+        vec!["theta".into()]
+    }
+    fn layout(&self) -> OutputLayout {
+        OutputLayout { channels: vec!["y".into(); 10] }
+    }
+    fn evaluate(&self, p: &[f64]) -> Result<Vec<f64>, ModelError> {
+        Ok(vec![jump_model(p[0]); 10])
+    }
+}
+
+const SIGMA: f64 = 0.3;
+/// Data y = θ0 + e (the model without the step) with fixed N(0, 0.3²) noise values.
+const NOISE: [f64; 10] = [0.21, -0.35, 0.08, 0.44, -0.12, -0.27, 0.05, 0.31, -0.18, 0.02];
+
+fn jump_posterior() -> Posterior {
+    let values: Vec<f64> = NOISE.iter().map(|e| jump_model(THETA0) - JUMP + e).collect();
+    let data = Dataset::new(values, vec!["y".into(); 10], DatasetMeta::default()).unwrap();
+    let noise =
+        NoiseConfig::GaussianKnown { sigma: Sigma::All(SIGMA), groups: Default::default() }.build(&data).unwrap();
+    let lik = DataLikelihood::new(Box::new(Jump), Box::new(noise), data, std::path::Path::new("jump")).unwrap();
+    let mut tables = BTreeMap::new();
+    tables.insert("theta".to_string(), Univariate::Uniform { low: -2.0, high: 2.0 });
+    let prior = ProductPrior::from_tables(&tables, &["theta".to_string()]).unwrap();
+    Posterior::new(Box::new(prior), Box::new(lik)).unwrap()
+}
+
+/// The exact reference by quadrature (midpoint rule, 400 000 cells on the prior's [−2, 2]).
+fn jump_reference() -> Reference {
+    let (lo, hi, n) = (-2.0, 2.0, 400_000);
+    let h = (hi - lo) / n as f64;
+    let ln_l = |t: f64| -> f64 {
+        let g = jump_model(t);
+        NOISE
+            .iter()
+            .map(|e| {
+                let z = (jump_model(THETA0) - JUMP + e - g) / SIGMA;
+                -0.5 * z * z - (SIGMA * (2.0 * std::f64::consts::PI).sqrt()).ln()
+            })
+            .sum()
+    };
+    let pts: Vec<(f64, f64)> = (0..n).map(|i| lo + (i as f64 + 0.5) * h).map(|t| (t, ln_l(t))).collect();
+    let max = pts.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    let (mut z, mut m1, mut m2) = (0.0, 0.0, 0.0);
+    for (t, l) in &pts {
+        let w = (l - max).exp() * h / (hi - lo);
+        z += w;
+        m1 += w * t;
+        m2 += w * t * t;
+    }
+    let mean = m1 / z;
+    Reference {
+        names: vec!["theta".into()],
+        mean: vec![mean],
+        cov: vec![vec![m2 / z - mean * mean]],
+        log_evidence: Some(z.ln() + max),
+        modes: None,
+    }
+}
+
+fn jump_sampler(correct: bool) -> SamplerConfig {
+    let text = format!(
+        "type = \"tmcmc\"\nsamples = 2000\nseed = 5\nmax_chain_length = 1\nburn_in = 4\nadapt_scale = true\n\
+         target_acceptance = 0.3\nscale = 0.5\n[surrogate]\ntolerance = 0.1\nmax_training_runs = 120\ncorrect = {correct}\n"
+    );
+    toml::from_str(&text).unwrap()
+}
+
+/// With the correction, the run either refuses (a clear error) or its answer passes the
+/// harness; without it (the negative control), the emulator's answer fails the harness.
+#[test]
+fn surrogate_jump_is_caught_by_the_correction() {
+    let post = jump_posterior();
+    let reference = jump_reference();
+    let mut none = |_: usize, _: &SampleSet, _: &serde_json::Value| Ok(());
+    let uncorrected = jump_sampler(false).run(&post, None, &Silent, &mut none).unwrap();
+    let bad = check("jump, correction off", &uncorrected, &reference, &Tolerances::for_sampler(&uncorrected));
+    println!("{bad}");
+    bad.assert_failed();
+    match jump_sampler(true).run(&post, None, &Silent, &mut none) {
+        Ok(r) => {
+            let d = &r.diagnostics;
+            println!("correction: {}, refinements {}", d["correction"], d["refinements"]);
+            let good = check("jump, corrected", &r, &reference, &Tolerances::for_sampler(&r));
+            println!("{good}");
+            good.assert_passed();
+            let frac = d["correction"]["ess_fraction"].as_f64().unwrap();
+            assert!(frac < 0.999, "the correction weights should show the emulator's error, ESS fraction {frac}");
+            if frac < 0.8 {
+                let w = d["warnings"].to_string();
+                assert!(w.contains("effective sample size"), "a poor correction must be flagged: {w}");
+            }
+        }
+        Err(e) => {
+            let msg = e.to_string();
+            println!("refused: {msg}");
+            assert!(msg.contains("does not represent the model"), "{msg}");
+        }
+    }
+}
