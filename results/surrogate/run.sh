@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The full-scale surrogate benchmarks of docs/surrogate.md and docs/results.md: E1 and E2 at
+# 1 % noise, T = 20, N = 2000, on the paper's data. Resumable: rerun to continue.
+#   bash results/surrogate/run.sh            (from the repository root)
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/../.."
+cargo build --release --quiet
+for e in e1_01 e2_01; do
+  ./target/release/pisces run "examples/surrogate/$e.toml" --out "results/surrogate/$e" --resume
+done
