@@ -821,6 +821,16 @@ impl Sampler for SurrogateTmcmc {
         }
         st.emulator_calls += calls;
         let spent = post.counts() - before;
+        progress.end(&format!(
+            "stage {}: emulator error bound {:.3} (before refining {:.3}), {} exact runs ({} in all, {} for training), {} emulator calls",
+            td.stage,
+            bound,
+            bound_before.unwrap_or(0.0),
+            spent.evaluations,
+            post.counts().evaluations,
+            st.train_x.len(),
+            calls
+        ));
         let diag = SurrogateStage {
             stage: td.stage,
             kind: if tempering { "tempering" } else { "reweight" }.into(),
