@@ -148,7 +148,7 @@ fn negative_controls_fail() {
     // (c) crippled TMCMC, on the 6-D problem.
     let s6 = Setup::example(
         "linear_gaussian_6d",
-        &["sampler.samples=200", "sampler.target_cov=1e12", "sampler.max_chain_length=1"],
+        &["sampler.samples=200", "sampler.target_cov=1e12", "sampler.kernel=\"paper\"", "sampler.max_chain_length=1"],
     );
     let crippled = s6.run();
     assert_eq!(crippled.steps.len(), 1, "the crippled TMCMC should take a single stage");

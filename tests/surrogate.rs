@@ -20,17 +20,9 @@ use pisces_samplers::driver::Checkpointing;
 use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, Silent};
 use std::collections::BTreeMap;
 
-/// The mutation of the surrogate runs: each resampled copy makes 5 Metropolis moves with an
-/// adapted scale (the "SMC-style" setting of docs/evidence.md). The moves run on the
-/// emulator, so they cost no model runs.
-const SURROGATE: [&str; 6] = [
-    "sampler.max_chain_length=1",
-    "sampler.burn_in=4",
-    "sampler.adapt_scale=true",
-    "sampler.target_acceptance=0.3",
-    "sampler.scale=0.5",
-    "sampler.surrogate.tolerance=0.1",
-];
+/// The surrogate on top of the default (adaptive) TMCMC kernel, whose moves run on the
+/// emulator and so cost no model runs.
+const SURROGATE: [&str; 1] = ["sampler.surrogate.tolerance=0.1"];
 
 fn cost_of(r: &RunResult) -> pisces_samplers::Cost {
     r.cost.expect("the surrogate sampler reports its cost")
@@ -44,7 +36,7 @@ fn toy_case(name: &str) {
     let report = check(&s.label, &r, &s.reference, &Tolerances::for_sampler(&r));
     println!("{report}");
     report.assert_passed();
-    let plain = Setup::example(name, &[]).run();
+    let plain = Setup::example(name, &["sampler.kernel=\"paper\""]).run();
     let cost = cost_of(&r);
     let ratio = cost.exact_runs as f64 / plain.counts.evaluations as f64;
     println!(
@@ -199,8 +191,8 @@ fn jump_reference() -> Reference {
 
 fn jump_sampler(correct: bool) -> SamplerConfig {
     let text = format!(
-        "type = \"tmcmc\"\nsamples = 2000\nseed = 5\nmax_chain_length = 1\nburn_in = 4\nadapt_scale = true\n\
-         target_acceptance = 0.3\nscale = 0.5\n[surrogate]\ntolerance = 0.1\nmax_training_runs = 120\ncorrect = {correct}\n"
+        "type = \"tmcmc\"\nsamples = 2000\nseed = 5\n[surrogate]\ntolerance = 0.1\nmax_training_runs = 120\n\
+         correct = {correct}\n"
     );
     toml::from_str(&text).unwrap()
 }

@@ -60,6 +60,18 @@ use rand::RngExt;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// The TMCMC mutation kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Kernel {
+    /// Independent-proposal + random-walk Metropolis per resampled copy, adaptive number
+    /// of sweeps (the default).
+    #[default]
+    Adaptive,
+    /// Ching & Chen's chains of random-walk steps (the paper's settings).
+    Paper,
+}
+
 /// Options of the `tmcmc` sampler (`[sampler] type = "tmcmc"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -88,6 +100,19 @@ pub struct TmcmcOptions {
     pub max_stages: usize,
     /// Seed of every random stream of the run.
     pub seed: u64,
+    /// The mutation: `"adaptive"` (the default: every resampled copy moves on its own,
+    /// mixing independent proposals from a Gaussian fitted to the weighted samples with a
+    /// random walk, for as many sweeps as it takes to decorrelate) or `"paper"` (Ching &
+    /// Chen's chains of random-walk steps with scale `scale`, as in the paper).
+    pub kernel: Kernel,
+    /// Adaptive kernel: stop a stage's sweeps once every parameter's correlation between
+    /// the chains' start and current positions is at most this.
+    pub decorrelation: f64,
+    /// Adaptive kernel: most sweeps (Metropolis steps per resampled copy) per stage.
+    pub max_steps: usize,
+    /// Adaptive kernel: probability that a step proposes from the fitted Gaussian (else a
+    /// random-walk step with covariance (2.38²/d)·Σ, its scale adapted between stages).
+    pub independent_fraction: f64,
     /// Run the stages on an emulator of the model, refined by exact runs, with an exact
     /// correction at the end (`[sampler.surrogate]`; unset: plain TMCMC).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -106,6 +131,10 @@ impl Default for TmcmcOptions {
             max_chain_length: None,
             max_stages: 100,
             seed: 1,
+            kernel: Kernel::Adaptive,
+            decorrelation: 0.2,
+            max_steps: 20,
+            independent_fraction: 0.9,
             surrogate: None,
         }
     }
@@ -140,6 +169,29 @@ impl TmcmcOptions {
         }
         if self.max_stages < 1 {
             return Err(SamplerError::options("max_stages", "must be at least 1"));
+        }
+        if !(self.decorrelation > 0.0 && self.decorrelation < 1.0) {
+            return Err(SamplerError::options(
+                "decorrelation",
+                format!("must be in (0, 1), got {}", self.decorrelation),
+            ));
+        }
+        if self.max_steps < 1 {
+            return Err(SamplerError::options("max_steps", "must be at least 1"));
+        }
+        if !(self.independent_fraction >= 0.0 && self.independent_fraction <= 1.0) {
+            return Err(SamplerError::options(
+                "independent_fraction",
+                format!("must be in [0, 1], got {}", self.independent_fraction),
+            ));
+        }
+        if self.kernel == Kernel::Adaptive && (self.burn_in > 0 || self.max_chain_length.is_some() || self.adapt_scale)
+        {
+            return Err(SamplerError::options(
+                "kernel",
+                "`burn_in`, `max_chain_length` and `adapt_scale` belong to kernel = \"paper\"; the adaptive kernel \
+                 chooses its steps itself (`decorrelation`, `max_steps`)",
+            ));
         }
         if let Some(s) = &self.surrogate {
             s.validate()?;
@@ -194,7 +246,7 @@ impl Tmcmc {
             var_iid: 0.0,
             var_parent: 0.0,
             init_counts,
-            scale: self.options.scale,
+            scale: if self.options.kernel == Kernel::Adaptive { 1.0 } else { self.options.scale },
         })
     }
 
@@ -238,20 +290,20 @@ impl Tmcmc {
         }
         st.var_parent += parent_sum.iter().map(|v| v * v).sum::<f64>();
 
-        // Proposal covariance b²·Σ.
-        let (_, mut cov) = weighted_mean_cov(&st.samples, &rel);
+        // Proposal covariance from the weighted samples Σ.
+        let (mean, cov_w) = weighted_mean_cov(&st.samples, &rel);
         let b = st.scale;
-        for v in &mut cov {
-            *v *= b * b;
-        }
         let scale = st.samples.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-        let chol = Cholesky::new_regularised(&cov, d, scale);
+        let scaled = |f: f64| -> Vec<f64> { cov_w.iter().map(|v| v * f).collect() };
 
         // Resampling and chain starts.
         let mut rng = stream(o.seed, next_stage as u64, STAGE_STREAM);
         let counts = multinomial_counts(&rel, n, &mut rng);
         let distinct = counts.iter().filter(|c| **c > 0).count();
-        let max_len = o.max_chain_length.unwrap_or(usize::MAX);
+        let max_len = match o.kernel {
+            Kernel::Paper => o.max_chain_length.unwrap_or(usize::MAX),
+            Kernel::Adaptive => 1,
+        };
         let mut chains: Vec<(usize, usize)> = Vec::with_capacity(distinct);
         for (k, &c) in counts.iter().enumerate() {
             let mut left = c;
@@ -262,24 +314,40 @@ impl Tmcmc {
             }
         }
         progress.begin(&format!("stage {next_stage}, q = {q_next:.4e}"), n as u64);
-        let outs: Vec<ChainOut> = chains
-            .par_iter()
-            .enumerate()
-            .map(|(c, &(k, len))| {
-                let mut rng = stream(o.seed, next_stage as u64, c as u64);
-                let out = run_chain(
-                    post,
-                    &chol,
-                    q_next,
-                    (&st.samples[k], st.ln_likelihood[k], st.ln_prior[k]),
-                    o.burn_in,
-                    len,
-                    &mut rng,
-                );
-                progress.advance(len as u64);
-                out
-            })
-            .collect();
+        let (outs, mix, jitter) = match o.kernel {
+            Kernel::Paper => {
+                let chol = Cholesky::new_regularised(&scaled(b * b), d, scale);
+                let outs: Vec<ChainOut> = chains
+                    .par_iter()
+                    .enumerate()
+                    .map(|(c, &(k, len))| {
+                        let mut rng = stream(o.seed, next_stage as u64, c as u64);
+                        let out = run_chain(
+                            post,
+                            &chol,
+                            q_next,
+                            (&st.samples[k], st.ln_likelihood[k], st.ln_prior[k]),
+                            o.burn_in,
+                            len,
+                            &mut rng,
+                        );
+                        progress.advance(len as u64);
+                        out
+                    })
+                    .collect();
+                let mix = Mixing { steps: 1 + o.burn_in, correlation: f64::NAN, acc_ind: f64::NAN, acc_rw: f64::NAN };
+                (outs, mix, chol.jitter)
+            }
+            Kernel::Adaptive => {
+                let ind = Cholesky::new_regularised(&scaled(INDEPENDENT_INFLATION), d, scale);
+                let rw = Cholesky::new_regularised(&scaled(b * b * 2.38 * 2.38 / d as f64), d, scale);
+                let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
+                let (outs, mix) =
+                    mutate_adaptive(post, o, (&mean, &ind, &rw), q_next, &st, &starts, next_stage as u64, progress);
+                (outs, mix, ind.jitter.max(rw.jitter))
+            }
+        };
+        let chol_jitter = jitter;
 
         let mut samples = Vec::with_capacity(n);
         let mut ln_likelihood = Vec::with_capacity(n);
@@ -318,19 +386,28 @@ impl Tmcmc {
             acceptance: if prop > 0 { acc as f64 / prop as f64 } else { 0.0 },
             scale: b,
             out_of_support: outside,
-            proposal_jitter: chol.jitter,
+            proposal_jitter: chol_jitter,
             eve_lineages: lineages.len(),
             evaluations: spent.evaluations,
             failures: spent.failures,
+            steps: mix.steps,
+            correlation: mix.correlation,
+            acceptance_independent: mix.acc_ind,
+            acceptance_walk: mix.acc_rw,
         };
         progress.end(&format!(
             "stage {next_stage}: q = {q_next:.4e}, acceptance {:.3}, {distinct} distinct, ln Z so far {log_evidence:.4}",
             diag.acceptance
         ));
-        let next_scale = if o.adapt_scale {
-            (b * (2.0 * (diag.acceptance - o.target_acceptance)).exp()).clamp(1e-3, 10.0)
-        } else {
-            b
+        let next_scale = match o.kernel {
+            Kernel::Paper if o.adapt_scale => {
+                (b * (2.0 * (diag.acceptance - o.target_acceptance)).exp()).clamp(1e-3, 10.0)
+            }
+            Kernel::Paper => b,
+            Kernel::Adaptive if mix.acc_rw.is_finite() => {
+                (b * (2.0 * (mix.acc_rw - WALK_ACCEPTANCE)).exp()).clamp(1e-3, 10.0)
+            }
+            Kernel::Adaptive => b,
         };
         let st = TmcmcState {
             stage: next_stage,
@@ -410,6 +487,13 @@ pub struct TmcmcStage {
     pub evaluations: u64,
     /// Failed evaluations during the stage.
     pub failures: u64,
+    /// Metropolis steps per resampled copy (adaptive kernel: sweeps until decorrelated).
+    pub steps: usize,
+    /// Adaptive kernel: largest start-to-end correlation of a parameter after the sweeps.
+    pub correlation: f64,
+    /// Adaptive kernel: acceptance of the independent and of the random-walk proposals.
+    pub acceptance_independent: f64,
+    pub acceptance_walk: f64,
 }
 
 /// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
@@ -551,6 +635,139 @@ pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<us
         counts[idx] += 1;
     }
     counts
+}
+
+/// Adaptive kernel: the fitted Gaussian's covariance is inflated by this factor for the
+/// independent proposals (a proposal a little wider than the target keeps the importance
+/// ratio bounded in the tails).
+const INDEPENDENT_INFLATION: f64 = 1.21;
+/// Adaptive kernel: acceptance rate the random-walk scale is steered to between stages.
+const WALK_ACCEPTANCE: f64 = 0.3;
+
+/// How a stage's mutation went.
+struct Mixing {
+    steps: usize,
+    correlation: f64,
+    acc_ind: f64,
+    acc_rw: f64,
+}
+
+/// The adaptive kernel: every resampled copy c (starting at `starts[c]`) is its own chain
+/// with stream (seed, stage, c). Sweeps of one Metropolis step per chain, each step an
+/// independent proposal from N(mean, `ind`) with probability `independent_fraction`, else a
+/// random-walk step with covariance `rw`, until every parameter's correlation between the
+/// chains' starts and current states is at most `decorrelation` (or `max_steps`).
+#[allow(clippy::too_many_arguments)]
+fn mutate_adaptive<T: Target>(
+    post: &T,
+    o: &TmcmcOptions,
+    (mean, ind, rw): (&[f64], &Cholesky, &Cholesky),
+    q: f64,
+    st: &TmcmcState,
+    starts: &[usize],
+    stage: u64,
+    progress: &dyn Progress,
+) -> (Vec<ChainOut>, Mixing) {
+    struct Chain {
+        x: Vec<f64>,
+        ll: f64,
+        lp: f64,
+        rng: Stream,
+        counts: [u64; 5],
+    }
+    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    let mut chains: Vec<Chain> = starts
+        .iter()
+        .enumerate()
+        .map(|(c, &k)| Chain {
+            x: st.samples[k].clone(),
+            ll: st.ln_likelihood[k],
+            lp: st.ln_prior[k],
+            rng: stream(o.seed, stage, c as u64),
+            counts: [0; 5],
+        })
+        .collect();
+    let d = mean.len();
+    let n = chains.len();
+    let x0: Vec<Vec<f64>> = chains.iter().map(|c| c.x.clone()).collect();
+    let mut steps = 0;
+    let mut corr = 1.0;
+    while steps < o.max_steps {
+        chains.par_iter_mut().for_each(|c| {
+            let pick: f64 = c.rng.random();
+            let independent = pick < o.independent_fraction;
+            let (y, ln_q) = if independent {
+                let y = ind.sample(mean, &mut c.rng);
+                let ln_q = ind.mvn_ln_pdf(mean, &c.x) - ind.mvn_ln_pdf(mean, &y);
+                (y, ln_q)
+            } else {
+                (rw.sample(&c.x, &mut c.rng), 0.0)
+            };
+            let u: f64 = c.rng.random();
+            let slot = if independent { 0 } else { 2 };
+            c.counts[slot] += 1;
+            if !post.in_support(&y) {
+                c.counts[4] += 1;
+                return;
+            }
+            let lpy = post.ln_prior(&y);
+            if lpy == f64::NEG_INFINITY {
+                c.counts[4] += 1;
+                return;
+            }
+            let lly = post.ln_likelihood(&y);
+            if u.ln() < target(lly, lpy) - target(c.ll, c.lp) + ln_q {
+                c.x = y;
+                c.ll = lly;
+                c.lp = lpy;
+                c.counts[slot + 1] += 1;
+            }
+        });
+        steps += 1;
+        progress.advance(0);
+        // Largest |correlation| between start and current value over the parameters.
+        corr = 0.0f64;
+        for j in 0..d {
+            let (m0, m1) = (
+                x0.iter().map(|x| x[j]).sum::<f64>() / n as f64,
+                chains.iter().map(|c| c.x[j]).sum::<f64>() / n as f64,
+            );
+            let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+            for (a, c) in x0.iter().zip(&chains) {
+                let (p, r) = (a[j] - m0, c.x[j] - m1);
+                sxy += p * r;
+                sxx += p * p;
+                syy += r * r;
+            }
+            if sxx > 0.0 && syy > 0.0 {
+                corr = corr.max((sxy / (sxx * syy).sqrt()).abs());
+            }
+        }
+        if corr <= o.decorrelation {
+            break;
+        }
+    }
+    progress.advance(n as u64);
+    let mut tot = [0u64; 5];
+    for c in &chains {
+        for (t, v) in tot.iter_mut().zip(&c.counts) {
+            *t += v;
+        }
+    }
+    let rate = |a: u64, p: u64| if p > 0 { a as f64 / p as f64 } else { f64::NAN };
+    let mix = Mixing { steps, correlation: corr, acc_ind: rate(tot[1], tot[0]), acc_rw: rate(tot[3], tot[2]) };
+    let outs = chains
+        .into_iter()
+        .map(|c| ChainOut {
+            samples: vec![c.x],
+            ln_l: vec![c.ll],
+            ln_p: vec![c.lp],
+            accepted: c.counts[1] + c.counts[3],
+            proposed: c.counts[0] + c.counts[2],
+            outside: c.counts[4],
+        })
+        .collect();
+    (outs, mix)
 }
 
 struct ChainOut {

@@ -5,6 +5,7 @@ mod common;
 
 use common::{LinearGaussian, moments};
 use pisces_samplers::driver::{self, no_observer};
+use pisces_samplers::tmcmc::Kernel;
 use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};
 
 fn run(problem: &LinearGaussian, opts: TmcmcOptions) -> pisces_samplers::RunResult {
@@ -19,6 +20,7 @@ fn explore_coverage() {
     let reps: u64 = std::env::var("REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
     let env = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(d);
     let base = TmcmcOptions {
+        kernel: if env("PAPER", 1.0) > 0.0 { Kernel::Paper } else { Kernel::Adaptive },
         burn_in: env("BURN", 0.0) as usize,
         scale: env("SCALE", 0.2),
         adapt_scale: env("ADAPT", 0.0) > 0.0,
@@ -84,7 +86,15 @@ fn explore_coverage() {
 
 /// Options that mix well enough for evidence work in several dimensions (see docs/evidence.md).
 fn evidence_grade(seed: u64) -> TmcmcOptions {
-    TmcmcOptions { seed, burn_in: 20, adapt_scale: true, target_acceptance: 0.4, scale: 0.5, ..Default::default() }
+    TmcmcOptions {
+        seed,
+        kernel: Kernel::Paper,
+        burn_in: 20,
+        adapt_scale: true,
+        target_acceptance: 0.4,
+        scale: 0.5,
+        ..Default::default()
+    }
 }
 
 fn coverage(p: &LinearGaussian, opts: impl Fn(u64) -> TmcmcOptions) -> (usize, f64) {
@@ -119,7 +129,10 @@ fn tmcmc_evidence_standard_error_covers() {
 #[test]
 fn tmcmc_failures_and_chain_length_limit() {
     let p = LinearGaussian { fail_above: Some(0.8), ..LinearGaussian::new(2, 6, 0.5, 1) };
-    let r = run(&p, TmcmcOptions { samples: 500, max_chain_length: Some(1), seed: 2, ..Default::default() });
+    let r = run(
+        &p,
+        TmcmcOptions { samples: 500, kernel: Kernel::Paper, max_chain_length: Some(1), seed: 2, ..Default::default() },
+    );
     assert!(r.counts.failures > 0);
     assert!(r.posterior.ln_likelihood.iter().all(|v| v.is_finite()));
     assert!(r.posterior.samples.iter().all(|s| s[0] <= 0.8));
