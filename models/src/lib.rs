@@ -1,5 +1,6 @@
-//! Pisces models: the 2-D Brinkman micro-swimmer and toy validation models with
-//! analytic posteriors.
+//! Pisces models: the 2-D Brinkman micro-swimmer, toy validation models with analytic
+//! posteriors, and plug-ins (shared libraries, external programs).
 
+pub mod plugin;
 pub mod swimmer;
 pub mod toy;

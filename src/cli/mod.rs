@@ -4,6 +4,7 @@
 //! naming file and field), [`output`] (the run directory's files), [`summary`]
 //! (statistics in `summary.json`), [`progress`] (progress bar or plain lines).
 
+mod app;
 pub mod compare;
 pub mod config;
 pub mod output;
@@ -13,6 +14,8 @@ pub mod run;
 pub mod simulate;
 pub mod summary;
 pub mod synth;
+
+pub use app::{main, run_main};
 
 use std::fmt;
 

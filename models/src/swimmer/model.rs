@@ -1,10 +1,11 @@
 //! The swimmer model's configuration (`[model] type = "swimmer"`) and its
 //! [`ForwardModel`]: geometry + energy + fluid + Euler + observation.
 
-use super::energy::{Body, Elastic, Points, TravelingWave, standard_terms};
+use super::body::{BodyConfig, StandardBody};
+use super::energy::{Body, Elastic, Points, TravelingWave};
 use super::geometry::{Layout, Shape};
 use super::integrate::{Simulation, State};
-use super::kernel::{Brinkmanlet, FluidKernel};
+use super::kernel::{Brinkmanlet, FluidKernel, Stokeslet};
 use super::observe::{Distances, Frame, HeadVelocity, Observable, Trajectory};
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
 use serde::{Deserialize, Serialize};
@@ -62,6 +63,40 @@ impl FluidConfig for BrinkmanletConfig {
             return Err(ModelError::config("delta", format!("must be finite and > 0, got {delta}")));
         }
         Ok(Box::new(Brinkmanlet::new(alpha, delta)?))
+    }
+    fn clone_box(&self) -> Box<dyn FluidConfig> {
+        Box::new(self.clone())
+    }
+}
+
+/// The closed-form regularized Stokeslet (spec §1, α = 0 exactly): `type = "stokeslet"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StokesletConfig {
+    /// Blob width `δ > 0`. Default 0.045.
+    pub delta: f64,
+}
+
+impl Default for StokesletConfig {
+    fn default() -> Self {
+        StokesletConfig { delta: 0.045 }
+    }
+}
+
+#[typetag::serde(name = "stokeslet")]
+impl FluidConfig for StokesletConfig {
+    fn names(&self) -> Vec<&'static str> {
+        vec!["delta"]
+    }
+    fn values(&self) -> Vec<f64> {
+        vec![self.delta]
+    }
+    fn build(&self, values: &[f64]) -> Result<Box<dyn FluidKernel>, ModelError> {
+        let delta = values[0];
+        if !(delta.is_finite() && delta > 0.0) {
+            return Err(ModelError::config("delta", format!("must be finite and > 0, got {delta}")));
+        }
+        Ok(Box::new(Stokeslet::new(delta)?))
     }
     fn clone_box(&self) -> Box<dyn FluidConfig> {
         Box::new(self.clone())
@@ -148,6 +183,8 @@ pub struct SwimmerConfig {
     pub length_limits: [f64; 2],
     /// The fluid (`[model.fluid]`), default Brinkmanlets with α = 1, δ = 0.045.
     pub fluid: Box<dyn FluidConfig>,
+    /// The constitutive law (`[model.body]`), default the standard sperm body.
+    pub body: Box<dyn BodyConfig>,
 }
 
 impl Default for SwimmerConfig {
@@ -177,13 +214,14 @@ impl Default for SwimmerConfig {
             dt_obs: 0.4,
             length_limits: [0.5, 2.0],
             fluid: Box::new(BrinkmanletConfig::default()),
+            body: Box::new(StandardBody::default()),
         }
     }
 }
 
 impl Clone for SwimmerConfig {
     fn clone(&self) -> Self {
-        SwimmerConfig { infer: self.infer.clone(), fluid: self.fluid.clone_box(), ..*self }
+        SwimmerConfig { infer: self.infer.clone(), fluid: self.fluid.clone_box(), body: self.body.clone_box(), ..*self }
     }
 }
 
@@ -265,6 +303,7 @@ fn name_static(name: &str) -> &'static str {
 enum Slot {
     Swimmer(usize),
     Fluid(usize),
+    Body(usize),
 }
 
 // ---------------------------------------------------------------------------------------
@@ -279,6 +318,8 @@ pub struct SwimmerModel {
     values: Values,
     fluid: Box<dyn FluidConfig>,
     fluid_values: Vec<f64>,
+    body: Box<dyn BodyConfig>,
+    body_values: Vec<f64>,
     names: Vec<String>,
     slots: Vec<Slot>,
     observable: Box<dyn Observable>,
@@ -346,6 +387,10 @@ impl SwimmerModel {
         let fluid_values = fluid.values();
         // Building the kernel once validates the fluid's values (set-up is cheap).
         fluid.build(&fluid_values)?;
+        let body = c.body.clone_box();
+        let body_names = body.names();
+        let body_values = body.values();
+        body.check(&body_values)?;
 
         let mut slots = Vec::with_capacity(c.infer.len());
         for (k, name) in c.infer.iter().enumerate() {
@@ -356,6 +401,8 @@ impl SwimmerModel {
                 Slot::Swimmer(i)
             } else if let Some(i) = fluid_names.iter().position(|n| n == name) {
                 Slot::Fluid(i)
+            } else if let Some(i) = body_names.iter().position(|n| n == name) {
+                Slot::Body(i)
             } else if FIXED_NAMES.contains(&name.as_str()) {
                 return Err(ModelError::config(
                     "infer",
@@ -363,6 +410,7 @@ impl SwimmerModel {
                 ));
             } else {
                 let mut known: Vec<&str> = VALUE_NAMES.to_vec();
+                known.extend(body_names.iter().copied());
                 known.extend(fluid_names.iter().copied());
                 return Err(ModelError::config(
                     "infer",
@@ -378,6 +426,8 @@ impl SwimmerModel {
             values,
             fluid,
             fluid_values,
+            body,
+            body_values,
             names: c.infer.clone(),
             slots,
             observable,
@@ -431,12 +481,18 @@ impl SwimmerModel {
         }
         let mut values = self.values;
         let mut fluid_values = self.fluid_values.clone();
+        let mut body_values = self.body_values.clone();
         for (&slot, &p) in self.slots.iter().zip(params) {
             match slot {
                 Slot::Swimmer(i) => values.0[i] = p,
                 Slot::Fluid(i) => fluid_values[i] = p,
+                Slot::Body(i) => body_values[i] = p,
             }
         }
+        self.body.check(&body_values).map_err(|e| match e {
+            ModelError::Config { field, reason } => ModelError::Evaluation(format!("parameter `{field}` {reason}")),
+            other => other,
+        })?;
         if let Some((field, reason)) = values.invalid(self.swimmers) {
             return Err(ModelError::Evaluation(format!("parameter `{field}` {reason}")));
         }
@@ -469,7 +525,7 @@ impl SwimmerModel {
         let bodies = (0..self.swimmers)
             .map(|i| {
                 let rest = Points { x: &x[i * n..(i + 1) * n], y: &y[i * n..(i + 1) * n] };
-                Body { terms: standard_terms(&self.layout, &elastic, rest) }
+                Body { terms: self.body.terms(&body_values, &self.layout, &elastic, rest) }
             })
             .collect();
         let sim = Simulation::new(self.layout, bodies, kernel, self.dt, self.length_limits);
@@ -548,6 +604,7 @@ impl ForwardModel for SwimmerModel {
                 .map(|&s| match s {
                     Slot::Swimmer(i) => self.values.0[i],
                     Slot::Fluid(i) => self.fluid_values[i],
+                    Slot::Body(i) => self.body_values[i],
                 })
                 .collect(),
         )

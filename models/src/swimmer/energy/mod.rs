@@ -9,10 +9,12 @@
 mod bending;
 mod neck_angle;
 mod springs;
+mod stiffening;
 
 pub use bending::{Bending, ConstantCurvature, CurvatureTarget, TravelingWave, curvature};
 pub use neck_angle::NeckAngle;
 pub use springs::Springs;
+pub use stiffening::StiffeningBending;
 
 use super::geometry::Layout;
 use std::fmt::Debug;
@@ -92,6 +94,22 @@ pub struct Elastic {
     pub wave: TravelingWave,
 }
 
+/// The flagellum's bending triples (interior points X_2 … X_{N_F−1}) and their arc lengths.
+fn flagellum_triples(layout: &Layout) -> (Vec<[usize; 3]>, Vec<f64>) {
+    let (nf, ds) = (layout.n_flagellum, layout.ds());
+    ((1..nf - 1).map(|i| [i - 1, i, i + 1]).collect(), (1..nf - 1).map(|i| i as f64 * ds).collect())
+}
+
+/// The spec's six terms with the flagellum's quadratic bending replaced by
+/// [`StiffeningBending`] with curvature scale `kappa_s` (same stiffness `K_C` and beat).
+pub fn stiffening_terms(layout: &Layout, e: &Elastic, rest: Points<'_>, kappa_s: f64) -> Vec<Box<dyn EnergyTerm>> {
+    let mut terms = standard_terms(layout, e, rest);
+    let (triples, s) = flagellum_triples(layout);
+    let target = Box::new(e.wave.on_grid(&s));
+    terms[0] = Box::new(StiffeningBending::new("flagellum_bending", triples, e.k_c * layout.ds(), kappa_s, target));
+    terms
+}
+
 /// The spec's six terms for one swimmer, rest lengths taken from `rest` (the swimmer's
 /// initial points, local indices): flagellum bending and springs, head bending and
 /// springs, neck springs, neck angle.
@@ -102,8 +120,7 @@ pub fn standard_terms(layout: &Layout, e: &Elastic, rest: Points<'_>) -> Vec<Box
     let half = nh / 2;
 
     // Flagellum bending: interior points X_2 … X_{N_F−1}, h = ds, s_k = (k−1) ds.
-    let triples: Vec<[usize; 3]> = (1..nf - 1).map(|i| [i - 1, i, i + 1]).collect();
-    let s: Vec<f64> = (1..nf - 1).map(|i| i as f64 * ds).collect();
+    let (triples, s) = flagellum_triples(layout);
     let flag_bend = Bending::new("flagellum_bending", triples, e.k_c * ds, Box::new(e.wave.on_grid(&s)));
 
     // Flagellum springs X_k–X_{k+1}, rest length ds.

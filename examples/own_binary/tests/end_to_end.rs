@@ -1,0 +1,62 @@
+//! `my-pisces` is the whole `pisces` command line plus this crate's `logistic` model:
+//! synthetic data, a run that recovers the nominal values, in-tree models still there,
+//! and bad input still exit code 2.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn my_pisces(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_my-pisces")).current_dir(dir).args(args).output().unwrap()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "{:?}\n{}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn own_model_runs_through_the_pisces_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("logistic.toml");
+    std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("logistic.toml"), &cfg).unwrap();
+    ok(&my_pisces(dir.path(), &["synth", "logistic.toml", "--noise", "0.02", "--seed", "3", "-q"]));
+    assert!(dir.path().join("logistic.json").exists());
+    let o = my_pisces(dir.path(), &["run", "logistic.toml", "--out", "run", "--quiet", "--threads", "1"]);
+    ok(&o);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run/summary.json")).unwrap()).unwrap();
+    let params = s["parameters"].as_array().unwrap();
+    let mean = |name: &str| {
+        params.iter().find(|p| p["name"] == name).and_then(|p| p["mean"].as_f64()).unwrap_or_else(|| panic!("{s}"))
+    };
+    assert!((mean("r") - 0.8).abs() < 0.1, "r: {}", mean("r"));
+    assert!((mean("K") - 50.0).abs() < 5.0, "K: {}", mean("K"));
+
+    // A typo in the own model's table is still bad input naming the field (exit code 2).
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("y0 = 1.0", "y0 = -1.0");
+    std::fs::write(dir.path().join("bad.toml"), text).unwrap();
+    let o = my_pisces(dir.path(), &["run", "bad.toml", "--out", "bad", "--quiet"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("model.y0"), "{err}");
+}
+
+#[test]
+fn in_tree_model_types_are_still_registered() {
+    let o = my_pisces(Path::new("."), &["--help"]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("synth"));
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("lin.toml"),
+        "[model]\ntype = \"linear_gaussian\"\nnames = [\"a\"]\ndesign = [[1.0], [1.0]]\nnominal = [1.0]\n\
+         [noise]\ntype = \"gaussian_known\"\nsigma = 0.1\n[data]\nfile = \"lin.json\"\n",
+    )
+    .unwrap();
+    ok(&my_pisces(dir.path(), &["synth", "lin.toml", "--noise", "0.1", "-q"]));
+}

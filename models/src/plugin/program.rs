@@ -1,0 +1,525 @@
+//! `[model] type = "program"`: a model run by an external program that speaks
+//! newline-delimited JSON on stdin/stdout, one long-lived process per worker thread or one
+//! process per evaluation, with a timeout.
+//!
+//! ```toml
+//! [model]
+//! type = "program"
+//! command = ["python3", "oscillator.py", "--t-final", "10"]   # run in the config's directory
+//! names = ["omega", "zeta"]
+//! outputs = 40
+//! channels = "x"                 # one name, or one per output
+//! mode = "persistent"            # or "per_evaluation"
+//! timeout = 10.0                 # seconds per evaluation
+//! ```
+//!
+//! Request, one line: `{"params": [2.0, 0.1]}`. Reply, one line: `{"outputs": [...]}`
+//! (`null` for a non-finite value) or `{"error": "why"}`. A crash, a hang past the timeout,
+//! a malformed line or a wrong output count fails the evaluation; the reason is counted
+//! ([`ProgramModel::failures`]) and named in the error, and the process is restarted.
+
+use super::super::toy::Channels;
+use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Bytes of the program's stderr kept for messages.
+const STDERR_TAIL: usize = 2000;
+/// Longest reply line accepted.
+const MAX_LINE: u64 = 256 << 20;
+
+/// How processes are used.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProgramMode {
+    /// One long-lived process per worker thread, one request line after another.
+    #[default]
+    Persistent,
+    /// A new process for every evaluation: one request line, then stdin is closed.
+    PerEvaluation,
+}
+
+fn default_timeout() -> f64 {
+    60.0
+}
+
+/// The `[model]` table of `type = "program"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProgramConfig {
+    /// Program and arguments; run in the configuration's directory, where a program
+    /// path containing `/` is resolved.
+    pub command: Vec<String>,
+    /// Parameter names, in the order of `params` in a request.
+    pub names: Vec<String>,
+    /// Number of outputs of one evaluation.
+    pub outputs: usize,
+    /// Channel names: one for all outputs (default `y`) or one per output.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channels: Option<Channels>,
+    /// `persistent` (default) or `per_evaluation`.
+    #[serde(default)]
+    pub mode: ProgramMode,
+    /// Seconds one evaluation may take (default 60).
+    #[serde(default = "default_timeout")]
+    pub timeout: f64,
+    /// Nominal parameter values (for synthetic data).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub nominal: Option<Vec<f64>>,
+}
+
+#[typetag::serde(name = "program")]
+impl ModelConfig for ProgramConfig {
+    fn build(&self, ctx: &BuildContext) -> Result<Box<dyn ForwardModel>, ModelError> {
+        Ok(Box::new(ProgramModel::new(self, ctx)?))
+    }
+}
+
+/// Failed evaluations of a program model, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FailureCounts {
+    /// No reply within the timeout (the process was killed).
+    pub timeout: u64,
+    /// The process exited or closed its stdout before replying.
+    pub crash: u64,
+    /// The reply was not a JSON object with `outputs` or `error`.
+    pub malformed: u64,
+    /// The reply had the wrong number of outputs.
+    pub wrong_count: u64,
+    /// The program replied `{"error": ...}`.
+    pub reported: u64,
+}
+
+impl FailureCounts {
+    /// Total failures.
+    pub fn total(&self) -> u64 {
+        self.timeout + self.crash + self.malformed + self.wrong_count + self.reported
+    }
+}
+
+impl std::fmt::Display for FailureCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} timeout, {} crash, {} malformed, {} wrong count, {} reported by the program",
+            self.timeout, self.crash, self.malformed, self.wrong_count, self.reported
+        )
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Reason {
+    Timeout,
+    Crash,
+    Malformed,
+    WrongCount,
+    Reported,
+}
+
+#[derive(Debug, Default)]
+struct Counters([AtomicU64; 5]);
+
+impl Counters {
+    fn add(&self, r: Reason) {
+        self.0[r as usize].fetch_add(1, Ordering::Relaxed);
+    }
+    fn get(&self) -> FailureCounts {
+        let g = |r: Reason| self.0[r as usize].load(Ordering::Relaxed);
+        FailureCounts {
+            timeout: g(Reason::Timeout),
+            crash: g(Reason::Crash),
+            malformed: g(Reason::Malformed),
+            wrong_count: g(Reason::WrongCount),
+            reported: g(Reason::Reported),
+        }
+    }
+}
+
+/// A model evaluated by an external program.
+#[derive(Debug)]
+pub struct ProgramModel {
+    program: PathBuf,
+    args: Vec<String>,
+    dir: PathBuf,
+    /// The command as written, for messages.
+    display: String,
+    names: Vec<String>,
+    channels: Vec<String>,
+    mode: ProgramMode,
+    timeout: Duration,
+    nominal: Option<Vec<f64>>,
+    idle: Mutex<Vec<Worker>>,
+    counters: Counters,
+}
+
+impl ProgramModel {
+    /// Validate the configuration and start one process (which checks the command runs).
+    pub fn new(c: &ProgramConfig, ctx: &BuildContext) -> Result<Self, ModelError> {
+        let Some(first) = c.command.first() else {
+            return Err(ModelError::config("command", "empty: give the program and its arguments"));
+        };
+        if first.trim().is_empty() {
+            return Err(ModelError::config("command", "the program name is empty"));
+        }
+        let program = if first.contains('/') { ctx.resolve(first.as_ref()) } else { PathBuf::from(first) };
+        if c.names.is_empty() {
+            return Err(ModelError::config("names", "the model needs at least one parameter"));
+        }
+        for (i, n) in c.names.iter().enumerate() {
+            if n.trim().is_empty() || c.names[..i].contains(n) {
+                return Err(ModelError::config("names", format!("name {} is empty or repeated", i + 1)));
+            }
+        }
+        if c.outputs == 0 {
+            return Err(ModelError::config("outputs", "must be at least 1"));
+        }
+        let channels = Channels::expand(c.channels.as_ref(), "channels", c.outputs)?;
+        if !(c.timeout.is_finite() && c.timeout > 0.0 && c.timeout <= 1e6) {
+            return Err(ModelError::config("timeout", format!("must be in (0, 1e6] seconds, got {}", c.timeout)));
+        }
+        if let Some(nom) = &c.nominal
+            && nom.len() != c.names.len()
+        {
+            return Err(ModelError::config(
+                "nominal",
+                format!("{} values for {} parameters", nom.len(), c.names.len()),
+            ));
+        }
+        if first.contains('/') {
+            check_executable(&program)?;
+        }
+        let model = ProgramModel {
+            program,
+            args: c.command[1..].to_vec(),
+            dir: ctx.base_dir.clone(),
+            display: c.command.join(" "),
+            names: c.names.clone(),
+            channels,
+            mode: c.mode,
+            timeout: Duration::from_secs_f64(c.timeout),
+            nominal: c.nominal.clone(),
+            idle: Mutex::new(Vec::new()),
+            counters: Counters::default(),
+        };
+        let w = model.spawn().map_err(|e| ModelError::config("command", e))?;
+        if model.mode == ProgramMode::Persistent
+            && let Ok(mut v) = model.idle.lock()
+        {
+            v.push(w);
+        }
+        Ok(model)
+    }
+
+    /// Failed evaluations so far, by reason.
+    pub fn failures(&self) -> FailureCounts {
+        self.counters.get()
+    }
+
+    fn spawn(&self) -> Result<Worker, String> {
+        let mut child = Command::new(&self.program)
+            .args(&self.args)
+            .current_dir(&self.dir)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("cannot start `{}` (in {}): {e}", self.display, self.dir.display()))?;
+        let (Some(stdin), Some(stdout), Some(stderr)) = (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!("`{}`: no pipes to the process", self.display));
+        };
+        let (tx, lines) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut r = BufReader::new(stdout);
+            loop {
+                let mut line = String::new();
+                match (&mut r).take(MAX_LINE).read_line(&mut line) {
+                    Ok(0) => break,
+                    Ok(_) => {
+                        if tx.send(Ok(line)).is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        let _ = tx.send(Err(e.to_string()));
+                        break;
+                    }
+                }
+            }
+        });
+        let tail = Arc::new(Mutex::new(String::new()));
+        let t = Arc::clone(&tail);
+        std::thread::spawn(move || {
+            let mut r = BufReader::new(stderr);
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = r.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                if let Ok(mut s) = t.lock() {
+                    s.push_str(&String::from_utf8_lossy(&buf[..n]));
+                    if s.len() > 2 * STDERR_TAIL {
+                        let cut = s.len() - STDERR_TAIL;
+                        let cut = (cut..s.len()).find(|&i| s.is_char_boundary(i)).unwrap_or(s.len());
+                        s.drain(..cut);
+                    }
+                }
+            }
+        });
+        let writer = Writer::new(stdin);
+        Ok(Worker { child, writer: Some(writer), lines, tail })
+    }
+
+    fn fail(&self, reason: Reason, what: String, w: &Worker) -> ModelError {
+        self.counters.add(reason);
+        let tail = w.stderr_tail();
+        let restarted = match reason {
+            Reason::Reported => "",
+            _ if self.mode == ProgramMode::Persistent => "; the process was stopped and is restarted",
+            _ => "",
+        };
+        let stderr = if tail.is_empty() { String::new() } else { format!("; its stderr ends: {tail}") };
+        ModelError::Evaluation(format!(
+            "program `{}`: {what}{restarted} (failures so far: {}){stderr}",
+            self.display,
+            self.counters.get()
+        ))
+    }
+
+    /// One request and its reply on `w`; `Err((keep, error))`, `keep` = the process is sound.
+    fn exchange(&self, w: &mut Worker, params: &[f64]) -> Result<Vec<f64>, (bool, ModelError)> {
+        let request = format!("{}\n", serde_json::json!({ "params": params }));
+        let deadline = Instant::now() + self.timeout;
+        let sent = w.writer.as_ref().map(|wr| wr.send(request.into_bytes())).unwrap_or(false);
+        // A one-shot program may reply without reading its input: then look for the reply.
+        if !sent && self.mode == ProgramMode::Persistent {
+            let why = w.exit_description(Duration::from_millis(200));
+            return Err((false, self.fail(Reason::Crash, format!("cannot write the request: the process {why}"), w)));
+        }
+        if self.mode == ProgramMode::PerEvaluation {
+            w.writer = None; // closes stdin once the request is written
+        }
+        let line = loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match w.lines.recv_timeout(left) {
+                Ok(Ok(line)) if line.trim().is_empty() => continue,
+                Ok(Ok(line)) => break line,
+                Ok(Err(e)) => {
+                    return Err((false, self.fail(Reason::Crash, format!("reading its stdout failed: {e}"), w)));
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    let secs = self.timeout.as_secs_f64();
+                    return Err((false, self.fail(Reason::Timeout, format!("no reply within {secs} s"), w)));
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    let why = w.exit_description(Duration::from_millis(500));
+                    return Err((false, self.fail(Reason::Crash, format!("the process {why} before replying"), w)));
+                }
+            }
+        };
+        let short: String = line.trim().chars().take(200).collect();
+        let reply: serde_json::Value = match serde_json::from_str(line.trim()) {
+            Ok(v) => v,
+            Err(e) => return Err((false, self.fail(Reason::Malformed, format!("malformed reply `{short}`: {e}"), w))),
+        };
+        if let Some(err) = reply.get("error") {
+            let m = err.as_str().map(str::to_string).unwrap_or_else(|| err.to_string());
+            return Err((true, self.fail(Reason::Reported, format!("reported an error: {m}"), w)));
+        }
+        let Some(arr) = reply.get("outputs").and_then(|v| v.as_array()) else {
+            let what = format!("malformed reply `{short}`: expected {{\"outputs\": [...]}} or {{\"error\": \"...\"}}");
+            return Err((false, self.fail(Reason::Malformed, what, w)));
+        };
+        if arr.len() != self.channels.len() {
+            let what = format!("replied {} outputs, expected {}", arr.len(), self.channels.len());
+            return Err((false, self.fail(Reason::WrongCount, what, w)));
+        }
+        let mut out = Vec::with_capacity(arr.len());
+        for (i, v) in arr.iter().enumerate() {
+            match v {
+                serde_json::Value::Null => out.push(f64::NAN),
+                v => match v.as_f64() {
+                    Some(x) => out.push(x),
+                    None => {
+                        let what = format!("output {} is `{v}`, not a number", i + 1);
+                        return Err((false, self.fail(Reason::Malformed, what, w)));
+                    }
+                },
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl ForwardModel for ProgramModel {
+    fn param_names(&self) -> Vec<String> {
+        self.names.clone()
+    }
+
+    fn layout(&self) -> OutputLayout {
+        OutputLayout { channels: self.channels.clone() }
+    }
+
+    fn evaluate(&self, params: &[f64]) -> Result<Vec<f64>, ModelError> {
+        if params.len() != self.names.len() {
+            return Err(ModelError::Dimension { expected: self.names.len(), got: params.len() });
+        }
+        let pooled = match self.mode {
+            ProgramMode::Persistent => self.idle.lock().ok().and_then(|mut v| v.pop()),
+            ProgramMode::PerEvaluation => None,
+        };
+        let mut w = match pooled {
+            Some(w) => w,
+            None => self.spawn().map_err(|e| {
+                self.counters.add(Reason::Crash);
+                ModelError::Evaluation(e)
+            })?,
+        };
+        let result = self.exchange(&mut w, params);
+        let keep = match &result {
+            Ok(_) => true,
+            Err((keep, _)) => *keep,
+        };
+        if keep
+            && self.mode == ProgramMode::Persistent
+            && let Ok(mut v) = self.idle.lock()
+        {
+            v.push(w); // otherwise dropped: killed, and a new one starts next time
+        }
+        result.map_err(|(_, e)| e)
+    }
+
+    fn nominal(&self) -> Option<Vec<f64>> {
+        self.nominal.clone()
+    }
+}
+
+/// Error unless `path` is an executable file.
+fn check_executable(path: &std::path::Path) -> Result<(), ModelError> {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| ModelError::config("command", format!("program {}: {e}", path.display())))?;
+    if !meta.is_file() {
+        return Err(ModelError::config("command", format!("program {} is not a file", path.display())));
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = meta.permissions().mode();
+        if mode & 0o111 == 0 {
+            return Err(ModelError::config(
+                "command",
+                format!(
+                    "program {} is not executable (mode {:o}); `chmod +x` it or name its interpreter first",
+                    path.display(),
+                    mode & 0o777
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Writes requests to the process's stdin from its own thread, with SIGPIPE blocked
+/// there, so that writing to a dead process is an error, not the end of Pisces.
+#[derive(Debug)]
+struct Writer {
+    tx: mpsc::Sender<(Vec<u8>, mpsc::Sender<bool>)>,
+}
+
+impl Writer {
+    fn new(mut stdin: ChildStdin) -> Self {
+        let (tx, rx) = mpsc::channel::<(Vec<u8>, mpsc::Sender<bool>)>();
+        std::thread::spawn(move || {
+            block_sigpipe();
+            for (bytes, done) in rx {
+                let ok = stdin.write_all(&bytes).and_then(|_| stdin.flush()).is_ok();
+                let _ = done.send(ok);
+                if !ok {
+                    break;
+                }
+            }
+            // Dropping stdin closes the pipe: the program sees end of input.
+        });
+        Writer { tx }
+    }
+
+    /// Write `bytes`; false when the process no longer reads.
+    fn send(&self, bytes: Vec<u8>) -> bool {
+        let (done_tx, done_rx) = mpsc::channel();
+        if self.tx.send((bytes, done_tx)).is_err() {
+            return false;
+        }
+        // A pipe buffer takes a request line at once unless the program stopped reading;
+        // the reply's timeout covers a program that reads slowly.
+        done_rx.recv_timeout(Duration::from_secs(3600)).unwrap_or(false)
+    }
+}
+
+#[cfg(unix)]
+fn block_sigpipe() {
+    // SAFETY: changes only this thread's signal mask (a thread Pisces created for this
+    // pipe); the set is initialised by sigemptyset before use.
+    unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGPIPE);
+        libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
+    }
+}
+
+#[cfg(not(unix))]
+fn block_sigpipe() {}
+
+/// One running process of the program.
+#[derive(Debug)]
+struct Worker {
+    child: Child,
+    writer: Option<Writer>,
+    lines: Receiver<Result<String, String>>,
+    tail: Arc<Mutex<String>>,
+}
+
+impl Worker {
+    fn stderr_tail(&self) -> String {
+        // Give the stderr reader a moment to catch up with a process that just died.
+        std::thread::sleep(Duration::from_millis(20));
+        let s = self.tail.lock().map(|s| s.clone()).unwrap_or_default();
+        let s = s.trim();
+        let start = s.len().saturating_sub(STDERR_TAIL);
+        let start = (start..s.len()).find(|&i| s.is_char_boundary(i)).unwrap_or(s.len());
+        s[start..].lines().collect::<Vec<_>>().join(" | ")
+    }
+
+    /// How the process ended ("exited with exit status: 3"), waiting up to `wait`.
+    fn exit_description(&mut self, wait: Duration) -> String {
+        let end = Instant::now() + wait;
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => return format!("exited ({status})"),
+                Ok(None) if Instant::now() < end => std::thread::sleep(Duration::from_millis(10)),
+                Ok(None) => return "closed its stdout".to_string(),
+                Err(e) => return format!("is in an unknown state ({e})"),
+            }
+        }
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.writer = None;
+        // A per-evaluation process that replied exits by itself on end of input.
+        if let Ok(Some(_)) = self.child.try_wait() {
+            return;
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

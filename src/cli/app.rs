@@ -1,0 +1,86 @@
+//! The `pisces` command line: parse, dispatch, map errors to exit codes.
+//!
+//! Exit codes: 0 success, 1 a run that failed at runtime, 2 bad input (config, data,
+//! arguments), the message naming the file and field.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+// Link the model crate so its typetag registrations exist in every binary using this.
+use pisces_models as _;
+
+#[derive(Parser)]
+#[command(name = "pisces", version, about = "Bayesian uncertainty quantification for expensive simulators", long_about = None)]
+struct Cli {
+    /// Worker threads for parallel likelihood evaluations (the rayon pool) [default: all
+    /// cores, or RAYON_NUM_THREADS]. Results do not depend on it.
+    #[arg(long, short = 'j', global = true, value_name = "N")]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Sample a posterior (TMCMC or Metropolis) described by a TOML file.
+    Run(super::run::Args),
+    /// Compare finished runs by their evidence: Bayes factors, model probabilities.
+    Compare(super::compare::Args),
+    /// Run the micro-swimmer model once and write observations, trajectories and pictures.
+    Simulate(super::simulate::Args),
+    /// Make a synthetic data set from a model configuration at its nominal parameters.
+    Synth(super::synth::Args),
+    /// Corner plot and per-stage diagnostics of a run directory.
+    Plot(super::plot::Args),
+}
+
+/// The `pisces` command line, for a binary of your own that links more models:
+/// `use my_models as _; fn main() { pisces::cli::main() }` (docs/plugins.md).
+pub fn main() {
+    let code = run();
+    if code != 0 {
+        let _ = std::io::Write::flush(&mut std::io::stdout());
+        std::process::exit(i32::from(code));
+    }
+}
+
+/// Like [`main`], returning the exit code instead of exiting.
+pub fn run_main() -> ExitCode {
+    ExitCode::from(run())
+}
+
+/// Parse the arguments, run the subcommand, and map its error to an exit status.
+fn run() -> u8 {
+    // Die quietly on a closed pipe (`pisces compare ... | head`), as command-line tools do,
+    // instead of panicking in `println!`.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("error: --threads: must be at least 1");
+            return 2;
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: --threads {n}: cannot start the thread pool: {e}");
+            return 1;
+        }
+    }
+    let result = match cli.command {
+        Command::Run(a) => super::run::run(a),
+        Command::Compare(a) => super::compare::run(a),
+        Command::Simulate(a) => super::simulate::run(a),
+        Command::Synth(a) => super::synth::run(a),
+        Command::Plot(a) => super::plot::run(a),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            super::exit_code(&err)
+        }
+    }
+}
