@@ -56,13 +56,14 @@ impl BodyConfig for StandardBody {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StiffeningBody {
-    /// Curvature scale `κ_s > 0` at which the quartic part equals the quadratic. Default 2.
+    /// Curvature scale `κ_s > 0` at which the quartic part equals the quadratic. Default 5
+    /// (the beat's largest preferred curvature is about 5.2; much smaller needs a smaller Δt).
     pub kappa_s: f64,
 }
 
 impl Default for StiffeningBody {
     fn default() -> Self {
-        StiffeningBody { kappa_s: 2.0 }
+        StiffeningBody { kappa_s: 5.0 }
     }
 }
 
