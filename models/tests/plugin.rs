@@ -191,7 +191,8 @@ fn broken_plugins_are_refused_naming_the_field() {
     expect_config(&c, "nominal", "2 parameters");
     let lib = cc("models/tests/plugins/broken.c", "fail", &["FAIL_EVALUATE"]);
     let m = load(&config(&lib, none)).unwrap();
-    match m.evaluate(&[1.0, 2.0]) {
+    assert_eq!(m.evaluate(&[1.0, 2.0]).unwrap(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    match m.evaluate(&[-1.0, 2.0]) {
         Err(ModelError::Evaluation(msg)) => assert!(msg.contains("status 7") && msg.contains("did not converge")),
         other => panic!("expected an evaluation error, got {other:?}"),
     }

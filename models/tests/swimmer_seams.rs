@@ -3,7 +3,9 @@
 //! the alternative law's gradient checked against finite differences.
 
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError};
-use pisces_models::swimmer::energy::{Elastic, EnergyTerm, Gradient, Points, TravelingWave, standard_terms, stiffening_terms};
+use pisces_models::swimmer::energy::{
+    Elastic, EnergyTerm, Gradient, Points, TravelingWave, standard_terms, stiffening_terms,
+};
 use pisces_models::swimmer::geometry::{Layout, Shape};
 use pisces_models::swimmer::{SwimmerConfig, SwimmerModel};
 use std::f64::consts::PI;
@@ -24,7 +26,8 @@ fn elastic() -> Elastic {
 /// Spec swimmer points and a smooth deformation of them.
 fn deformed() -> (Layout, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
     let layout = Layout::new(50, 24).unwrap();
-    let shape = Shape { layout, head_radius: 0.05, neck_gap: layout.ds(), swimmers: 1, separation: 2.0, origin: [0.3, -0.2] };
+    let shape =
+        Shape { layout, head_radius: 0.05, neck_gap: layout.ds(), swimmers: 1, separation: 2.0, origin: [0.3, -0.2] };
     let (mut x0, mut y0) = (Vec::new(), Vec::new());
     shape.initial_points(&mut x0, &mut y0);
     let (mut x, mut y) = (x0.clone(), y0.clone());
@@ -59,7 +62,8 @@ fn check_gradient(term: &dyn EnergyTerm, x: &[f64], y: &[f64], t: f64) {
                 yp[i] += h;
                 ym[i] -= h;
             }
-            let fd = (term.energy(Points { x: &xp, y: &yp }, t) - term.energy(Points { x: &xm, y: &ym }, t)) / (2.0 * h);
+            let fd =
+                (term.energy(Points { x: &xp, y: &yp }, t) - term.energy(Points { x: &xm, y: &ym }, t)) / (2.0 * h);
             let g = if dim == 0 { gx[i] } else { gy[i] };
             assert!((g - fd).abs() <= 1e-6 * scale, "{}: point {i} dim {dim}: {g} vs {fd}", term.name());
         }
@@ -102,7 +106,8 @@ fn build(extra: &str) -> Result<Box<dyn ForwardModel>, ModelError> {
 fn stokeslet_fluid_from_config_matches_brinkmanlets_at_alpha_zero() {
     let stokes = build("infer = [\"K_C\", \"delta\"]\n[fluid]\ntype = \"stokeslet\"\ndelta = 0.05\n").unwrap();
     assert_eq!(stokes.nominal(), Some(vec![8.0, 0.05]));
-    let brink = build("infer = [\"K_C\", \"delta\"]\n[fluid]\ntype = \"brinkmanlet\"\nalpha = 0.0\ndelta = 0.05\n").unwrap();
+    let brink =
+        build("infer = [\"K_C\", \"delta\"]\n[fluid]\ntype = \"brinkmanlet\"\nalpha = 0.0\ndelta = 0.05\n").unwrap();
     let (a, b) = (stokes.evaluate(&[8.0, 0.05]).unwrap(), brink.evaluate(&[8.0, 0.05]).unwrap());
     let scale = max_abs(&b);
     assert!(scale > 0.0);

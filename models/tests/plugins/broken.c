@@ -1,7 +1,8 @@
 /*
  * A deliberately broken plug-in for the tests: compiled with one of
  *   -DWRONG_ABI, -DNO_EVALUATE, -DREJECT_SETTINGS, -DNULL_CHANNEL, -DFAIL_EVALUATE
- * it breaks the ABI of include/pisces_model.h in that way. Otherwise a model y_i = a + b i.
+ * it breaks the ABI of include/pisces_model.h in that way (FAIL_EVALUATE: status 7 when a < 0).
+ * Otherwise the model y_i = a + b i / 2, i = 0..5 (the line of tests/data/line.toml).
  */
 #include "pisces_model.h"
 
@@ -56,13 +57,14 @@ int32_t pisces_evaluate(const pisces_model *m, pisces_state *s, const double *p,
     (void)m; (void)np;
     s->calls++;
 #ifdef FAIL_EVALUATE
-    snprintf(msg, msg_len, "solver did not converge (call %d)", s->calls);
-    return 7;
-#else
+    if (p[0] < 0.0) {
+        snprintf(msg, msg_len, "solver did not converge (call %d)", s->calls);
+        return 7;
+    }
+#endif
     (void)msg; (void)msg_len;
     for (size_t i = 0; i < n; i++) out[i] = p[0] + p[1] * 0.5 * (double)i;
     return PISCES_OK;
-#endif
 }
 #endif
 
