@@ -1,6 +1,6 @@
-//! Plug-in models through the `pisces` binary: the C oscillator library end to end (synth,
-//! run, parameters recovered), broken libraries and programs refused with exit code 2 and
-//! the field named, and an external program whose crashes are counted failed evaluations.
+//! Plug-in models through the `pisces` binary: the shipped examples (C library, Rust
+//! cdylib, Python program) end to end, broken libraries and programs refused with exit code
+//! 2 and the field named, and failed evaluations (plug-in status, program crashes) counted.
 
 mod cli_common;
 use cli_common::*;
@@ -20,57 +20,80 @@ fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
     out
 }
 
-const OSCILLATOR: &str = r#"
-[model]
-type = "plugin"
-library = "liboscillator.so"
-nominal = [2.0, 0.1]
-[model.settings]
-t_final = 10.0
-n_obs = 20
+/// Posterior mean of `name` in a run directory's summary.json.
+fn mean(run: &Path, name: &str) -> f64 {
+    let s = read_json(&run.join("summary.json"));
+    let p = s["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).cloned();
+    p.and_then(|p| p["mean"].as_f64()).unwrap_or_else(|| panic!("no `{name}` in {s}"))
+}
 
-[noise]
-type = "relative"
-groups = "all"
-
-[data]
-file = "oscillator.json"
-
-[prior.omega]
-type = "uniform"
-low = 0.5
-high = 4.0
-
-[prior.zeta]
-type = "uniform"
-low = 0.0
-high = 0.5
-
-[prior.s]
-type = "uniform"
-low = 0.0
-high = 0.5
-
-[sampler]
-type = "tmcmc"
-samples = 300
-seed = 5
-"#;
-
+/// The shipped examples/plugins/oscillator.toml (library built here) and
+/// oscillator_program.toml (the Python program) recover ω = 2, ζ = 0.1 from the shipped data,
+/// with the same posterior; synth reproduces the shipped data.
 #[test]
-fn c_oscillator_plugin_end_to_end() {
+fn oscillator_examples_as_library_and_as_program() {
     let dir = tempdir();
-    cc(dir.path(), "examples/plugins/oscillator.c", "oscillator", &[]);
-    std::fs::write(dir.path().join("osc.toml"), OSCILLATOR).unwrap();
-    assert_ok(&run_in(dir.path(), &["synth", "osc.toml", "--noise", "0.02", "--seed", "2", "-q"]));
-    let o = run_in(dir.path(), &["run", "osc.toml", "--out", "run", "-q", "--threads", "2"]);
+    let lib = cc(dir.path(), "examples/plugins/oscillator.c", "oscillator", &[]);
+    let set_lib = format!("model.library=\"{}\"", lib.display());
+    let examples = root().join("examples/plugins");
+    let lib_run = dir.path().join("lib");
+    let o = run_in(&examples, &["run", "oscillator.toml", "--out", lib_run.to_str().unwrap(), "-q", "--set", &set_lib]);
     assert_ok(&o);
-    let s = read_json(&dir.path().join("run/summary.json"));
-    let mean = |name: &str| {
-        s["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap()["mean"].as_f64().unwrap()
-    };
-    assert!((mean("omega") - 2.0).abs() < 0.05, "omega {}", mean("omega"));
-    assert!((mean("zeta") - 0.1).abs() < 0.03, "zeta {}", mean("zeta"));
+    assert!((mean(&lib_run, "omega") - 2.0).abs() < 0.01, "omega {}", mean(&lib_run, "omega"));
+    assert!((mean(&lib_run, "zeta") - 0.1).abs() < 0.005, "zeta {}", mean(&lib_run, "zeta"));
+    let prog_run = dir.path().join("prog");
+    let o =
+        run_in(&examples, &["run", "oscillator_program.toml", "--out", prog_run.to_str().unwrap(), "-q", "-j", "2"]);
+    assert_ok(&o);
+    // Same model (RK4 in C, closed form in Python: equal to ~1e-10), same seed: same posterior.
+    for p in ["omega", "zeta", "s"] {
+        let (a, b) = (mean(&lib_run, p), mean(&prog_run, p));
+        assert!((a - b).abs() <= 1e-6 * a.abs(), "{p}: {a} vs {b}");
+    }
+    let data = dir.path().join("osc.json");
+    let o = run_in(
+        &examples,
+        &[
+            "synth",
+            "oscillator.toml",
+            "--noise",
+            "0.02",
+            "--seed",
+            "2",
+            "-q",
+            "--out",
+            data.to_str().unwrap(),
+            "--set",
+            &set_lib,
+        ],
+    );
+    assert_ok(&o);
+    let (a, b) = (read_json(&data), read_json(&examples.join("oscillator.json")));
+    assert_eq!(a["values"], b["values"]);
+}
+
+/// The shipped examples/plugins/sir.toml with the Rust plug-in built by cargo.
+#[test]
+fn sir_example_with_the_rust_plugin() {
+    let target = root().join("target").join("plugin-examples");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let o = Command::new(cargo)
+        .args(["build", "--release", "--offline", "--manifest-path"])
+        .arg(root().join("examples/plugins/sir/Cargo.toml"))
+        .arg("--target-dir")
+        .arg(&target)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lib = target.join("release/libpisces_plugin_sir.so");
+    let dir = tempdir();
+    let run = dir.path().join("sir");
+    let set_lib = format!("model.library=\"{}\"", lib.display());
+    let examples = root().join("examples/plugins");
+    let o = run_in(&examples, &["run", "sir.toml", "--out", run.to_str().unwrap(), "-q", "--set", &set_lib]);
+    assert_ok(&o);
+    assert!((mean(&run, "beta") - 0.5).abs() < 0.02, "beta {}", mean(&run, "beta"));
+    assert!((mean(&run, "gamma") - 0.2).abs() < 0.01, "gamma {}", mean(&run, "gamma"));
 }
 
 /// Run `pisces run` on `text` in `dir`; expect exit code 2 and every needle in stderr.
