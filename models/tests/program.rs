@@ -128,6 +128,9 @@ fn bad_commands_are_config_errors_on_command() {
     expect(&c("./missing.sh"), "command", "No such file");
     expect(&c("pisces-no-such-program-anywhere"), "command", "cannot start");
     expect(&c(""), "command", "empty");
+    let mut gone = c("python3");
+    gone.command.push("no_such_script.py".into());
+    expect(&gone, "command", "before its first request");
     let mut bad = c("./model.sh");
     bad.timeout = 0.0;
     expect(&bad, "timeout", "must be in");

@@ -31,6 +31,8 @@ use std::time::{Duration, Instant};
 
 /// Bytes of the program's stderr kept for messages.
 const STDERR_TAIL: usize = 2000;
+/// How long a new model's first process is watched for exiting at once.
+const STARTUP_CHECK: Duration = Duration::from_millis(300);
 /// Longest reply line accepted.
 const MAX_LINE: u64 = 256 << 20;
 
@@ -207,7 +209,21 @@ impl ProgramModel {
             idle: Mutex::new(Vec::new()),
             counters: Counters::default(),
         };
-        let w = model.spawn().map_err(|e| ModelError::config("command", e))?;
+        let mut w = model.spawn().map_err(|e| ModelError::config("command", e))?;
+        // A program that exits before its first request (a missing script, bad arguments)
+        // would fail every evaluation: catch it here, as a configuration error.
+        let end = Instant::now() + STARTUP_CHECK;
+        while Instant::now() < end {
+            if let Ok(Some(status)) = w.child.try_wait() {
+                let tail = w.stderr_tail();
+                let stderr = if tail.is_empty() { String::new() } else { format!("; its stderr: {tail}") };
+                return Err(ModelError::config(
+                    "command",
+                    format!("`{}` exited ({status}) before its first request{stderr}", model.display),
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
         if model.mode == ProgramMode::Persistent
             && let Ok(mut v) = model.idle.lock()
         {
