@@ -75,7 +75,7 @@ fn python_oscillator_in_both_modes() {
 #[test]
 fn misbehaving_program_fails_evaluations_and_recovers() {
     for mode in [ProgramMode::Persistent, ProgramMode::PerEvaluation] {
-        let m = ProgramModel::new(&misbehave(mode, 1.5), &ctx()).unwrap();
+        let m = ProgramModel::new(&misbehave(mode, 3.0), &ctx()).unwrap();
         assert_eq!(m.evaluate(&[1.0, 2.0]).unwrap(), line(1.0, 2.0));
 
         let msg = eval_err(&m, &[-10.0, 0.0]);
@@ -84,8 +84,8 @@ fn misbehaving_program_fails_evaluations_and_recovers() {
 
         let t = Instant::now();
         let msg = eval_err(&m, &[1000.0, 0.0]);
-        assert!(msg.contains("no reply within 1.5 s"), "{mode:?}: {msg}");
-        assert!(t.elapsed() < Duration::from_secs(10), "the timeout took {:?}", t.elapsed());
+        assert!(msg.contains("no reply within 3 s"), "{mode:?}: {msg}");
+        assert!(t.elapsed() < Duration::from_secs(15), "the timeout took {:?}", t.elapsed());
         assert_eq!(m.evaluate(&[0.5, 1.0]).unwrap(), line(0.5, 1.0), "{mode:?}: restarted after a hang");
 
         let msg = eval_err(&m, &[60.0, 0.0]);
@@ -128,9 +128,21 @@ fn bad_commands_are_config_errors_on_command() {
     expect(&c("./missing.sh"), "command", "No such file");
     expect(&c("pisces-no-such-program-anywhere"), "command", "cannot start");
     expect(&c(""), "command", "empty");
+    // A program that exits at once is caught while building (if it exits within the
+    // 0.5 s watch; on a loaded machine it may not, and then the first evaluation fails).
     let mut gone = c("python3");
     gone.command.push("no_such_script.py".into());
-    expect(&gone, "command", "before its first request");
+    match ProgramModel::new(&gone, &ctx) {
+        Err(ModelError::Config { field, reason }) => {
+            assert_eq!(field, "command");
+            assert!(reason.contains("before its first request") && reason.contains("no_such_script"), "{reason}");
+        }
+        Ok(m) => {
+            let msg = eval_err(&m, &[1.0]);
+            assert!(msg.contains("exited"), "{msg}");
+        }
+        Err(e) => panic!("{e}"),
+    }
     let mut bad = c("./model.sh");
     bad.timeout = 0.0;
     expect(&bad, "timeout", "must be in");

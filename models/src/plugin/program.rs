@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 /// Bytes of the program's stderr kept for messages.
 const STDERR_TAIL: usize = 2000;
 /// How long a new model's first process is watched for exiting at once.
-const STARTUP_CHECK: Duration = Duration::from_millis(300);
+const STARTUP_CHECK: Duration = Duration::from_millis(500);
 /// Longest reply line accepted.
 const MAX_LINE: u64 = 256 << 20;
 
