@@ -69,7 +69,7 @@ impl ForwardModel for Logistic {
     }
     fn evaluate(&self, p: &[f64]) -> Result<Vec<f64>, ModelError> {
         let [r, k] = p else { return Err(ModelError::Dimension { expected: 2, got: p.len() }) };
-        if !(*k > 0.0) {
+        if k.is_nan() || *k <= 0.0 {
             return Err(ModelError::Evaluation(format!("K must be > 0, got {k}")));
         }
         Ok(self.times.iter().map(|t| k / (1.0 + (k / self.y0 - 1.0) * (-r * t).exp())).collect())

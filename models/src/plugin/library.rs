@@ -219,13 +219,13 @@ impl PluginModel {
             // SAFETY: i < output count, as the ABI requires.
             channels.push(read_name(unsafe { (api.channel_name)(handle, i) }, p, &format!("channel of output {i}"))?);
         }
-        if let Some(nom) = &c.nominal {
-            if nom.len() != n_params {
-                return Err(ModelError::config(
-                    "nominal",
-                    format!("{} values, but the plug-in has {n_params} parameters ({})", nom.len(), names.join(", ")),
-                ));
-            }
+        if let Some(nom) = &c.nominal
+            && nom.len() != n_params
+        {
+            return Err(ModelError::config(
+                "nominal",
+                format!("{} values, but the plug-in has {n_params} parameters ({})", nom.len(), names.join(", ")),
+            ));
         }
         model.names = names;
         model.channels = channels;
