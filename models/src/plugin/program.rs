@@ -314,7 +314,15 @@ impl ProgramModel {
     fn exchange(&self, w: &mut Worker, params: &[f64]) -> Result<Vec<f64>, (bool, ModelError)> {
         let request = format!("{}\n", serde_json::json!({ "params": params }));
         let deadline = Instant::now() + self.timeout;
-        let sent = w.writer.as_ref().map(|wr| wr.send(request.into_bytes())).unwrap_or(false);
+        let sent = match w.writer.as_ref().map(|wr| wr.send(request.into_bytes(), self.timeout)) {
+            Some(Some(ok)) => ok,
+            Some(None) => {
+                let secs = self.timeout.as_secs_f64();
+                let what = format!("did not read its request within {secs} s");
+                return Err((false, self.fail(Reason::Timeout, what, w)));
+            }
+            None => false,
+        };
         // A one-shot program may reply without reading its input: then look for the reply.
         if !sent && self.mode == ProgramMode::Persistent {
             let why = w.exit_description(Duration::from_millis(200));
@@ -467,15 +475,18 @@ impl Writer {
         Writer { tx }
     }
 
-    /// Write `bytes`; false when the process no longer reads.
-    fn send(&self, bytes: Vec<u8>) -> bool {
+    /// Write `bytes`: `Some(false)` when the process no longer reads, `None` when the
+    /// write did not finish within `timeout` (a program that stopped reading its input).
+    fn send(&self, bytes: Vec<u8>, timeout: Duration) -> Option<bool> {
         let (done_tx, done_rx) = mpsc::channel();
         if self.tx.send((bytes, done_tx)).is_err() {
-            return false;
+            return Some(false);
         }
-        // A pipe buffer takes a request line at once unless the program stopped reading;
-        // the reply's timeout covers a program that reads slowly.
-        done_rx.recv_timeout(Duration::from_secs(3600)).unwrap_or(false)
+        match done_rx.recv_timeout(timeout) {
+            Ok(ok) => Some(ok),
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => Some(false),
+        }
     }
 }
 
