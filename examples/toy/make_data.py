@@ -1,11 +1,17 @@
 #!/usr/bin/env python3
 """Regenerate the toy data sets of examples/toy (deterministic: fixed seeds, Python's
-own Mersenne Twister, no third-party packages). Run from this directory.
+own Mersenne Twister, no third-party packages). The files are written next to this
+script, from whatever directory it is run:
 
-    python3 make_data.py
+    python3 examples/toy/make_data.py
 
 Each data file records its seed, noise level and nominal parameters in `meta`."""
-import json, math, random
+import json, math, os, random
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+def here(name):
+    return os.path.join(HERE, name)
 
 def write(path, values, channel, nominal, sigma, seed, description):
     data = {
@@ -13,7 +19,7 @@ def write(path, values, channel, nominal, sigma, seed, description):
         "channels": [channel] * len(values),
         "meta": {"seed": seed, "nominal": nominal, "description": description},
     }
-    with open(path, "w") as f:
+    with open(here(path), "w") as f:
         json.dump(data, f, indent=1)
         f.write("\n")
 
@@ -31,7 +37,7 @@ write("linear_gaussian_2d.json", y2, "y", {"a": 0.8, "b": -0.5}, 0.5, 11,
 # linear_gaussian_6d_design.csv); theta = (1, -0.5, 0.25, 0, 0.75, -1); sigma = 0.8.
 rng = random.Random(12)
 design6 = [[round(rng.gauss(0.0, 1.0), 4) for _ in range(6)] for _ in range(30)]
-with open("linear_gaussian_6d_design.csv", "w") as f:
+with open(here("linear_gaussian_6d_design.csv"), "w") as f:
     f.write("# 30 x 6 design matrix, N(0,1) entries (make_data.py, seed 12)\n")
     for row in design6:
         f.write(", ".join(f"{v:.4f}" for v in row) + "\n")
