@@ -46,11 +46,15 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         if n == 0 {
-            eprintln!("error: --threads: must be at least 1");
+            cli::eprint_line("error: --threads: must be at least 1");
             return ExitCode::from(2);
         }
+        let (n, warning) = cli::capped_threads(n);
+        if let Some(w) = warning {
+            cli::eprint_line(&w);
+        }
         if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
-            eprintln!("error: --threads {n}: cannot start the thread pool: {e}");
+            cli::eprint_line(&format!("error: --threads {n}: cannot start the thread pool: {e}"));
             return ExitCode::from(1);
         }
     }
@@ -64,7 +68,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            cli::eprint_line(&format!("error: {}", cli::error_text(&err)));
             ExitCode::from(cli::exit_code(&err))
         }
     }

@@ -72,7 +72,14 @@ fn run_directory_format() {
     assert_eq!(s["n_samples"], 400);
     let n_steps = s["n_steps"].as_u64().unwrap() as usize;
     assert_eq!(s["steps"].as_array().unwrap().len(), n_steps);
-    assert_eq!(std::fs::read_dir(r.join("stages")).unwrap().count(), n_steps);
+    let stage_csvs = std::fs::read_dir(r.join("stages"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("stage_"))
+        .count();
+    assert_eq!(stage_csvs, n_steps);
+    let sums = std::fs::read_to_string(r.join("stages/checksums.sha256")).unwrap();
+    assert_eq!(sums.lines().count(), n_steps, "one checksum per stage file:\n{sums}");
+    assert!(sums.lines().all(|l| l.len() == 64 + 2 + "stage_001.csv".len()), "{sums}");
     let last_stage = std::fs::read(r.join(format!("stages/stage_{n_steps:03}.csv"))).unwrap();
     assert_eq!(last_stage, std::fs::read(r.join("samples.csv")).unwrap(), "TMCMC's last stage is the posterior");
     assert!(s["evaluations"]["evaluations"].as_u64().unwrap() > 400);

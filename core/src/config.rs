@@ -104,6 +104,13 @@ pub fn apply_overrides(table: &mut toml::Table, sets: &[String]) -> Result<(), E
         if path.iter().any(|p| p.is_empty()) {
             return Err(Error::config(key.to_string(), "empty name in the field path"));
         }
+        let digits = raw.trim().strip_prefix(['+', '-']).unwrap_or(raw.trim());
+        if !digits.is_empty() && digits.bytes().all(|c| c.is_ascii_digit()) && raw.trim().parse::<i64>().is_err() {
+            return Err(Error::config(
+                key.trim().to_string(),
+                format!("{} is out of range: integers are 64-bit signed, at most {}", raw.trim(), i64::MAX),
+            ));
+        }
         let value = format!("v = {}", raw.trim())
             .parse::<toml::Table>()
             .ok()

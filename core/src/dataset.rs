@@ -77,12 +77,14 @@ impl Dataset {
     /// Read JSON or CSV (by extension: `.csv` is CSV, anything else JSON).
     pub fn read(path: &Path) -> Result<Self, Error> {
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        // A byte-order mark, as some editors write, is not part of the data.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
         let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
         let d = if is_csv {
-            Self::from_csv(&text).map_err(|r| Error::data(path, r))?
+            Self::from_csv(text).map_err(|r| Error::data(path, r))?
         } else {
             // serde_json rejects NaN literals, so a NaN shows up as a parse error naming the line.
-            serde_json::from_str::<Dataset>(&text).map_err(|e| Error::data(path, e.to_string()))?
+            serde_json::from_str::<Dataset>(text).map_err(|e| Error::data(path, e.to_string()))?
         };
         d.validate().map_err(|r| Error::data(path, r))?;
         Ok(d)
@@ -98,12 +100,21 @@ impl Dataset {
 
     /// CSV text: metadata comment line, header, `channel,value` rows.
     pub fn to_csv(&self) -> String {
-        let mut s =
-            format!("# pisces-meta: {}\nchannel,value\n", serde_json::to_string(&self.meta).expect("meta serialises"));
-        for (c, v) in self.channels.iter().zip(&self.values) {
-            s.push_str(&format!("{c},{v:e}\n"));
-        }
-        s
+        // The csv crate quotes channel names holding commas, quotes or line breaks.
+        let rows = || -> Result<Vec<u8>, Box<dyn std::error::Error>> {
+            let mut w = csv::Writer::from_writer(Vec::new());
+            w.write_record(["channel", "value"])?;
+            for (c, v) in self.channels.iter().zip(&self.values) {
+                w.write_record([c.as_str(), &format!("{v:e}")])?;
+            }
+            Ok(w.into_inner()?)
+        };
+        let body = rows().expect("writing CSV into memory cannot fail");
+        format!(
+            "# pisces-meta: {}\n{}",
+            serde_json::to_string(&self.meta).expect("meta serialises"),
+            String::from_utf8_lossy(&body)
+        )
     }
 
     fn from_csv(text: &str) -> Result<Self, String> {
@@ -187,6 +198,20 @@ mod tests {
             d.write(&p).unwrap();
             assert_eq!(Dataset::read(&p).unwrap(), d, "{name}");
         }
+    }
+
+    #[test]
+    fn awkward_channel_names_and_a_bom_round_trip() {
+        let dir = std::env::temp_dir().join(format!("pisces-ds-bom-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let d = Dataset::new(vec![1.0, 2.0], vec!["v,x".into(), "say \"hi\"".into()], DatasetMeta::default()).unwrap();
+        let p = dir.join("d.csv");
+        d.write(&p).unwrap();
+        assert_eq!(Dataset::read(&p).unwrap(), d);
+        let p = dir.join("bom.json");
+        std::fs::write(&p, format!("\u{feff}{}", serde_json::to_string(&d).unwrap())).unwrap();
+        assert_eq!(Dataset::read(&p).unwrap(), d);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -71,14 +71,37 @@ impl Univariate {
                         format!("empty support: low = {low} is not below high = {high}"),
                     ));
                 }
+                if !(high - low).is_finite() {
+                    return Err(Error::config(
+                        format!("prior.{name}"),
+                        format!("the width high − low = {} overflows a 64-bit float", high - low),
+                    ));
+                }
             }
             Univariate::Normal { mean, sd } => {
                 finite("mean", name, mean)?;
                 positive("sd", name, sd)?;
+                if !(mean.abs() + 10.0 * sd).is_finite() {
+                    return Err(Error::config(
+                        format!("prior.{name}"),
+                        format!("mean = {mean}, sd = {sd}: draws would overflow a 64-bit float"),
+                    ));
+                }
             }
             Univariate::LogNormal { mu, sigma } => {
                 finite("mu", name, mu)?;
                 positive("sigma", name, sigma)?;
+                // Draws are exp(mu + sigma z): they must neither overflow nor underflow to 0.
+                let (hi, lo) = ((mu + 10.0 * sigma).exp(), (mu - 10.0 * sigma).exp());
+                if !(hi.is_finite() && lo > 0.0) {
+                    return Err(Error::config(
+                        format!("prior.{name}"),
+                        format!(
+                            "mu = {mu}, sigma = {sigma}: draws exp(mu ± 10 sigma) leave the range of a 64-bit float \
+                             (need |mu| + 10 sigma below about 708)"
+                        ),
+                    ));
+                }
             }
             Univariate::TruncatedNormal { mean, sd, low, high } => {
                 finite("mean", name, mean)?;
@@ -90,7 +113,7 @@ impl Univariate {
                     ));
                 }
                 let t = TruncNormal::new(mean, sd, low, high);
-                if !(t.mass > 1e-300) {
+                if !(t.ln_mass > 1e-300f64.ln()) {
                     return Err(Error::config(
                         format!("prior.{name}"),
                         "the truncation interval holds no probability mass".to_string(),
@@ -134,7 +157,7 @@ impl Univariate {
             Univariate::Normal { mean, sd } => normal_ln_pdf(x, mean, sd),
             Univariate::LogNormal { mu, sigma } => normal_ln_pdf(x.ln(), mu, sigma) - x.ln(),
             Univariate::TruncatedNormal { mean, sd, low, high } => {
-                normal_ln_pdf(x, mean, sd) - TruncNormal::new(mean, sd, low, high).mass.ln()
+                normal_ln_pdf(x, mean, sd) - TruncNormal::new(mean, sd, low, high).ln_mass
             }
             Univariate::Gamma { shape, rate } => {
                 statrs::distribution::Gamma::new(shape, rate).map(|g| g.ln_pdf(x)).unwrap_or(f64::NEG_INFINITY)
@@ -180,8 +203,8 @@ impl Univariate {
                 let (pa, pb) = (std_pdf(a), std_pdf(b));
                 let ta = if a.is_finite() { a * pa } else { 0.0 };
                 let tb = if b.is_finite() { b * pb } else { 0.0 };
-                let m = mean + sd * (pa - pb) / t.mass;
-                let v = sd * sd * (1.0 + (ta - tb) / t.mass - ((pa - pb) / t.mass).powi(2));
+                let m = mean + sd * (pa - pb) / t.ln_mass.exp();
+                let v = sd * sd * (1.0 + (ta - tb) / t.ln_mass.exp() - ((pa - pb) / t.ln_mass.exp()).powi(2));
                 (m, v)
             }
             Univariate::Gamma { shape, rate } => (shape / rate, shape / (rate * rate)),
@@ -199,30 +222,72 @@ fn normal_ln_pdf(x: f64, mean: f64, sd: f64) -> f64 {
     -0.5 * z * z - sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
 }
 
-/// A truncated normal, sampled by inverting the CDF on the side with the smaller tail.
+/// A truncated normal. The mass is computed without cancellation (erf differences across
+/// 0, the midpoint rule on intervals narrow against the normal's scale); sampling inverts
+/// the CDF on the side with the smaller tail, or rejects from a uniform on narrow intervals.
 struct TruncNormal {
     mean: f64,
     sd: f64,
+    /// Standardised bounds, mirrored when `flip`.
+    a: f64,
+    b: f64,
     lo_cdf: f64,
     flip: bool,
+    /// Φ(b) − Φ(a) as the inverse-CDF sampler uses it.
     mass: f64,
+    /// ln of the truncated mass, computed stably.
+    ln_mass: f64,
+    /// The interval is so narrow that the density is nearly flat on it.
+    narrow: bool,
 }
 
 impl TruncNormal {
     fn new(mean: f64, sd: f64, low: f64, high: f64) -> Self {
+        use statrs::function::erf::erf;
         let n = statrs::distribution::Normal::standard();
         let (a, b) = ((low - mean) / sd, (high - mean) / sd);
         // Work in the lower tail for accuracy: if the interval is in the upper tail, mirror it.
         let flip = a > 0.0;
         let (a, b) = if flip { (-b, -a) } else { (a, b) };
         let (lo_cdf, hi_cdf) = (n.cdf(a), n.cdf(b));
-        TruncNormal { mean, sd, lo_cdf, flip, mass: hi_cdf - lo_cdf }
+        let w = b - a;
+        let narrow = w.is_finite() && w * a.abs().max(b.abs()).max(1.0) < 1e-3;
+        let ln_mass = if narrow {
+            // ∫φ over [a, b] = w φ(m) (1 + (m² − 1) w²/24 + O(w⁴)), m the midpoint.
+            let m = 0.5 * (a + b);
+            w.ln() - 0.5 * m * m - 0.5 * (2.0 * std::f64::consts::PI).ln() + ((m * m - 1.0) * w * w / 24.0).ln_1p()
+        } else if b > 0.0 {
+            // Straddling 0: erf is odd and accurate near 0, so the difference is a sum.
+            (0.5 * (erf(b / std::f64::consts::SQRT_2) - erf(a / std::f64::consts::SQRT_2))).ln()
+        } else {
+            (hi_cdf - lo_cdf).ln()
+        };
+        TruncNormal { mean, sd, a, b, lo_cdf, flip, mass: hi_cdf - lo_cdf, ln_mass, narrow }
     }
 
     fn sample(&self, rng: &mut Stream) -> f64 {
-        let n = statrs::distribution::Normal::standard();
-        let u: f64 = rng.random();
-        let z = n.inverse_cdf(self.lo_cdf + u * self.mass);
+        let z = if self.narrow {
+            // Uniform proposals on [a, b], accepted with φ(z)/max φ (at least e^{-0.001}).
+            let peak = if self.a > 0.0 {
+                self.a
+            } else if self.b < 0.0 {
+                self.b
+            } else {
+                0.0
+            };
+            let mut z = self.a;
+            for _ in 0..1000 {
+                z = self.a + (self.b - self.a) * rng.random::<f64>();
+                if rng.random::<f64>().ln() <= -0.5 * (z * z - peak * peak) {
+                    break;
+                }
+            }
+            z
+        } else {
+            let n = statrs::distribution::Normal::standard();
+            let u: f64 = rng.random();
+            n.inverse_cdf(self.lo_cdf + u * self.mass)
+        };
         let z = if self.flip { -z } else { z };
         self.mean + self.sd * z
     }
@@ -308,6 +373,43 @@ mod tests {
             Univariate::Gamma { shape: 2.5, rate: 1.5 },
             Univariate::Beta { a: 2.0, b: 5.0 },
         ]
+    }
+
+    /// A truncation interval tiny against sd is the uniform prior on it (it was not: the
+    /// mass was a difference of two CDF values near 0.5).
+    #[test]
+    fn very_wide_truncated_normal_is_uniform() {
+        for (mean, sd, low, high) in [(0.0, 1e16, -1.0, 1.0), (5.0, 1e12, 1.0, 2.0), (0.0, 1e10, 30.0, 31.0)] {
+            let t = Univariate::TruncatedNormal { mean, sd, low, high };
+            t.validate("x").unwrap();
+            let u = -(high - low).ln();
+            for x in [low, 0.5 * (low + high), high] {
+                assert!((t.ln_pdf(x) - u).abs() < 1e-9, "{mean} {sd} [{low}, {high}] at {x}: {} vs {u}", t.ln_pdf(x));
+            }
+            let mut rng = stream(5, 0, 0);
+            let n = 20000;
+            let xs: Vec<f64> = (0..n).map(|_| t.sample(&mut rng)).collect();
+            assert!(xs.iter().all(|x| (low..=high).contains(x)));
+            let m = xs.iter().sum::<f64>() / n as f64;
+            let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n as f64;
+            let (m0, v0) = (0.5 * (low + high), (high - low).powi(2) / 12.0);
+            assert!((m - m0).abs() < 5.0 * (v0 / n as f64).sqrt(), "mean {m} vs {m0}");
+            assert!((v / v0 - 1.0).abs() < 0.05, "variance {v} vs {v0}");
+        }
+    }
+
+    #[test]
+    fn draws_that_overflow_are_refused() {
+        let cases = [
+            Univariate::LogNormal { mu: 1000.0, sigma: 1.0 },
+            Univariate::LogNormal { mu: -1000.0, sigma: 1.0 },
+            Univariate::Normal { mean: 1e308, sd: 1e308 },
+            Univariate::Uniform { low: -1e308, high: 1e308 },
+        ];
+        for c in cases {
+            let e = c.validate("x").unwrap_err().to_string();
+            assert!(e.contains("prior.x") && e.contains("64-bit float"), "{c:?}: {e}");
+        }
     }
 
     /// Sample moments within 5 Monte Carlo standard errors (n = 40000, fixed seed) of the exact ones.

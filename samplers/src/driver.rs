@@ -34,7 +34,7 @@ pub struct Checkpointing {
     pub resume: bool,
 }
 
-/// Called after every step with (step index from 0, snapshot of samples after the step,
+/// Called after every step with (step index from 0, the step's samples ([`Sampler::step_samples`]),
 /// that step's diagnostics as JSON). An error stops the run (the step is not checkpointed).
 pub type Observer<'a> = dyn FnMut(usize, &SampleSet, &serde_json::Value) -> Result<(), SamplerError> + 'a;
 
@@ -196,7 +196,7 @@ pub fn run<S: Sampler>(
         let json = serde_json::to_value(&diag)
             .map_err(|e| SamplerError::Failed(format!("cannot write step diagnostics: {e}")))?;
         diagnostics.push(diag);
-        observer(step, &sampler.snapshot(&state), &json)?;
+        observer(step, &sampler.step_samples(&state), &json)?;
         step += 1;
         if let Some(cp) = checkpoint {
             save(cp, sampler, step, post.counts(), &state, &diagnostics)?;

@@ -414,6 +414,26 @@ impl Sampler for Metropolis {
         s
     }
 
+    /// The draws kept during the last block only, so that stage files hold each draw once.
+    fn step_samples(&self, st: &MetropolisState) -> SampleSet {
+        let o = &self.options;
+        let kept = |iter: usize| iter.saturating_sub(o.burn_in) / o.thin;
+        let block_start = if st.iteration.is_multiple_of(o.block) {
+            st.iteration.saturating_sub(o.block)
+        } else {
+            st.iteration - st.iteration % o.block
+        };
+        let (from, to) = (kept(block_start), kept(st.iteration));
+        let mut s = SampleSet::default();
+        for ch in &st.chains {
+            let (from, to) = (from.min(ch.draws.len()), to.min(ch.draws.len()));
+            s.samples.extend(ch.draws[from..to].iter().cloned());
+            s.ln_likelihood.extend(&ch.draws_ln_l[from..to]);
+            s.ln_prior.extend(&ch.draws_ln_p[from..to]);
+        }
+        s
+    }
+
     fn finish(
         &self,
         post: &Posterior,

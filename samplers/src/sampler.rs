@@ -102,8 +102,13 @@ pub trait Sampler: Sync {
     ) -> Result<(Self::State, Self::Diagnostics), SamplerError>;
     /// Whether the run is complete.
     fn is_finished(&self, state: &Self::State) -> bool;
-    /// The current samples (written as each step's sample file).
+    /// The current samples.
     fn snapshot(&self, state: &Self::State) -> SampleSet;
+    /// The samples the observer gets after a step (its stage file): by default the
+    /// snapshot; a sampler that accumulates draws gives only the last step's.
+    fn step_samples(&self, state: &Self::State) -> SampleSet {
+        self.snapshot(state)
+    }
     /// The result of a finished run.
     fn finish(
         &self,

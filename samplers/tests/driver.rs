@@ -47,6 +47,9 @@ impl<S: Sampler> Sampler for Interrupt<S> {
     fn snapshot(&self, st: &S::State) -> SampleSet {
         self.inner.snapshot(st)
     }
+    fn step_samples(&self, st: &S::State) -> SampleSet {
+        self.inner.step_samples(st)
+    }
     fn finish(&self, post: &Posterior, st: &S::State, d: &[S::Diagnostics]) -> Result<RunResult, SamplerError> {
         self.inner.finish(post, st, d)
     }

@@ -76,10 +76,12 @@ fn model_names(args: &Args) -> anyhow::Result<Vec<String>> {
 fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
     let n = names.len();
     let check = |what: &str, p: f64| -> anyhow::Result<()> {
-        if p.is_finite() && p >= 0.0 {
+        if p.is_finite() && p > 0.0 {
             Ok(())
         } else {
-            Err(bad_input(format!("{what}: a prior probability must be finite and >= 0, got {p}")))
+            Err(bad_input(format!(
+                "{what}: a prior probability must be finite and > 0, got {p} (leave a model out of the comparison instead of giving it 0)"
+            )))
         }
     };
     let raw: Vec<f64> = if !args.prior_prob.is_empty() {
@@ -112,9 +114,9 @@ fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
         }
         let sum: f64 = given.iter().flatten().sum();
         let rest = given.iter().filter(|g| g.is_none()).count();
-        if rest > 0 && sum > 1.0 {
+        if rest > 0 && sum >= 1.0 {
             return Err(bad_input(format!(
-                "--prior: the probabilities given sum to {sum} > 1, leaving nothing for the other models"
+                "--prior: the probabilities given sum to {sum}, leaving nothing for the other models"
             )));
         }
         let share = if rest > 0 { (1.0 - sum) / rest as f64 } else { 0.0 };
@@ -164,6 +166,33 @@ fn method(args: &Args, summaries: &[(PathBuf, Summary)]) -> anyhow::Result<&'sta
     }
 }
 
+/// Bayes factors compare models of the same data: refuse runs whose data differ.
+fn check_same_data(summaries: &[(PathBuf, Summary)]) -> anyhow::Result<()> {
+    let known: Vec<(&PathBuf, &String)> =
+        summaries.iter().filter_map(|(d, s)| s.data_sha256.as_ref().map(|f| (d, f))).collect();
+    if let Some((d0, f0)) = known.first()
+        && let Some((d1, f1)) = known.iter().find(|(_, f)| f != f0)
+    {
+        return Err(bad_input(format!(
+            "{} and {} were run on different data (data SHA-256 {}… and {}…); evidence compares models of the same data",
+            d0.display(),
+            d1.display(),
+            &f0[..12.min(f0.len())],
+            &f1[..12.min(f1.len())]
+        )));
+    }
+    if !known.is_empty() {
+        for (d, s) in summaries.iter().filter(|(_, s)| s.data_sha256.is_none()) {
+            let _ = s;
+            super::eprint_line(&format!(
+                "note: {}: no data fingerprint in its {SUMMARY} (a [target] run, or an older Pisces); not checked",
+                d.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let names = model_names(&args)?;
@@ -173,6 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let priors = priors(&args, &names)?;
     let summaries: Vec<(PathBuf, Summary)> =
         args.runs.iter().map(|d| read_summary(d).map(|s| (d.clone(), s))).collect::<anyhow::Result<_>>()?;
+    check_same_data(&summaries)?;
     let method = method(&args, &summaries)?;
     let candidates: Vec<Candidate> = summaries
         .iter()
@@ -188,8 +218,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         SamplerError::Options { .. } => bad_input(e.to_string()),
         other => anyhow::Error::new(other),
     })?;
-    println!("log-evidence estimate used: {method}");
-    println!("{cmp}");
+    super::print_out(&format!("log-evidence estimate used: {method}\n{cmp}\n"))?;
     if let Some(path) = &args.json {
         let value = serde_json::json!({
             "evidence_method": method,

@@ -212,6 +212,9 @@ impl LoadedConfig {
 /// plain structs); failing that (tagged enums and typetag buffer their input and lose it),
 /// the key whose removal changes the error.
 fn locate_key<T: DeserializeOwned>(table: &toml::Table, message: &str) -> Option<String> {
+    if message.starts_with("missing field") {
+        return None; // about the table, which the message's field belongs to
+    }
     if let Ok(text) = toml::to_string(table)
         && let Err(e) = toml::from_str::<T>(&text)
         && let Some(span) = e.span()

@@ -38,3 +38,52 @@ pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     if err.chain().any(|c| c.downcast_ref::<BadInput>().is_some()) { 2 } else { 1 }
 }
+
+/// Write `text` to standard output; a failed write (a full disk, a closed file) is an
+/// error (exit code 1), never a panic as in `print!`.
+pub fn print_out(text: &str) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(|e| anyhow::anyhow!("cannot write to standard output: {e}"))
+}
+
+/// Write one line to standard error, ignoring failure (there is nowhere left to report it).
+pub fn eprint_line(line: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
+/// `--threads` above this many per core is capped: more threads than cores only add
+/// contention (results do not depend on the count).
+pub const THREADS_PER_CORE: usize = 4;
+
+/// The thread count for `--threads n` on this machine, with a warning when it was capped.
+pub fn capped_threads(n: usize) -> (usize, Option<String>) {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let max = cores * THREADS_PER_CORE;
+    if n <= max {
+        return (n, None);
+    }
+    let msg = format!(
+        "warning: --threads {n}: capped at {max} ({THREADS_PER_CORE} per core, {cores} core(s)); more threads only add contention"
+    );
+    (max, Some(msg))
+}
+
+/// The error and its causes, `: `-separated like `{:#}`, leaving out a cause whose text
+/// the message before it already ends with (an I/O error quoted by its wrapper).
+pub fn error_text(err: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in err.chain() {
+        let c = cause.to_string();
+        if text.is_empty() {
+            text = c;
+        } else if !text.ends_with(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
+}

@@ -8,7 +8,9 @@
 //! DIR/timing.json        wall-clock times, threads (not reproducible)
 //! ```
 //! plus the sampler driver's checkpoint (`checkpoint.bin`, kept after the run finishes:
-//! `--resume` of a finished run rewrites the same files).
+//! `--resume` of a finished run rewrites the same files), `stages/checksums.sha256`
+//! (the SHA-256 of each stage file, checked by `--resume`; `sha256sum -c` reads it) and
+//! `.pisces.lock` (locked while a run writes the directory).
 
 use pisces_samplers::SampleSet;
 use std::fmt::Write as _;
@@ -25,6 +27,71 @@ pub const SUMMARY: &str = "summary.json";
 pub const TIMING: &str = "timing.json";
 /// Directory of per-step sample files.
 pub const STAGES: &str = "stages";
+
+/// SHA-256 of each stage file (`sha256sum` format), in `stages/`.
+pub const CHECKSUMS: &str = "checksums.sha256";
+/// Lock file of a run directory: held exclusively while a run writes it.
+pub const LOCK: &str = ".pisces.lock";
+
+/// Hex SHA-256 of `bytes`.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest as _;
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The stage checksums of `dir` (file name → hex digest); `None` when there is no file.
+pub fn read_checksums(dir: &Path) -> Option<std::collections::BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(dir.join(STAGES).join(CHECKSUMS)).ok()?;
+    Some(
+        text.lines()
+            .filter_map(|l| l.split_once("  ").map(|(h, n)| (n.trim().to_string(), h.trim().to_string())))
+            .collect(),
+    )
+}
+
+/// Write the stage checksums of `dir` atomically.
+pub fn write_checksums(dir: &Path, sums: &std::collections::BTreeMap<String, String>) -> io::Result<()> {
+    let text: String = sums.iter().map(|(n, h)| format!("{h}  {n}\n")).collect();
+    write_atomic(&dir.join(STAGES).join(CHECKSUMS), text.as_bytes())
+}
+
+/// An exclusive lock on a run directory, released when dropped (or the process dies).
+#[derive(Debug)]
+pub struct DirLock {
+    _file: std::fs::File,
+}
+
+/// Why a run directory could not be locked.
+#[derive(Debug)]
+pub enum LockError {
+    /// Another process holds it; its note (`pid N`) if it could be read.
+    Held(String),
+    Io(io::Error),
+}
+
+/// Lock `dir` (which must exist) for writing, recording this process's id in the lock file.
+pub fn lock_dir(dir: &Path) -> Result<DirLock, LockError> {
+    use std::io::Write as _;
+    let path = dir.join(LOCK);
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(LockError::Io)?;
+    match f.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let note = std::fs::read_to_string(&path).unwrap_or_default().trim().to_string();
+            return Err(LockError::Held(note));
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(LockError::Io(e)),
+    }
+    f.set_len(0).map_err(LockError::Io)?;
+    writeln!(f, "pid {}", std::process::id()).map_err(LockError::Io)?;
+    Ok(DirLock { _file: f })
+}
 
 /// The file of step `index` (0-based, as the driver's observer counts): `stages/stage_001.csv` for 0.
 pub fn stage_file(dir: &Path, index: usize) -> PathBuf {

@@ -148,7 +148,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
     let nominal = match nominal_values(dir, &names) {
         Ok(v) => v,
         Err(e) => {
-            eprintln!("note: {}: no nominal values ({e:#})", dir.display());
+            super::eprint_line(&format!("note: {}: no nominal values ({e:#})", dir.display()));
             vec![None; names.len()]
         }
     };
@@ -213,12 +213,15 @@ fn draw_run(run: &RunData, out: &Path, args: &Args) -> anyhow::Result<Vec<PathBu
                 series: stages::from_steps(&s.steps),
             };
             if plot.series.is_empty() {
-                eprintln!("note: {}: no per-step q, acceptance or ln S to plot", run.dir.display());
+                super::eprint_line(&format!("note: {}: no per-step q, acceptance or ln S to plot", run.dir.display()));
             } else {
                 written.extend(stages::write_stages(&out.join("stages"), &plot)?);
             }
         }
-        None => eprintln!("note: {}: no {SUMMARY} (unfinished run): no stage diagnostics plot", run.dir.display()),
+        None => super::eprint_line(&format!(
+            "note: {}: no {SUMMARY} (unfinished run): no stage diagnostics plot",
+            run.dir.display()
+        )),
     }
     Ok(written)
 }
@@ -344,9 +347,9 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
             lines.push(RunLine {
                 run: name.clone(),
                 label,
-                log_z: "unfinished".into(),
+                log_z: format!("none: unfinished run (no {SUMMARY})"),
                 stages: stage_files(&run.dir).len(),
-                samples: 0,
+                samples: run.samples.samples.len(),
                 evaluations: 0,
                 failures: 0,
                 wall: "-".into(),
@@ -474,7 +477,9 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
         "z"
     );
     for l in &lines {
+        let mut named = false;
         for row in rows.iter().filter(|r| r.run == l.run) {
+            named = true;
             let _ = writeln!(
                 out,
                 "{}  {}  {:>9}  {:>11}  {:>8}  {:>11}  {:>11}  {:>7}",
@@ -491,7 +496,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
         let _ = writeln!(
             out,
             "{}  log-evidence {}; {} stages × {} samples, {} evaluations ({} failed), wall {}",
-            pad("", lw),
+            pad(if named { "" } else { &l.label }, lw),
             l.log_z,
             l.stages,
             l.samples,
@@ -521,11 +526,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for d in &args.run_dirs {
             match load_run(d) {
                 Ok(r) => runs.push(r),
-                Err(e) if !d.exists() => eprintln!("note: skipping {}: {e:#}", d.display()),
+                Err(e) if !d.exists() => super::eprint_line(&format!("note: skipping {}: {e:#}", d.display())),
                 Err(e) => return Err(e),
             }
         }
-        print!("{}", table_text(&runs, &reference, args.markdown));
+        super::print_out(&table_text(&runs, &reference, args.markdown))?;
         return Ok(());
     }
     if args.reference.is_some() || args.markdown {
@@ -540,7 +545,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             None => d.join("plots"),
         };
         for f in draw_run(&run, &out, &args)? {
-            println!("{}", f.display());
+            super::print_out(&format!("{}\n", f.display()))?;
         }
     }
     Ok(())

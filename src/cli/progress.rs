@@ -62,7 +62,7 @@ impl StepProgress {
     fn emit(st: &State, line: &str) {
         match st.current.as_ref().and_then(|c| c.bar.as_ref()) {
             Some(bar) => bar.println(line),
-            None => eprintln!("{line}"),
+            None => super::eprint_line(line),
         }
     }
 
@@ -165,7 +165,7 @@ impl Progress for StepProgress {
             // A step's line waits for its diagnostics.
             Some(secs) => st.pending = Some(format!("{text} [{secs:.2} s]")),
             // A message outside any step (e.g. "resumed from the checkpoint").
-            None => eprintln!("{text}"),
+            None => super::eprint_line(&text),
         }
     }
 }

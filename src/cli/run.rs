@@ -6,7 +6,7 @@
 
 use super::bad_input;
 use super::config::{EvidenceConfig, LoadedConfig, Overrides};
-use super::output::{self, CONFIG, SAMPLES, STAGES, SUMMARY, TIMING};
+use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIMING};
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
@@ -26,8 +26,9 @@ pub struct Args {
     /// Run directory to write [default: runs/<config file stem>].
     #[arg(long, short, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Seed of the sampler's random streams (replaces `sampler.seed`).
-    #[arg(long, value_name = "S")]
+    /// Seed of the sampler's random streams (replaces `sampler.seed`); 0 to 2^63 − 1, the
+    /// range of a TOML integer, since the seed is written into config.toml.
+    #[arg(long, value_name = "S", value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
     pub seed: Option<u64>,
     #[command(flatten)]
     pub overrides: Overrides,
@@ -55,6 +56,10 @@ struct Prepared {
     out: PathBuf,
     config_text: String,
     checkpoint: Checkpointing,
+    /// SHA-256 of the data file (`None` for a [target]).
+    data_fingerprint: Option<String>,
+    /// Files the run reads (canonical paths), which it must never write over.
+    inputs: Vec<PathBuf>,
 }
 
 fn sampler_error(file: &Path, e: SamplerError) -> anyhow::Error {
@@ -73,6 +78,10 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let mut cfg = LoadedConfig::load(&args.config, &args.overrides.set)?;
     let file = cfg.file.clone();
 
+    // `type` defaults to tmcmc, as the documentation says.
+    if let Some(toml::Value::Table(t)) = cfg.table.get_mut("sampler") {
+        t.entry("type").or_insert_with(|| toml::Value::String("tmcmc".into()));
+    }
     let mut sampler: SamplerConfig = cfg.section("sampler")?.unwrap_or_default();
     if let Some(seed) = args.seed {
         sampler.set_seed(seed);
@@ -82,6 +91,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     evidence.bridge |= args.bridge;
 
     let problem = cfg.build_problem()?;
+    check_memory(&file, &sampler, problem.posterior.dim())?;
 
     let out = match &args.out {
         Some(o) => o.clone(),
@@ -108,14 +118,214 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let fingerprint = pisces_core::config::fingerprint(&[config_text.as_bytes(), &data_bytes]);
     let checkpoint = Checkpointing { dir: out.clone(), fingerprint, resume: args.resume };
 
-    check_out_dir(&out, args, &sampler, &checkpoint)?;
-    Ok(Prepared { problem, sampler, evidence, out, config_text, checkpoint })
+    let data_fingerprint = problem.data_file.as_ref().map(|_| output::sha256_hex(&data_bytes));
+    let inputs = input_files(&cfg, &problem);
+    check_out_dir(&out, args, &sampler, &checkpoint, &inputs)?;
+    Ok(Prepared { problem, sampler, evidence, out, config_text, checkpoint, data_fingerprint, inputs })
 }
 
-/// Refuse to overwrite an earlier run, and check the checkpoint of one being resumed.
-fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpointing) -> anyhow::Result<()> {
+/// What a run reads: the configuration file, the data file, and every string in the
+/// configuration that names an existing file (a design matrix, ...); canonical paths.
+fn input_files(cfg: &LoadedConfig, problem: &pisces_core::Problem) -> Vec<PathBuf> {
+    fn walk(v: &toml::Value, base: &Path, out: &mut Vec<PathBuf>) {
+        match v {
+            toml::Value::String(s) if base.join(s).is_file() => out.push(base.join(s)),
+            toml::Value::Array(a) => a.iter().for_each(|x| walk(x, base, out)),
+            toml::Value::Table(t) => t.values().for_each(|x| walk(x, base, out)),
+            _ => {}
+        }
+    }
+    let mut files = vec![cfg.file.clone()];
+    files.extend(problem.data_file.iter().cloned());
+    for v in cfg.table.values() {
+        walk(v, &cfg.base_dir, &mut files);
+    }
+    files.into_iter().filter_map(|p| p.canonicalize().ok()).collect()
+}
+
+/// Refuse an `--out` where the run would write over, or `--force` remove, a file it reads.
+fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
+    let Ok(dir) = out.canonicalize() else { return Ok(()) };
+    let stages = dir.join(STAGES);
+    for input in inputs {
+        let (Some(parent), Some(name)) = (input.parent(), input.file_name().and_then(|n| n.to_str())) else {
+            continue;
+        };
+        let written = if parent == dir {
+            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, LOCK].contains(&name)
+                || name == format!("{CHECKPOINT_FILE}.tmp")
+                || (name.starts_with('.') && name.ends_with(".tmp"))
+        } else {
+            parent == stages && (name.starts_with("stage_") || name.starts_with('.') || name == CHECKSUMS)
+        };
+        if written {
+            return Err(bad_input(format!(
+                "--out {}: the run would write over or remove {}, which it reads; use another --out, or move the file",
+                out.display(),
+                input.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// On `--resume`, every stage file the checkpoint counts must be there and intact
+/// (matching `stages/checksums.sha256`, or readable where an older run wrote none).
+fn check_stages(out: &Path, steps: usize) -> anyhow::Result<()> {
+    let sums = output::read_checksums(out);
+    let advice = "it cannot be resumed as it was; use --force to start over, or another --out";
+    for i in 0..steps {
+        let p = output::stage_file(out, i);
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+        let bytes = std::fs::read(&p).map_err(|e| {
+            bad_input(format!("--resume: {}: {e}; the checkpoint counts {steps} step(s), so {advice}", p.display()))
+        })?;
+        let intact = match &sums {
+            Some(sums) => sums.get(&name) == Some(&output::sha256_hex(&bytes)),
+            None => output::read_samples_csv(&p).is_ok(),
+        };
+        if !intact {
+            return Err(bad_input(format!(
+                "--resume: {} is damaged (it does not match {STAGES}/{CHECKSUMS}); {advice}",
+                p.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The step number of a stage file name (`stage_007.csv` → 7).
+fn stage_number(name: &str) -> Option<usize> {
+    name.strip_prefix("stage_")?.strip_suffix(".csv")?.parse().ok()
+}
+
+/// Remove the stage files a run will not write over (all of them on a fresh start, those
+/// after step `keep` on a resume) and return the checksums of the ones kept.
+fn clean_stages(out: &Path, keep: usize) -> anyhow::Result<std::collections::BTreeMap<String, String>> {
+    let stages = out.join(STAGES);
+    let mut sums = if keep > 0 { output::read_checksums(out).unwrap_or_default() } else { BTreeMap::new() };
+    if stages.is_dir() {
+        for entry in std::fs::read_dir(&stages).with_context(|| format!("cannot read {}", stages.display()))? {
+            let p = entry?.path();
+            let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
+            let stale = match stage_number(&name) {
+                Some(n) => n > keep,
+                None => name.starts_with(".stage_") || (keep == 0 && name == CHECKSUMS),
+            };
+            if stale {
+                std::fs::remove_file(&p).with_context(|| format!("cannot remove {}", p.display()))?;
+            } else if let Some(n) = stage_number(&name)
+                && !sums.contains_key(&name)
+                && n <= keep
+            {
+                // A directory from before checksums were written: record the files as they are.
+                let bytes = std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?;
+                sums.insert(name, output::sha256_hex(&bytes));
+            }
+        }
+    }
+    sums.retain(|n, _| stage_number(n).is_some_and(|k| k <= keep));
+    Ok(sums)
+}
+
+/// Bytes of memory this process may still use: the least of the kernel's `MemAvailable`
+/// and the cgroup's limit less its usage; `None` where neither can be read.
+fn available_memory() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+        t.lines().find_map(|l| {
+            let kb = l.strip_prefix("MemAvailable:")?.trim().strip_suffix("kB")?.trim().parse::<u64>().ok()?;
+            Some(kb.saturating_mul(1024))
+        })
+    });
+    let read = |f: &str| std::fs::read_to_string(f).ok().and_then(|t| t.trim().parse::<u64>().ok());
+    let cgroup = match (read("/sys/fs/cgroup/memory.max"), read("/sys/fs/cgroup/memory.current")) {
+        (Some(max), Some(cur)) => Some(max.saturating_sub(cur)),
+        _ => None,
+    };
+    match (meminfo, cgroup) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// A rough upper estimate of the memory a run needs (the samples of two stages, the
+/// observer's copy, the checkpoint's encoding and the CSV text), and the fields that set it.
+pub fn memory_estimate(sampler: &SamplerConfig, dim: usize) -> (f64, String) {
+    let d = dim as f64;
+    // A stored sample: a Vec (24 bytes + heap block, ~16 bytes of allocator overhead), its
+    // values, ln L, ln p and two u32 lineage indices; as CSV text about 25 bytes a value.
+    let sample = 40.0 + 8.0 * d + 24.0;
+    let text = 25.0 * (d + 2.0);
+    match sampler {
+        SamplerConfig::Tmcmc(o) => {
+            let n = o.samples as f64;
+            (n * (4.0 * sample + text), format!("`samples` = {}", o.samples))
+        }
+        SamplerConfig::Metropolis(o) => {
+            let c = o.chains as f64;
+            let kept = (o.iterations / o.thin.max(1)) as f64;
+            let chain = 3.0 * 8.0 * d * d + 8.0 * 8.0 * d + 400.0;
+            let draws = c * kept * (4.0 * sample + text);
+            let fields = if c * chain >= draws {
+                format!("`chains` = {}", o.chains)
+            } else {
+                format!("`chains` × `iterations` / `thin` = {} × {} / {}", o.chains, o.iterations, o.thin)
+            };
+            (c * chain + draws, fields)
+        }
+    }
+}
+
+/// Human-readable bytes (GB are 10⁹ bytes).
+fn fmt_bytes(b: f64) -> String {
+    match b {
+        b if b >= 1e12 => format!("{:.1} TB", b / 1e12),
+        b if b >= 1e9 => format!("{:.1} GB", b / 1e9),
+        b => format!("{:.0} MB", b / 1e6),
+    }
+}
+
+/// Refuse a run whose samples cannot fit in memory, before anything is allocated or written.
+fn check_memory(file: &Path, sampler: &SamplerConfig, dim: usize) -> anyhow::Result<()> {
+    let (need, fields) = memory_estimate(sampler, dim);
+    let available = available_memory().map_or(f64::INFINITY, |a| a as f64);
+    // Beyond 2^48 bytes no machine can hold it, whatever /proc says.
+    if need > available || need > 2f64.powi(48) {
+        let avail = if available.is_finite() {
+            format!("; about {} is available", fmt_bytes(available))
+        } else {
+            String::new()
+        };
+        return Err(bad_input(format!(
+            "{}: [sampler]: {fields} needs about {} of memory for {} parameter(s){avail}; make it smaller",
+            file.display(),
+            fmt_bytes(need),
+            dim
+        )));
+    }
+    Ok(())
+}
+
+/// Refuse to overwrite an earlier run or an input, and check the checkpoint (and stage
+/// files) of one being resumed: the steps it holds, `None` for a fresh start.
+fn check_out_dir(
+    out: &Path,
+    args: &Args,
+    sampler: &SamplerConfig,
+    cp: &Checkpointing,
+    inputs: &[PathBuf],
+) -> anyhow::Result<Option<usize>> {
+    if let Ok(target) = std::fs::read_link(out)
+        && !out.exists()
+    {
+        return Err(bad_input(format!(
+            "--out {}: a symbolic link to {}, which does not exist; remove the link or create its target",
+            out.display(),
+            target.display()
+        )));
+    }
     if !out.exists() {
-        return Ok(());
+        return Ok(None);
     }
     if !out.is_dir() {
         return Err(bad_input(format!("--out {}: exists and is not a directory", out.display())));
@@ -125,16 +335,22 @@ fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpoi
     if args.resume {
         if checkpoint.exists() {
             // Read it now (fingerprint, integrity), before anything in DIR is replaced.
-            let loaded = match sampler {
+            let steps = match sampler {
                 SamplerConfig::Tmcmc(o) => {
-                    driver::load(cp, &Tmcmc::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?).map(|_| ())
+                    driver::load(cp, &Tmcmc::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?)
+                        .map(|l| l.map(|l| l.steps_done))
                 }
                 SamplerConfig::Metropolis(o) => {
                     driver::load(cp, &Metropolis::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?)
-                        .map(|_| ())
+                        .map(|l| l.map(|l| l.steps_done))
                 }
             };
-            loaded.map_err(|e| sampler_error(&args.config, e))?;
+            let steps = steps.map_err(|e| sampler_error(&args.config, e))?;
+            if let Some(k) = steps {
+                check_inputs(out, inputs)?;
+                check_stages(out, k)?;
+            }
+            return Ok(steps);
         } else if !earlier.is_empty() {
             return Err(bad_input(format!(
                 "--resume: {} holds results ({}) but no checkpoint to continue from; use --force to start over, or another --out",
@@ -142,10 +358,12 @@ fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpoi
                 earlier.join(", ")
             )));
         }
-        return Ok(());
+        check_inputs(out, inputs)?;
+        return Ok(None);
     }
+    check_inputs(out, inputs)?;
     if earlier.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
     if !args.force {
         return Err(bad_input(format!(
@@ -154,7 +372,7 @@ fn check_out_dir(out: &Path, args: &Args, sampler: &SamplerConfig, cp: &Checkpoi
             earlier.join(", ")
         )));
     }
-    Ok(())
+    Ok(None)
 }
 
 /// Remove what an earlier run left (only Pisces's own files).
@@ -207,12 +425,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let p = prepare(&args)?;
     let out = &p.out;
 
-    // Validation passed: from here on the run directory is written.
+    // Validation passed: from here on the run directory is written, under its lock.
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let _lock = output::lock_dir(out).map_err(|e| match e {
+        output::LockError::Held(note) => bad_input(format!(
+            "--out {}: another `pisces run` ({}) is writing this run directory; wait for it to finish, or use another --out",
+            out.display(),
+            if note.is_empty() { "process unknown".to_string() } else { note }
+        )),
+        output::LockError::Io(e) => anyhow::anyhow!("cannot lock {}: {e}", out.join(LOCK).display()),
+    })?;
+    // Look again under the lock: another run may have written DIR since `prepare` looked.
+    let resume_steps = check_out_dir(out, &args, &p.sampler, &p.checkpoint, &p.inputs)?;
     if args.force {
         clear_out_dir(out)?;
     }
     std::fs::create_dir_all(out.join(STAGES))
         .with_context(|| format!("cannot create {}", out.join(STAGES).display()))?;
+    let mut sums = clean_stages(out, resume_steps.unwrap_or(0))?;
     let config_path = out.join(CONFIG);
     output::write_atomic(&config_path, p.config_text.as_bytes()).with_context(|| io_context(&config_path))?;
 
@@ -223,8 +453,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut observer = |step: usize, set: &SampleSet, diag: &serde_json::Value| -> Result<(), SamplerError> {
         progress.step_done(diag);
         let path = output::stage_file(out, step);
-        output::write_atomic(&path, output::samples_csv(&names, set).as_bytes())
+        let text = output::samples_csv(&names, set);
+        output::write_atomic(&path, text.as_bytes())
             .map_err(|source| SamplerError::Io { path: path.display().to_string(), source })?;
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        sums.insert(name, output::sha256_hex(text.as_bytes()));
+        output::write_checksums(out, &sums).map_err(|source| SamplerError::Io {
+            path: out.join(STAGES).join(CHECKSUMS).display().to_string(),
+            source,
+        })?;
         step_times.push(StepTime { step: step + 1, seconds: last.elapsed().as_secs_f64() });
         last = Instant::now();
         Ok(())
@@ -240,17 +477,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         log_evidence.insert(result.sampler.clone(), e.into());
     }
     let mut bridge_seconds = None;
+    let mut evidence_failures = BTreeMap::new();
     if p.evidence.bridge {
         let t = Instant::now();
         match bridge_sampling(&p.problem.posterior, &result.posterior, p.sampler.seed()) {
             Ok(e) => {
                 log_evidence.insert("bridge".to_string(), e.into());
             }
-            Err(e) => progress.println(&format!("warning: bridge sampling failed, no `bridge` estimate: {e}")),
+            Err(e) => {
+                progress.println(&format!("warning: bridge sampling failed, no `bridge` estimate: {e}"));
+                evidence_failures.insert("bridge".to_string(), e.to_string());
+            }
         }
         bridge_seconds = Some(t.elapsed().as_secs_f64());
     }
-    let s = make_summary(&result, p.sampler.seed(), log_evidence);
+    let mut s = make_summary(&result, p.sampler.seed(), log_evidence);
+    s.data_sha256 = p.data_fingerprint.clone();
+    s.evidence_failures = evidence_failures;
+    for w in s.warnings() {
+        progress.println(&format!("warning: {w}"));
+    }
 
     let samples_path = out.join(SAMPLES);
     output::write_atomic(&samples_path, output::samples_csv(&result.names, &result.posterior).as_bytes())
@@ -277,8 +523,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let summary_path = out.join(SUMMARY);
     output::write_atomic(&summary_path, output::json_text(&s).as_bytes()).with_context(|| io_context(&summary_path))?;
 
-    print!("{}", summary::table(&s));
-    println!("run directory: {}", out.display());
+    super::print_out(&format!("{}run directory: {}\n", summary::table(&s), out.display()))?;
     Ok(())
 }
 
@@ -297,5 +542,7 @@ pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String
         evaluations: result.counts,
         steps: result.steps.clone(),
         diagnostics: result.diagnostics.clone(),
+        data_sha256: None,
+        evidence_failures: BTreeMap::new(),
     }
 }

@@ -237,8 +237,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if !args.quiet {
+        let mut text = String::new();
         let theta: Vec<String> = names.iter().zip(&params).map(|(n, v)| format!("{n} = {v}")).collect();
-        println!(
+        let _ = writeln!(
+            text,
             "simulated {} swimmer(s), T = {}, dt = {} ({} steps) at {} in {:.2?}",
             traj.swimmers,
             model.t_final(),
@@ -249,12 +251,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
         for (i, c) in centres.iter().enumerate() {
             let (a, b) = (c[0], c[c.len() - 1]);
-            println!("  swimmer {}: head centre moved ({:+.4}, {:+.4})", i + 1, b.0 - a.0, b.1 - a.1);
+            let _ = writeln!(text, "  swimmer {}: head centre moved ({:+.4}, {:+.4})", i + 1, b.0 - a.0, b.1 - a.1);
         }
-        println!("  {} outputs ({}) ", outputs.len(), layout.distinct().join(", "));
+        let _ = writeln!(text, "  {} outputs ({}) ", outputs.len(), layout.distinct().join(", "));
         for w in &written {
-            println!("  wrote {}", w.display());
+            let _ = writeln!(text, "  wrote {}", w.display());
         }
+        super::print_out(&text)?;
     }
     Ok(())
 }

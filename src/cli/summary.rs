@@ -104,6 +104,24 @@ pub struct Summary {
     pub steps: Vec<serde_json::Value>,
     /// The sampler's whole-run diagnostics.
     pub diagnostics: serde_json::Value,
+    /// SHA-256 of the data file; `pisces compare` refuses runs on different data. Absent
+    /// for a `[target]` (no data).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_sha256: Option<String>,
+    /// Why an evidence estimate that was asked for is missing, by method (`bridge`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub evidence_failures: BTreeMap<String, String>,
+}
+
+impl Summary {
+    /// The sampler's warnings (`diagnostics.warnings`): the result is degenerate or unreliable.
+    pub fn warnings(&self) -> Vec<String> {
+        self.diagnostics
+            .get("warnings")
+            .and_then(serde_json::Value::as_array)
+            .map(|w| w.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
+            .unwrap_or_default()
+    }
 }
 
 /// Arithmetic mean, summed in order.
@@ -228,17 +246,35 @@ pub fn table(s: &Summary) -> String {
             fmt_g(p.q95, 6)
         );
     }
+    let warnings = s.warnings();
     if s.log_evidence.is_empty() {
-        let _ = writeln!(out, "log-evidence: none (the {} sampler makes no estimate; use --bridge)", s.sampler);
+        match s.evidence_failures.get("bridge") {
+            Some(why) => {
+                let _ = writeln!(
+                    out,
+                    "log-evidence: none (the {} sampler makes no estimate; bridge sampling failed: {why})",
+                    s.sampler
+                );
+            }
+            None => {
+                let _ = writeln!(out, "log-evidence: none (the {} sampler makes no estimate; use --bridge)", s.sampler);
+            }
+        }
+    } else if let Some(why) = s.evidence_failures.get("bridge") {
+        let _ = writeln!(out, "log-evidence (bridge): none (bridge sampling failed: {why})");
     }
     for (method, e) in &s.log_evidence {
-        let _ = writeln!(out, "log-evidence ({method}): {} ± {}", fmt_g(e.value, 8), fmt_g(e.std_error, 3));
+        let mark = if warnings.is_empty() || method == "bridge" { "" } else { "  UNRELIABLE: see the warnings" };
+        let _ = writeln!(out, "log-evidence ({method}): {} ± {}{mark}", fmt_g(e.value, 8), fmt_g(e.std_error, 3));
     }
     let _ = writeln!(
         out,
         "samples: {}, steps: {}, likelihood evaluations: {}, failed evaluations: {}",
         s.n_samples, s.n_steps, s.evaluations.evaluations, s.evaluations.failures
     );
+    for w in &warnings {
+        let _ = writeln!(out, "warning: {w}");
+    }
     out
 }
 

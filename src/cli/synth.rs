@@ -121,6 +121,14 @@ pub fn synthesize(
         nominal: names.iter().cloned().zip(nominal.iter().copied()).collect::<BTreeMap<_, _>>(),
         description: description.to_string(),
     };
+    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        return Err(bad_input(format!(
+            "--noise {noise}: noisy value {} (channel `{}`) is {}; give a smaller noise level",
+            i + 1,
+            layout.channels[i],
+            values[i]
+        )));
+    }
     let dataset = Dataset::new(values, layout.channels, meta).map_err(|e| anyhow::anyhow!("synthetic data: {e}"))?;
     Ok(Synthetic { dataset, clean })
 }
@@ -166,22 +174,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.quiet {
         let beta: Vec<String> = syn.dataset.meta.beta.iter().map(|(g, b)| format!("β_{g} = {b:.6}")).collect();
         let nominal: Vec<String> = syn.dataset.meta.nominal.iter().map(|(n, v)| format!("{n} = {v}")).collect();
-        eprintln!(
-            "wrote {} ({} values; nominal {}; {}; noise {}%, seed {})",
+        super::eprint_line(&format!(
+            "wrote {} ({} values; nominal {}; {}; noise {}, seed {})",
             out.display(),
             syn.dataset.len(),
             nominal.join(", "),
             beta.join(", "),
-            args.noise * 100.0,
+            noise_text(args.noise),
             args.seed
-        );
+        ));
     }
     Ok(())
+}
+
+/// The noise level as a percentage, or as γ where the percentage would overflow.
+fn noise_text(noise: f64) -> String {
+    let pct = noise * 100.0;
+    if pct.is_finite() { format!("{pct}%") } else { format!("γ = {noise:e}") }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn noise_text_never_prints_inf() {
+        assert_eq!(noise_text(0.05), "5%");
+        assert_eq!(noise_text(1e308), "γ = 1e308");
+    }
 
     #[test]
     fn beta_is_mean_absolute_value_per_group() {

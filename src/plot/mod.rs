@@ -14,7 +14,7 @@ pub fn register_font() {
         let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");
         // The font is bundled and valid; failure here would be a build defect.
         if plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, bytes).is_err() {
-            eprintln!("warning: could not register the bundled font; PNG text may be missing");
+            crate::cli::eprint_line("warning: could not register the bundled font; PNG text may be missing");
         }
     });
 }

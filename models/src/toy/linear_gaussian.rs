@@ -164,7 +164,13 @@ impl LinearGaussianConfig {
             (None, Some(f)) => read_design(&ctx.resolve(f))?,
         };
         let field = if self.design.is_some() { "design" } else { "design_file" };
+        if design.is_empty() {
+            return Err(ModelError::config(field, "no rows: the model needs at least one output"));
+        }
         let p = design.first().map_or(0, Vec::len);
+        if p == 0 {
+            return Err(ModelError::config(field, "no columns: the model needs at least one parameter"));
+        }
         let default = match header {
             Some(h) if h.len() == p => h,
             _ => default_names("theta", p),

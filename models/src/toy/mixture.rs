@@ -65,6 +65,10 @@ impl GaussianMixtureConfig {
                 format!("weight {} is {} (must be finite and > 0)", i + 1, self.weights[i]),
             ));
         }
+        let total: f64 = self.weights.iter().sum();
+        if !total.is_finite() {
+            return Err(ModelError::config("weights", format!("the weights sum to {total}; scale them down")));
+        }
         if self.means.len() != k {
             return Err(ModelError::config("means", format!("{} means for {k} weights", self.means.len())));
         }
