@@ -123,7 +123,7 @@ pub fn synthesize(
     };
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         return Err(bad_input(format!(
-            "--noise {noise}: noisy value {} (channel `{}`) is {}; give a smaller noise level",
+            "--noise {noise:e}: noisy value {} (channel `{}`) is {}; give a smaller noise level",
             i + 1,
             layout.channels[i],
             values[i]
@@ -190,7 +190,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// The noise level as a percentage, or as γ where the percentage would overflow.
 fn noise_text(noise: f64) -> String {
     let pct = noise * 100.0;
-    if pct.is_finite() { format!("{pct}%") } else { format!("γ = {noise:e}") }
+    if pct.is_finite() { format!("{}%", super::output::fmt_f64(pct)) } else { format!("γ = {noise:e}") }
 }
 
 #[cfg(test)]
@@ -201,6 +201,7 @@ mod tests {
     fn noise_text_never_prints_inf() {
         assert_eq!(noise_text(0.05), "5%");
         assert_eq!(noise_text(1e308), "γ = 1e308");
+        assert_eq!(noise_text(1e300), "1e302%");
     }
 
     #[test]
