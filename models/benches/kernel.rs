@@ -1,6 +1,8 @@
 //! Fluid-kernel benchmark (plain binary, medians). Run:
 //! `cargo bench -p pisces-models --bench kernel`
-//! Env: PISCES_KERNEL_AVX2=1 / PISCES_KERNEL_SCALAR=1 force a code path.
+//! `-- --path NAME` (scalar, avx2, avx512, avx512-rows) forces a code path of the pair loop.
+//! Also checks the set-up requirement (median under 10 ms), which a test cannot do
+//! reliably on a shared machine.
 
 use pisces_models::swimmer::kernel::{Brinkmanlet, FluidKernel};
 use std::hint::black_box;
@@ -9,6 +11,7 @@ use std::time::Instant;
 /// CPU time of this thread (s): the machine is shared, so wall time over-states.
 fn cpu_now() -> f64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a pointer to a live local.
     unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     ts.tv_sec as f64 + 1e-9 * ts.tv_nsec as f64
 }
@@ -50,7 +53,14 @@ fn forces(n: usize) -> (Vec<f64>, Vec<f64>) {
     (fx, fy)
 }
 
+/// The `--path NAME` argument, if given.
+fn path_arg() -> Option<String> {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter().position(|a| a == "--path").and_then(|i| args.get(i + 1).cloned())
+}
+
 fn main() {
+    let path = path_arg();
     let delta = 0.045;
     // set-up time for 20 values of alpha in (0, 2]
     let mut setup = Vec::new();
@@ -71,9 +81,18 @@ fn main() {
         1e3 * setup.iter().cloned().fold(0.0, f64::max),
         1e3 * st0
     );
+    // The requirement: set-up under 10 ms per (alpha, delta).
+    let med = median(setup.clone());
+    println!("setup requirement (median < 10 ms): {}", if med < 0.010 { "met" } else { "NOT MET" });
 
     let alpha = 1.0;
-    let kern = Brinkmanlet::new(alpha, delta).unwrap();
+    let mut kern = Brinkmanlet::new(alpha, delta).unwrap();
+    if let Some(p) = &path
+        && !kern.set_code_path(p)
+    {
+        eprintln!("--path {p}: unknown, or this CPU lacks it; using {}", kern.code_path());
+    }
+    println!("code path: {}", kern.code_path());
     for nsw in [1usize, 2] {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         for s in 0..nsw {

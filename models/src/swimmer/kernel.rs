@@ -157,7 +157,8 @@ impl FluidKernel for Stokeslet {
 /// ([`exact::h1_shift`]), so it is continuous in α and equals the Stokeslet's at α = 0.
 ///
 /// Built once per (α, δ): a piecewise-polynomial table of H1, H2 in s = r² (relative error
-/// ~1e-13 of the local variation) for r < 2048; beyond that the slow exact evaluation.
+/// ~1e-13 of the local variation) for s < 2^21 (r < 1448); beyond that the slow exact
+/// evaluation. The pair loop's code path is detected once per process (`fast::Path`).
 #[derive(Debug, Clone)]
 pub struct Brinkmanlet {
     alpha: f64,
@@ -178,8 +179,12 @@ impl Brinkmanlet {
     pub fn delta(&self) -> f64 {
         self.delta
     }
-    /// Force a code path of the pair loop ("scalar", "avx2", "avx512", "avx512-rows");
-    /// false (and nothing changed) when this CPU lacks it. For tests and benches.
+    /// The code path of the pair loop in use ("scalar", "avx2", "avx512", "avx512-rows").
+    pub fn code_path(&self) -> &'static str {
+        self.path.name()
+    }
+    /// The one override of the detected code path ("scalar", "avx2", "avx512", "avx512-rows"),
+    /// for tests and benches; false (nothing changed) when this CPU lacks it.
     #[doc(hidden)]
     pub fn set_code_path(&mut self, name: &str) -> bool {
         match fast::Path::named(name) {
@@ -197,7 +202,7 @@ impl Brinkmanlet {
         }
         exact::Exact::new(self.alpha, self.delta).coefficients(r)
     }
-    /// (H1, H2) beyond the table (s ≥ 2^22): exact evaluation.
+    /// (H1, H2) beyond the table (s ≥ 2^21, r ≥ 1448): exact evaluation.
     fn far(&self, r: f64) -> (f64, f64) {
         if !r.is_finite() {
             return (f64::NAN, f64::NAN);

@@ -1,16 +1,22 @@
 //! The hot loops: pair sums over a `Table` (docs/kernel.md §4).
 //!
-//! `velocities`: upper-triangle pairs (i < j) row by row; a row's j run is processed in
-//! chunks of LANES (AVX-512: 8, AVX2: 4, scalar: 1) reading zero-force padding past the
-//! end; u_i is accumulated in a register, u_j in memory; self terms are H1(0) f_i. The
-//! order of every sum is fixed, so results are bitwise reproducible on a given machine
-//! (the code path is picked once per process by CPU feature detection).
+//! `velocities`: upper-triangle pairs (i < j). With AVX-512 + FMA, tiles of 8 × 8 points
+//! (`sym_tiled`); with AVX2 + FMA (and the `avx512-rows` loop kept for comparison), row by
+//! row in chunks of 4 (8) reading zero-force padding past the end, u_i in a register, u_j
+//! in memory; scalar otherwise. Self terms are H1(0) f_i. The order of every sum is fixed,
+//! so results are bitwise reproducible on a given machine (the code path is detected once
+//! per process; `Brinkmanlet::set_code_path` overrides it for tests and benches).
 
 use super::table::{HALF, NC, SHIFT, STRIDE, Table};
+use std::sync::OnceLock;
 
-/// Which implementation of the loops this CPU runs.
+/// Which implementation of the loops runs. Only [`Path::detect`] and [`Path::named`] build
+/// one, after checking the CPU's features: that is what makes the `unsafe` SIMD calls sound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Path {
+pub struct Path(Imp);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Imp {
     Scalar,
     #[cfg(target_arch = "x86_64")]
     Avx2,
@@ -21,39 +27,59 @@ pub enum Path {
     Avx512Rows,
 }
 
+/// The names [`Path::named`] knows.
+const NAMES: [&str; 4] = ["scalar", "avx2", "avx512", "avx512-rows"];
+
 impl Path {
+    /// The fastest path this CPU has, detected once per process.
     pub fn detect() -> Path {
+        static DETECTED: OnceLock<Path> = OnceLock::new();
+        *DETECTED.get_or_init(Self::fastest)
+    }
+
+    fn fastest() -> Path {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::env::var_os("PISCES_KERNEL_SCALAR").is_some() {
-                return Path::Scalar;
+            let fma = std::arch::is_x86_feature_detected!("fma");
+            if std::arch::is_x86_feature_detected!("avx512f") && fma {
+                return Path(Imp::Avx512);
             }
-            if std::arch::is_x86_feature_detected!("avx512f") && std::env::var_os("PISCES_KERNEL_AVX2").is_none() {
-                if std::env::var_os("PISCES_KERNEL_ROWS").is_some() {
-                    return Path::Avx512Rows;
-                }
-                return Path::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                return Path::Avx2;
+            if std::arch::is_x86_feature_detected!("avx2") && fma {
+                return Path(Imp::Avx2);
             }
         }
-        Path::Scalar
+        Path(Imp::Scalar)
     }
-    /// The path of this name, if this CPU has it.
+
+    /// The path of this name ("scalar", "avx2", "avx512", "avx512-rows"), if this CPU has
+    /// every feature its loop is compiled for.
     pub fn named(name: &str) -> Option<Path> {
         #[cfg(target_arch = "x86_64")]
         {
+            let fma = std::arch::is_x86_feature_detected!("fma");
             let avx512 = std::arch::is_x86_feature_detected!("avx512f");
-            let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+            let avx2 = std::arch::is_x86_feature_detected!("avx2");
             match name {
-                "avx512" if avx512 => return Some(Path::Avx512),
-                "avx512-rows" if avx512 => return Some(Path::Avx512Rows),
-                "avx2" if avx2 => return Some(Path::Avx2),
+                "avx512" if avx512 && fma => return Some(Path(Imp::Avx512)),
+                "avx512-rows" if avx512 => return Some(Path(Imp::Avx512Rows)),
+                "avx2" if avx2 && fma => return Some(Path(Imp::Avx2)),
                 _ => {}
             }
         }
-        if name == "scalar" { Some(Path::Scalar) } else { None }
+        if name == "scalar" { Some(Path(Imp::Scalar)) } else { None }
+    }
+
+    /// The path's name, as [`Path::named`] takes it.
+    pub fn name(self) -> &'static str {
+        match self.0 {
+            Imp::Scalar => NAMES[0],
+            #[cfg(target_arch = "x86_64")]
+            Imp::Avx2 => NAMES[1],
+            #[cfg(target_arch = "x86_64")]
+            Imp::Avx512 => NAMES[2],
+            #[cfg(target_arch = "x86_64")]
+            Imp::Avx512Rows => NAMES[3],
+        }
     }
 }
 
@@ -110,15 +136,38 @@ fn eval(tab: &Table, s: f64) -> (f64, f64) {
 /// Symmetric pair sum; `sc` holds n points, padded; on return sc.u, sc.v hold Σ_j S f_j
 /// without the tabulated constant (the caller adds h1_const Σ f).
 pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
-    match path {
-        Path::Scalar => sym_scalar(tab, n, sc),
+    check_scratch(tab, n, sc);
+    match path.0 {
+        Imp::Scalar => sym_scalar(tab, n, sc),
+        // The three SIMD arms: `path` was built by detection, so the CPU has the features
+        // the loop is compiled for; `check_scratch` asserted the padded lengths, the zero
+        // forces past n and the table range that the loops' unchecked reads rely on.
         #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => unsafe { x86::sym_avx2(tab, n, sc) },
+        // SAFETY: detected avx2 + fma; buffers checked above.
+        Imp::Avx2 => unsafe { x86::sym_avx2(tab, n, sc) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => unsafe { x86::sym_tiled(tab, n, sc) },
+        // SAFETY: detected avx512f + fma; buffers checked above.
+        Imp::Avx512 => unsafe { x86::sym_tiled(tab, n, sc) },
         #[cfg(target_arch = "x86_64")]
-        Path::Avx512Rows => unsafe { x86::sym_avx512t(tab, n, sc) },
+        // SAFETY: detected avx512f; buffers checked above.
+        Imp::Avx512Rows => unsafe { x86::sym_avx512t(tab, n, sc) },
     }
+}
+
+/// What the SIMD loops read without bounds checks: every buffer at least n + PAD long,
+/// forces zero past n, and every pair distance inside the table (NaN allowed: it maps to
+/// the first interval); u, v zero on entry.
+fn check_scratch(tab: &Table, n: usize, sc: &Scratch<'_>) {
+    let len = n + PAD;
+    for (name, b) in [("x", &*sc.x), ("y", &*sc.y), ("fx", &*sc.fx), ("fy", &*sc.fy), ("u", &*sc.u), ("v", &*sc.v)] {
+        assert!(b.len() >= len, "scratch buffer {name} has {} entries, the loops need n + PAD = {len}", b.len());
+    }
+    assert!(sc.fx[n..len].iter().chain(&sc.fy[n..len]).all(|&f| f == 0.0), "forces past n must be zero");
+    debug_assert!(sc.u[..len].iter().chain(&sc.v[..len]).all(|&u| u == 0.0), "u, v must be zero on entry");
+    let span = |v: &[f64]| v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let ((x0, x1), (y0, y1)) = (span(&sc.x[..len]), span(&sc.y[..len]));
+    let d2 = (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0);
+    assert!(!(d2 >= tab.s_max()), "a pair distance lies beyond the table (s = {d2})");
 }
 
 fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
@@ -190,6 +239,8 @@ mod x86 {
     use super::*;
     use std::arch::x86_64::*;
 
+    /// # Safety
+    /// The CPU has avx2 and fma; the buffers meet [`check_scratch`].
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn sym_avx2(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         let (h10, _) = tab.eval(0.0);
@@ -206,6 +257,9 @@ mod x86 {
         let pu = sc.u.as_mut_ptr();
         let pv = sc.v.as_mut_ptr();
         for i in 0..n {
+            // SAFETY: i < n and the 4-wide loads at j < n end before n + 4 ≤ n + PAD (lengths checked by
+            // `check_scratch`); the gathers read table lines of s clamped to [s_lo, s_hi]; the caller has avx2
+            // and fma.
             unsafe {
                 let xi = _mm256_set1_pd(*px.add(i));
                 let yi = _mm256_set1_pd(*py.add(i));
@@ -263,6 +317,8 @@ mod x86 {
         _mm_cvtsd_f64(_mm_add_sd(s, h))
     }
 
+    /// # Safety
+    /// The CPU has avx512f; the buffers meet [`check_scratch`].
     #[target_feature(enable = "avx512f")]
     pub unsafe fn sym_avx512t(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         let (h10, _) = tab.eval(0.0);
@@ -278,6 +334,9 @@ mod x86 {
         let pu = sc.u.as_mut_ptr();
         let pv = sc.v.as_mut_ptr();
         for i in 0..n {
+            // SAFETY: i < n and the 8-wide loads at j < n end before n + 8 = n + PAD (lengths checked by
+            // `check_scratch`); the line loads read table lines of s clamped to [s_lo, s_hi]; the caller has
+            // avx512f.
             unsafe {
                 let xi = _mm512_set1_pd(*px.add(i));
                 let yi = _mm512_set1_pd(*py.add(i));
@@ -389,6 +448,8 @@ mod x86 {
     #[inline]
     #[target_feature(enable = "avx512f,fma")]
     unsafe fn lines8<const EO: bool>(cf: *const f64, kp: *const u64, t: __m512d) -> (__m512d, __m512d) {
+        // SAFETY: the caller passes 8 readable line offsets at kp, each the start of a 64-byte aligned line of
+        // the table at cf (from `index8` on s inside the table).
         unsafe {
             let ld = |m: usize| std::ptr::read_volatile(kp.add(m)) as usize;
             let r0 = _mm512_load_pd(cf.add(ld(0)));
@@ -491,6 +552,9 @@ mod x86 {
     /// No horizontal sums, no misaligned read-modify-write of u_j. Needs buffers of
     /// length ≥ 8 ⌈n/8⌉ (PAD = 8) with zero forces past n, every pair s below the table
     /// end, and sc.u, sc.v zero on entry.
+    ///
+    /// # Safety
+    /// The CPU has avx512f and fma; the buffers meet [`check_scratch`].
     #[target_feature(enable = "avx512f,fma")]
     pub unsafe fn sym_tiled(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         #[repr(C, align(64))]
@@ -559,6 +623,9 @@ mod x86 {
         }
         for ti in 0..nt {
             let i0 = 8 * ti;
+            // SAFETY: the tile loads stay below 8 ⌈n/8⌉ ≤ n + PAD (asserted above); line offsets come from
+            // `index8` on pair distances inside the table (the caller's range check); the caller has avx512f
+            // and fma.
             unsafe {
                 let xi = _mm512_loadu_pd(px.add(i0));
                 let yi = _mm512_loadu_pd(py.add(i0));
@@ -619,6 +686,9 @@ mod x86 {
         // the n mod 8 points past the last full tile: row by row against every earlier
         // point (chunks of 8, lanes j ≥ i masked), u_j through aligned memory
         for i in 8 * nt..n {
+            // SAFETY: the tile loads stay below 8 ⌈n/8⌉ ≤ n + PAD (asserted above); line offsets come from
+            // `index8` on pair distances inside the table (the caller's range check); the caller has avx512f
+            // and fma.
             unsafe {
                 let xi = _mm512_set1_pd(*px.add(i));
                 let yi = _mm512_set1_pd(*py.add(i));
@@ -670,5 +740,27 @@ mod x86 {
                 *pv.add(i) += sv + h10 * *pfy.add(i);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    #[should_panic(expected = "n + PAD")]
+    fn short_buffers_are_refused_before_any_unchecked_read() {
+        let tab = Table::new(1.0, 0.045);
+        let (mut x, mut y, mut fx, mut fy, mut u, mut v) =
+            (vec![0.0; 10], vec![0.0; 10], vec![0.0; 10], vec![0.0; 10], vec![0.0; 10], vec![0.0; 10]);
+        let mut sc = Scratch { x: &mut x, y: &mut y, fx: &mut fx, fy: &mut fy, u: &mut u, v: &mut v };
+        velocities_sym(Path::detect(), &tab, 5, &mut sc);
+    }
+
+    #[test]
+    fn detection_gives_a_path_this_cpu_has() {
+        let p = Path::detect();
+        assert_eq!(Path::named(p.name()), Some(p));
+        assert_eq!(Path::detect(), p);
     }
 }
