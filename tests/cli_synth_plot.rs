@@ -161,7 +161,10 @@ fn plot_draws_corner_and_stages_and_prints_the_table() {
     // --out, --stage and --all-stages.
     assert_ok(&run_in(d, &["plot", "run", "--out", "pics", "--stage", "1", "--all-stages"]));
     assert!(d.join("pics/corner_stage_001.png").is_file());
-    let n_stages = std::fs::read_dir(d.join("run/stages")).unwrap().count();
+    let n_stages = std::fs::read_dir(d.join("run/stages"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("stage_"))
+        .count();
     assert!(d.join(format!("pics/corner_stage_{n_stages:03}.svg")).is_file());
 
     // The table, with a reference file matched by run directory name.

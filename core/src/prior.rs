@@ -222,9 +222,8 @@ fn normal_ln_pdf(x: f64, mean: f64, sd: f64) -> f64 {
     -0.5 * z * z - sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
 }
 
-/// A truncated normal. The mass is computed without cancellation (erf differences across
-/// 0, the midpoint rule on intervals narrow against the normal's scale); sampling inverts
-/// the CDF on the side with the smaller tail, or rejects from a uniform on narrow intervals.
+/// A truncated normal whose mass is computed without cancellation; sampled by inverting the
+/// CDF on the smaller-tail side, or by rejection from a uniform on narrow intervals.
 struct TruncNormal {
     mean: f64,
     sd: f64,

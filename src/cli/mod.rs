@@ -87,3 +87,26 @@ pub fn error_text(err: &anyhow::Error) -> String {
     }
     text
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_quoted_cause_is_not_repeated() {
+        let io = std::io::Error::other("Is a directory (os error 21)");
+        let wrapped = anyhow::Error::new(io).context("x.csv: Is a directory (os error 21)").context("cannot finish");
+        assert_eq!(error_text(&wrapped), "cannot finish: x.csv: Is a directory (os error 21)");
+        let plain = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(error_text(&plain), "outer: inner");
+    }
+
+    #[test]
+    fn thread_counts_are_capped_per_core() {
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+        assert_eq!(capped_threads(1), (1, None));
+        let (n, w) = capped_threads(10_000);
+        assert_eq!(n, cores * THREADS_PER_CORE);
+        assert!(w.unwrap().contains("capped"));
+    }
+}

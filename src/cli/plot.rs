@@ -148,7 +148,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
     let nominal = match nominal_values(dir, &names) {
         Ok(v) => v,
         Err(e) => {
-            super::eprint_line(&format!("note: {}: no nominal values ({e:#})", dir.display()));
+            super::eprint_line(&format!("note: {}: no nominal values ({})", dir.display(), super::error_text(&e)));
             vec![None; names.len()]
         }
     };
@@ -526,7 +526,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for d in &args.run_dirs {
             match load_run(d) {
                 Ok(r) => runs.push(r),
-                Err(e) if !d.exists() => super::eprint_line(&format!("note: skipping {}: {e:#}", d.display())),
+                Err(e) if !d.exists() => {
+                    super::eprint_line(&format!("note: skipping {}: {}", d.display(), super::error_text(&e)))
+                }
                 Err(e) => return Err(e),
             }
         }

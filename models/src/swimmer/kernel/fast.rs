@@ -154,9 +154,8 @@ pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
     }
 }
 
-/// What the SIMD loops read without bounds checks: every buffer at least n + PAD long,
-/// forces zero past n, and every pair distance inside the table (NaN allowed: it maps to
-/// the first interval); u, v zero on entry.
+/// Assert what the SIMD loops rely on: buffers of n + PAD, zero forces past n, u = v = 0,
+/// every pair distance inside the table (NaN allowed: it maps to the first interval).
 fn check_scratch(tab: &Table, n: usize, sc: &Scratch<'_>) {
     let len = n + PAD;
     for (name, b) in [("x", &*sc.x), ("y", &*sc.y), ("fx", &*sc.fx), ("fy", &*sc.fy), ("u", &*sc.u), ("v", &*sc.v)] {
