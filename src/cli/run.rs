@@ -10,8 +10,8 @@ use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIM
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
-use pisces_samplers::driver::{self, CHECKPOINT_FILE, Checkpointing};
-use pisces_samplers::{Metropolis, RunResult, SampleSet, SamplerConfig, SamplerError, Tmcmc, bridge_sampling};
+use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing};
+use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -335,17 +335,7 @@ fn check_out_dir(
     if args.resume {
         if checkpoint.exists() {
             // Read it now (fingerprint, integrity), before anything in DIR is replaced.
-            let steps = match sampler {
-                SamplerConfig::Tmcmc(o) => {
-                    driver::load(cp, &Tmcmc::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?)
-                        .map(|l| l.map(|l| l.steps_done))
-                }
-                SamplerConfig::Metropolis(o) => {
-                    driver::load(cp, &Metropolis::new(o.clone()).map_err(|e| sampler_error(&args.config, e))?)
-                        .map(|l| l.map(|l| l.steps_done))
-                }
-            };
-            let steps = steps.map_err(|e| sampler_error(&args.config, e))?;
+            let steps = sampler.check_checkpoint(cp).map_err(|e| sampler_error(&args.config, e))?;
             if let Some(k) = steps {
                 check_inputs(out, inputs)?;
                 check_stages(out, k)?;
@@ -540,6 +530,7 @@ pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String
         correlation: summary::correlation(&result.names, &cols),
         log_evidence,
         evaluations: result.counts,
+        cost: result.cost,
         steps: result.steps.clone(),
         diagnostics: result.diagnostics.clone(),
         data_sha256: None,
