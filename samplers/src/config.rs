@@ -65,14 +65,16 @@ impl SamplerConfig {
     }
 
     /// Read and check the checkpoint in `cp.dir` (integrity, sampler, fingerprint) without
-    /// running anything; `Ok` also when there is none.
-    pub fn check_checkpoint(&self, cp: &Checkpointing) -> Result<(), SamplerError> {
+    /// running anything: the steps it holds, `None` when there is none.
+    pub fn check_checkpoint(&self, cp: &Checkpointing) -> Result<Option<usize>, SamplerError> {
         match self {
             SamplerConfig::Tmcmc(o) if o.surrogate.is_some() => {
-                driver::load(cp, &SurrogateTmcmc::new(o.clone())?).map(|_| ())
+                driver::load(cp, &SurrogateTmcmc::new(o.clone())?).map(|l| l.map(|l| l.steps_done))
             }
-            SamplerConfig::Tmcmc(o) => driver::load(cp, &Tmcmc::new(o.clone())?).map(|_| ()),
-            SamplerConfig::Metropolis(o) => driver::load(cp, &Metropolis::new(o.clone())?).map(|_| ()),
+            SamplerConfig::Tmcmc(o) => driver::load(cp, &Tmcmc::new(o.clone())?).map(|l| l.map(|l| l.steps_done)),
+            SamplerConfig::Metropolis(o) => {
+                driver::load(cp, &Metropolis::new(o.clone())?).map(|l| l.map(|l| l.steps_done))
+            }
         }
     }
 

@@ -61,11 +61,15 @@ fn run() -> u8 {
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
         if n == 0 {
-            eprintln!("error: --threads: must be at least 1");
+            super::eprint_line("error: --threads: must be at least 1");
             return 2;
         }
+        let (n, warning) = super::capped_threads(n);
+        if let Some(w) = warning {
+            super::eprint_line(&w);
+        }
         if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
-            eprintln!("error: --threads {n}: cannot start the thread pool: {e}");
+            super::eprint_line(&format!("error: --threads {n}: cannot start the thread pool: {e}"));
             return 1;
         }
     }
@@ -79,7 +83,7 @@ fn run() -> u8 {
     match result {
         Ok(()) => 0,
         Err(err) => {
-            eprintln!("error: {err:#}");
+            super::eprint_line(&format!("error: {}", super::error_text(&err)));
             super::exit_code(&err)
         }
     }
