@@ -565,6 +565,11 @@ pub fn next_exponent_offset(
         }
         hi = lo;
     }
+    Ok(q + bisect(&cov, lo, hi, target_cov)).map(|next| if next >= 1.0 { 1.0 } else { next })
+}
+
+/// The largest increment in [lo, hi] with cov ≤ target (cov non-decreasing, cov(lo) ≤ target).
+fn bisect(cov: &dyn Fn(f64) -> f64, mut lo: f64, mut hi: f64, target_cov: f64) -> f64 {
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
         if mid <= lo || mid >= hi {
@@ -572,8 +577,7 @@ pub fn next_exponent_offset(
         }
         if cov(mid) > target_cov { hi = mid } else { lo = mid }
     }
-    let next = q + lo;
-    Ok(if next >= 1.0 { 1.0 } else { next })
+    lo
 }
 
 fn next_exponent_shifted(ln_l: &[f64], off: &[f64], q: f64, target_cov: f64) -> Result<f64, SamplerError> {
@@ -606,16 +610,8 @@ fn next_exponent_shifted(ln_l: &[f64], off: &[f64], q: f64, target_cov: f64) -> 
     if cov(0.0) > target_cov {
         return Ok(q);
     }
-    let (mut lo, mut hi) = (0.0, room);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
-            break;
-        }
-        if cov(mid) > target_cov { hi = mid } else { lo = mid }
-    }
-    let next = q + lo;
-    Ok(if next >= 1.0 { 1.0 } else { next })
+    let (lo, hi) = (0.0, room);
+    Ok(q + bisect(&cov, lo, hi, target_cov)).map(|next| if next >= 1.0 { 1.0 } else { next })
 }
 
 /// Multinomial resampling: `n` draws with probabilities ∝ `weights` (non-negative, at

@@ -366,14 +366,7 @@ impl SurrogateTmcmc {
         xs: Vec<Vec<f64>>,
         progress: &dyn Progress,
     ) -> (u64, u64) {
-        let outs: Vec<Option<Vec<f64>>> = xs
-            .par_iter()
-            .map(|m| {
-                let o = post.model_outputs(m);
-                progress.advance(1);
-                o
-            })
-            .collect();
+        let outs = exact_runs(post, &xs, progress);
         let mut failures = 0;
         for (m, o) in xs.into_iter().zip(outs) {
             match o {
@@ -497,14 +490,7 @@ impl SurrogateTmcmc {
             &format!("stage {}: exact correction, {} model runs", st.tmcmc.stage, runs.len()),
             runs.len() as u64,
         );
-        let outs: Vec<Option<Vec<f64>>> = runs
-            .par_iter()
-            .map(|mp| {
-                let o = post.model_outputs(mp);
-                progress.advance(1);
-                o
-            })
-            .collect();
+        let outs = exact_runs(post, &runs, progress);
         let mut ln_l = Vec::with_capacity(m);
         let mut ln_w = Vec::with_capacity(m);
         for &i in &indices {
@@ -539,6 +525,17 @@ impl SurrogateTmcmc {
         ));
         (c, runs, outs)
     }
+}
+
+/// Exact model runs at these model parameters, in parallel, in order (`None`: failed).
+fn exact_runs(post: &Posterior, xs: &[Vec<f64>], progress: &dyn Progress) -> Vec<Option<Vec<f64>>> {
+    xs.par_iter()
+        .map(|m| {
+            let o = post.model_outputs(m);
+            progress.advance(1);
+            o
+        })
+        .collect()
 }
 
 fn normalise(m: &[f64], center: &[f64], scale: &[f64]) -> Vec<f64> {
