@@ -3,7 +3,7 @@
 //!
 //! `cargo run --release -p pisces-samplers --example explore_tmcmc -- [coverage|stages]`
 //!
-//! `coverage` reads REPS, N, COV, SCALE, BURN, ADAPT, TACC, MCL, SIGMA, M2, M6 from the
+//! `coverage` reads REPS, PAPER, N, COV, SCALE, BURN, ADAPT, TACC, MCL, SIGMA, M2, M6 from the
 //! environment (it is a plain program, not library code).
 
 #[path = "../tests/common/mod.rs"]
@@ -11,6 +11,7 @@ mod common;
 
 use common::{LinearGaussian, moments};
 use pisces_samplers::driver::{self, no_observer};
+use pisces_samplers::tmcmc::Kernel;
 use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};
 
 fn run(problem: &LinearGaussian, opts: TmcmcOptions) -> pisces_samplers::RunResult {
@@ -31,6 +32,7 @@ fn explore_coverage() {
     let reps: u64 = std::env::var("REPS").ok().and_then(|v| v.parse().ok()).unwrap_or(20);
     let env = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok()).unwrap_or(d);
     let base = TmcmcOptions {
+        kernel: if env("PAPER", 1.0) > 0.0 { Kernel::Paper } else { Kernel::Adaptive },
         burn_in: env("BURN", 0.0) as usize,
         scale: env("SCALE", 0.2),
         adapt_scale: env("ADAPT", 0.0) > 0.0,
