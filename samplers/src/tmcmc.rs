@@ -871,7 +871,7 @@ impl Sampler for Tmcmc {
         let mut warnings: Vec<String> = vec![];
         if lineages < MIN_LINEAGES {
             warnings.push(format!(
-                "only {lineages} stage-0 lineages survive: the log-evidence standard error rests on few clusters and is likely too small; raise `samples` or `burn_in`, or set `adapt_scale = true`"
+                "only {lineages} stage-0 lineages survive: the log-evidence standard error rests on few clusters and is likely too small; raise `samples` (with kernel = \"paper\": also `burn_in`, or `adapt_scale = true`)"
             ));
         }
         if let Some(s) = stages.iter().find(|s| s.acceptance < 0.05) {
