@@ -5,6 +5,6 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 cargo build --release --quiet
-for e in e1_01 e2_01; do
+for e in e1_01 e2_01 e1_10 e1_20; do
   ./target/release/pisces run "examples/surrogate/$e.toml" --out "results/surrogate/$e" --resume
 done
