@@ -215,6 +215,21 @@ impl Tmcmc {
 }
 
 impl Tmcmc {
+    /// Warnings about a finished run: few surviving lineages, a stage that barely moved.
+    pub fn warnings(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> Vec<String> {
+        let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
+        let mut warnings: Vec<String> = vec![];
+        if lineages < MIN_LINEAGES {
+            warnings.push(format!(
+                "only {lineages} stage-0 lineages survive: the log-evidence standard error rests on few clusters and is likely too small; raise `samples` (with kernel = \"paper\": also `burn_in`, or `adapt_scale = true`)"
+            ));
+        }
+        if let Some(s) = stages.iter().find(|s| s.acceptance < 0.05) {
+            warnings.push(format!("stage {}: acceptance rate {:.3} is very low", s.stage, s.acceptance));
+        }
+        warnings
+    }
+
     /// Stage 0 on any target (the sampler's `init`).
     pub fn init_with<T: Target>(&self, post: &T, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
         let n = self.options.samples;
@@ -347,7 +362,6 @@ impl Tmcmc {
                 (outs, mix, ind.jitter.max(rw.jitter))
             }
         };
-        let chol_jitter = jitter;
 
         let mut samples = Vec::with_capacity(n);
         let mut ln_likelihood = Vec::with_capacity(n);
@@ -386,7 +400,7 @@ impl Tmcmc {
             acceptance: if prop > 0 { acc as f64 / prop as f64 } else { 0.0 },
             scale: b,
             out_of_support: outside,
-            proposal_jitter: chol_jitter,
+            proposal_jitter: jitter,
             eve_lineages: lineages.len(),
             evaluations: spent.evaluations,
             failures: spent.failures,
@@ -720,7 +734,6 @@ fn mutate_adaptive<T: Target>(
             }
         });
         steps += 1;
-        progress.advance(0);
         // Largest |correlation| between start and current value over the parameters.
         corr = 0.0f64;
         for j in 0..d {
@@ -868,15 +881,7 @@ impl Sampler for Tmcmc {
         }
         let ev = evidence_of(st);
         let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
-        let mut warnings: Vec<String> = vec![];
-        if lineages < MIN_LINEAGES {
-            warnings.push(format!(
-                "only {lineages} stage-0 lineages survive: the log-evidence standard error rests on few clusters and is likely too small; raise `samples` (with kernel = \"paper\": also `burn_in`, or `adapt_scale = true`)"
-            ));
-        }
-        if let Some(s) = stages.iter().find(|s| s.acceptance < 0.05) {
-            warnings.push(format!("stage {}: acceptance rate {:.3} is very low", s.stage, s.acceptance));
-        }
+        let warnings = self.warnings(st, stages);
         let diagnostics = serde_json::json!({
             "warnings": warnings,
             "stages": st.stage,

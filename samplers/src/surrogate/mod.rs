@@ -263,8 +263,18 @@ struct Emulator {
 }
 
 impl Emulator {
+    fn new(gp: Kriging, post: &Posterior, st: &SurrogateState) -> Emulator {
+        Emulator {
+            gp,
+            center: st.center.clone(),
+            scale: st.scale.clone(),
+            n_model: post.n_model(),
+            n_out: post.n_outputs(),
+        }
+    }
+
     fn norm(&self, m: &[f64]) -> Vec<f64> {
-        m.iter().zip(&self.center).zip(&self.scale).map(|((x, c), s)| (x - c) / s).collect()
+        normalise(m, &self.center, &self.scale)
     }
 
     fn ln_likelihood(&self, post: &Posterior, theta: &[f64]) -> f64 {
@@ -338,23 +348,18 @@ impl SurrogateTmcmc {
         let xs: Vec<Vec<f64>> = st.train_x.iter().map(|m| normalise(m, &st.center, &st.scale)).collect();
         let gp = Kriging::with_hyper(self.options.kernel, &xs, &st.train_y, &st.hyper)
             .ok_or_else(|| emulator_error("rebuilding"))?;
-        Ok(Emulator {
-            gp,
-            center: st.center.clone(),
-            scale: st.scale.clone(),
-            n_model: post.n_model(),
-            n_out: post.n_outputs(),
-        })
+        Ok(Emulator::new(gp, post, st))
     }
 
-    /// Refit the lengths (from the previous ones) after the training set grew.
-    fn refit(&self, st: &mut SurrogateState) -> Result<(), SamplerError> {
+    /// Refit the lengths (from the previous ones) after the training set grew, and return
+    /// the emulator at them (the same bits [`build`](Self::build) gives from the state).
+    fn refit(&self, post: &Posterior, st: &mut SurrogateState) -> Result<Emulator, SamplerError> {
         let xs: Vec<Vec<f64>> = st.train_x.iter().map(|m| normalise(m, &st.center, &st.scale)).collect();
         let start = (!st.hyper.is_empty()).then_some(st.hyper.as_slice());
-        let (_, h) =
+        let (gp, h) =
             Kriging::fit(self.options.kernel, &xs, &st.train_y, start).ok_or_else(|| emulator_error("fitting"))?;
         st.hyper = h;
-        Ok(())
+        Ok(Emulator::new(gp, post, st))
     }
 
     /// Exact runs at these model parameters (in parallel, in order); successes join the
@@ -669,8 +674,7 @@ impl Sampler for SurrogateTmcmc {
                 post.first_failure().unwrap_or_default()
             )));
         }
-        self.refit(&mut st)?;
-        let emu = self.build(post, &st)?;
+        let emu = self.refit(post, &mut st)?;
         let target = Emulated { post, emu: &emu, calls: AtomicU64::new(0) };
         st.tmcmc = self.tmcmc.init_with(&target, progress)?;
         st.tmcmc.init_counts = post.counts();
@@ -696,8 +700,9 @@ impl Sampler for SurrogateTmcmc {
         let mut bound_before = None;
         let mut bound;
         let mut batches = 0;
+        let mut off;
         loop {
-            let off: Vec<f64> = offsets(st.tmcmc.q, &ln_new, &st.tmcmc.ln_likelihood);
+            off = offsets(st.tmcmc.q, &ln_new, &st.tmcmc.ln_likelihood);
             let q_next = next_exponent_offset(&ln_new, Some(&off), st.tmcmc.q, self.tmcmc.options.target_cov)?;
             let bounds: Vec<f64> = err.iter().map(|e| q_next * e).collect();
             bound = quantile(&bounds, so.quantile);
@@ -719,8 +724,7 @@ impl Sampler for SurrogateTmcmc {
                 picks.len() as u64,
             );
             self.train_on(post, &mut st, picks, progress);
-            self.refit(&mut st)?;
-            emu = self.build(post, &st)?;
+            emu = self.refit(post, &mut st)?;
             progress.end(&format!("stage {}: emulator trained on {} runs", st.tmcmc.stage, st.train_x.len()));
             (ln_new, err) = self.predict_all(post, &emu, &st.tmcmc.samples);
             calls += ln_new.len() as u64;
@@ -788,7 +792,7 @@ impl Sampler for SurrogateTmcmc {
                             None => st.failed_x.push(x),
                         }
                     }
-                    self.refit(&mut st)?;
+                    self.refit(post, &mut st)?;
                 }
                 diag.correction_accepted = Some(accept);
             }
@@ -803,7 +807,6 @@ impl Sampler for SurrogateTmcmc {
 
         // 3. One TMCMC stage on the emulated posterior; the samples' weights carry the
         //    emulator's change since they were drawn.
-        let off = offsets(st.tmcmc.q, &ln_new, &st.tmcmc.ln_likelihood);
         let mut tm = std::mem::take(&mut st.tmcmc);
         tm.ln_likelihood = ln_new;
         let target = Emulated { post, emu: &emu, calls: AtomicU64::new(0) };
@@ -873,10 +876,7 @@ impl Sampler for SurrogateTmcmc {
         let tmcmc_stages: Vec<TmcmcStage> = stages.iter().filter_map(|s| s.tmcmc.clone()).collect();
         let mut base = self.tmcmc.finish(post, &st.tmcmc, &tmcmc_stages)?;
         let emu_ev = evidence_of(&st.tmcmc);
-        let mut warnings: Vec<String> = base.diagnostics["warnings"]
-            .as_array()
-            .map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect())
-            .unwrap_or_default();
+        let mut warnings = self.tmcmc.warnings(&st.tmcmc, &tmcmc_stages);
         let (posterior, log_evidence, correction_json) = match &st.correction {
             None => {
                 warnings.push(
