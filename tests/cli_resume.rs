@@ -80,6 +80,18 @@ fn killed_run_resumes_to_identical_files() {
     assert_ok(&o);
     assert!(stderr(&o).contains("resumed from the checkpoint"), "{}", stderr(&o));
     assert_same_results(&d.join("ref"), &d.join("cut"));
+
+    // timing.json keeps the killed invocation's time (written after every step) beside the
+    // resumed one's, and adds them up; their steps make up the whole run.
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("cut/timing.json")).unwrap()).unwrap();
+    let inv = t["invocations"].as_array().unwrap();
+    assert_eq!(inv.len(), 2, "{t}");
+    let steps: u64 = inv.iter().map(|i| i["steps_run"].as_u64().unwrap()).sum();
+    assert!(inv[0]["steps_run"].as_u64().unwrap() >= 1, "{t}");
+    assert_eq!(steps as usize, ref_stages, "{t}");
+    let total: f64 = inv.iter().map(|i| i["seconds"].as_f64().unwrap()).sum();
+    assert!((t["total_seconds"].as_f64().unwrap() - total).abs() < 1e-9, "{t}");
+    assert!(inv[0]["seconds"].as_f64().unwrap() > 0.0, "{t}");
 }
 
 fn line_run(d: &Path) {

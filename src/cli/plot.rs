@@ -381,8 +381,16 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
             .as_ref()
             .and_then(|t| {
                 let secs = t.get("total_seconds")?.as_f64()?;
+                // Records with `invocations` add up every invocation of a resumed run; older
+                // ones hold only the last invocation.
+                let n = t.get("invocations").and_then(|v| v.as_array()).map(|v| v.len());
                 let resumed = t.get("resume_option").and_then(|v| v.as_bool()).unwrap_or(false);
-                Some(if resumed { format!("{} (last invocation)", fmt_duration(secs)) } else { fmt_duration(secs) })
+                Some(match n {
+                    Some(n) if n > 1 => format!("{} ({n} invocations)", fmt_duration(secs)),
+                    Some(_) => fmt_duration(secs),
+                    None if resumed => format!("{} (last invocation)", fmt_duration(secs)),
+                    None => fmt_duration(secs),
+                })
             })
             .unwrap_or_else(|| "-".into());
         lines.push(RunLine {

@@ -389,22 +389,79 @@ fn clear_out_dir(out: &Path) -> anyhow::Result<()> {
 }
 
 /// Per-step wall-clock times of this invocation (for `timing.json`).
-#[derive(serde::Serialize)]
+#[derive(serde::Serialize, Clone)]
 struct StepTime {
     step: usize,
     seconds: f64,
 }
 
+/// One `pisces run` invocation on a run directory: a run killed and resumed has several.
+#[derive(serde::Serialize, serde::Deserialize, Clone)]
+struct Invocation {
+    started_unix_seconds: f64,
+    seconds: f64,
+    threads: usize,
+    /// Sampler steps this invocation ran (0: a finished run re-summarised).
+    steps_run: usize,
+}
+
 #[derive(serde::Serialize)]
 struct Timing {
     note: &'static str,
+    /// Wall-clock seconds of all invocations together (the cost of the run).
+    total_seconds: f64,
+    invocations: Vec<Invocation>,
     threads: usize,
     started_unix_seconds: f64,
-    total_seconds: f64,
     resume_option: bool,
+    /// This invocation's steps.
     steps: Vec<StepTime>,
     bridge_seconds: Option<f64>,
     first_failure: Option<String>,
+}
+
+impl Timing {
+    const NOTE: &'static str =
+        "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
+
+    /// The record after `current`, carrying the earlier invocations of a resumed run.
+    fn new(previous: &[Invocation], current: Invocation, resume: bool, steps: Vec<StepTime>) -> Timing {
+        let mut invocations = previous.to_vec();
+        invocations.push(current.clone());
+        Timing {
+            note: Self::NOTE,
+            total_seconds: invocations.iter().map(|i| i.seconds).sum(),
+            invocations,
+            threads: current.threads,
+            started_unix_seconds: current.started_unix_seconds,
+            resume_option: resume,
+            steps,
+            bridge_seconds: None,
+            first_failure: None,
+        }
+    }
+}
+
+/// The invocations recorded in a run directory's `timing.json` (a file from before
+/// invocations were recorded counts as one); none if it is missing or unreadable.
+fn previous_invocations(out: &Path) -> Vec<Invocation> {
+    let Some(t) = std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    if let Some(list) = t.get("invocations") {
+        return serde_json::from_value(list.clone()).unwrap_or_default();
+    }
+    let num = |k: &str| t.get(k).and_then(|v| v.as_f64());
+    match num("total_seconds") {
+        Some(seconds) => vec![Invocation {
+            started_unix_seconds: num("started_unix_seconds").unwrap_or(0.0),
+            seconds,
+            threads: num("threads").unwrap_or(0.0) as usize,
+            steps_run: t.get("steps").and_then(|s| s.as_array()).map_or(0, |s| s.len()),
+        }],
+        None => Vec::new(),
+    }
 }
 
 /// Run the subcommand.
@@ -433,6 +490,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(out.join(STAGES))
         .with_context(|| format!("cannot create {}", out.join(STAGES).display()))?;
     let mut sums = clean_stages(out, resume_steps.unwrap_or(0))?;
+    // The wall-clock record: earlier invocations of a resumed run are kept, and the record
+    // is rewritten after every step, so a killed invocation's time is not lost.
+    let previous = if resume_steps.is_some() { previous_invocations(out) } else { Vec::new() };
+    let threads = rayon::current_num_threads();
+    let invocation = |steps_run: usize| Invocation {
+        started_unix_seconds: started_unix,
+        seconds: started.elapsed().as_secs_f64(),
+        threads,
+        steps_run,
+    };
+    let timing_path = out.join(TIMING);
     let config_path = out.join(CONFIG);
     output::write_atomic(&config_path, p.config_text.as_bytes()).with_context(|| io_context(&config_path))?;
 
@@ -454,6 +522,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })?;
         step_times.push(StepTime { step: step + 1, seconds: last.elapsed().as_secs_f64() });
         last = Instant::now();
+        let timing = Timing::new(&previous, invocation(step_times.len()), args.resume, step_times.clone());
+        output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
+            .map_err(|source| SamplerError::Io { path: timing_path.display().to_string(), source })?;
         Ok(())
     };
     let result = p.sampler.run(&p.problem.posterior, Some(&p.checkpoint), &progress, &mut observer);
@@ -497,17 +568,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             result.counts.failures, result.counts.evaluations
         ));
     }
-    let timing = Timing {
-        note: "wall-clock information of the last invocation; not reproducible (summary.json is)",
-        threads: rayon::current_num_threads(),
-        started_unix_seconds: started_unix,
-        total_seconds: started.elapsed().as_secs_f64(),
-        resume_option: args.resume,
-        steps: step_times,
-        bridge_seconds,
-        first_failure: p.problem.posterior.first_failure(),
-    };
-    let timing_path = out.join(TIMING);
+    let steps_run = step_times.len();
+    let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times);
+    timing.bridge_seconds = bridge_seconds;
+    timing.first_failure = p.problem.posterior.first_failure();
     output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
         .with_context(|| io_context(&timing_path))?;
     let summary_path = out.join(SUMMARY);

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The full-scale runs of docs/results.md (the paper's twelve configurations at T = 20,
+# Δt = 1e-4, N = 2000 on the committed data), in the order they were made. Resumable: run it
+# again to continue; finished runs are only re-summarised.
+#   bash results/run.sh                 (from the repository root)
+#   PISCES=path/to/pisces bash results/run.sh
+#
+#   results/adaptive/<exp>      surrogate sampler, the default adaptive kernel
+#   results/paper_kernel/<exp>  surrogate sampler, the paper's kernel (kernel = "paper")
+#   results/plain/e1_01         cross-check: plain TMCMC (no surrogate), default kernel, N = 500
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+R=examples/paper/run_all.sh
+bash $R --surrogate --out results/adaptive --only e1_01,e1_10,e1_20,e2_01,e2_10,e2_20
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_01
+bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20,e2_01,e2_10,e2_20
+bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10
+# The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run).
+bash $R --out results/plain --only e1_01 --samples 500 --kernel adaptive
+# Both tables in one.
+"${PISCES:-target/release/pisces}" plot --table --markdown --reference examples/paper/paper_results.toml \
+  results/adaptive/e* results/paper_kernel/e* results/plain/e* > results/table.md
