@@ -113,6 +113,14 @@ pub struct TmcmcOptions {
     /// Adaptive kernel: probability that a step proposes from the fitted Gaussian (else a
     /// random-walk step with covariance (2.38²/d)·Σ, its scale adapted between stages).
     pub independent_fraction: f64,
+    /// Adaptive kernel: the independent proposals are N(μ, f·Σ), μ and Σ the weighted
+    /// mean and covariance of the samples at the next exponent, f this factor (1: the
+    /// fitted Gaussian itself; docs/evidence.md measures why wider is worse). Not written
+    /// into a run's effective configuration when 1.21, the fixed value before it was an
+    /// option, so that run directories made then keep their fingerprint: resume those with
+    /// `--set sampler.independent_inflation=1.21`.
+    #[serde(skip_serializing_if = "is_legacy_inflation")]
+    pub independent_inflation: f64,
     /// Run the stages on an emulator of the model, refined by exact runs, with an exact
     /// correction at the end (`[sampler.surrogate]`; unset: plain TMCMC).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -135,6 +143,7 @@ impl Default for TmcmcOptions {
             decorrelation: 0.2,
             max_steps: 20,
             independent_fraction: 0.9,
+            independent_inflation: 1.0,
             surrogate: None,
         }
     }
@@ -183,6 +192,13 @@ impl TmcmcOptions {
             return Err(SamplerError::options(
                 "independent_fraction",
                 format!("must be in [0, 1], got {}", self.independent_fraction),
+            ));
+        }
+        if !(self.independent_inflation.is_finite() && self.independent_inflation > 0.0 && self.independent_inflation <= 100.0)
+        {
+            return Err(SamplerError::options(
+                "independent_inflation",
+                format!("must be in (0, 100], got {}", self.independent_inflation),
             ));
         }
         if self.kernel == Kernel::Adaptive && (self.burn_in > 0 || self.max_chain_length.is_some() || self.adapt_scale)
@@ -354,7 +370,7 @@ impl Tmcmc {
                 (outs, mix, chol.jitter)
             }
             Kernel::Adaptive => {
-                let ind = Cholesky::new_regularised(&scaled(INDEPENDENT_INFLATION), d, scale);
+                let ind = Cholesky::new_regularised(&scaled(o.independent_inflation), d, scale);
                 let rw = Cholesky::new_regularised(&scaled(b * b * 2.38 * 2.38 / d as f64), d, scale);
                 let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
                 let (outs, mix) =
@@ -647,10 +663,12 @@ pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<us
     counts
 }
 
-/// Adaptive kernel: the fitted Gaussian's covariance is inflated by this factor for the
-/// independent proposals (a proposal a little wider than the target keeps the importance
-/// ratio bounded in the tails).
-const INDEPENDENT_INFLATION: f64 = 1.21;
+/// The adaptive kernel's inflation of the independent proposals before it was an option.
+const LEGACY_INFLATION: f64 = 1.21;
+
+fn is_legacy_inflation(f: &f64) -> bool {
+    *f == LEGACY_INFLATION
+}
 /// Adaptive kernel: acceptance rate the random-walk scale is steered to between stages.
 const WALK_ACCEPTANCE: f64 = 0.3;
 
