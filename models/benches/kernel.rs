@@ -1,9 +1,14 @@
 //! Fluid-kernel benchmark (plain binary, medians). Run:
 //! `cargo bench -p pisces-models --bench kernel`
-//! `-- --path NAME` (scalar, avx2, avx512, avx512-rows) forces a code path of the pair loop.
+//! `-- --path NAME` (scalar, avx2, avx512) forces a code path of the pair loop;
+//! `-- --path avx512-rows` times the earlier row-by-row AVX-512 loop instead (kept in
+//! `kernel_rows/`, not in the library) and checks it against the library's result.
 //! Also checks the set-up requirement (median under 10 ms), which a test cannot do
 //! reliably on a shared machine.
 
+mod kernel_rows;
+
+use kernel_rows::Rows;
 use pisces_models::swimmer::kernel::{Brinkmanlet, FluidKernel};
 use std::hint::black_box;
 use std::time::Instant;
@@ -87,12 +92,18 @@ fn main() {
 
     let alpha = 1.0;
     let mut kern = Brinkmanlet::new(alpha, delta).unwrap();
-    if let Some(p) = &path
-        && !kern.set_code_path(p)
-    {
-        eprintln!("--path {p}: unknown, or this CPU lacks it; using {}", kern.code_path());
+    let mut rows = None;
+    match path.as_deref() {
+        Some("avx512-rows") => match Rows::new(alpha, delta) {
+            Some(r) => rows = Some(r),
+            None => eprintln!("--path avx512-rows: this CPU lacks avx512f; using {}", kern.code_path()),
+        },
+        Some(p) if !kern.set_code_path(p) => {
+            eprintln!("--path {p}: unknown, or this CPU lacks it; using {}", kern.code_path())
+        }
+        _ => {}
     }
-    println!("code path: {}", kern.code_path());
+    println!("code path: {}", if rows.is_some() { "avx512-rows (bench copy)" } else { kern.code_path() });
     for nsw in [1usize, 2] {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         for s in 0..nsw {
@@ -111,7 +122,10 @@ fn main() {
             let c = cpu_now();
             let t = Instant::now();
             for _ in 0..reps {
-                kern.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v);
+                match rows.as_mut() {
+                    Some(r) => r.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v),
+                    None => kern.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v),
+                }
                 black_box(&u);
             }
             wall.push(t.elapsed().as_secs_f64() / reps as f64);
@@ -134,6 +148,13 @@ fn main() {
         }
         let scale = ue.iter().chain(&ve).fold(0.0f64, |m, a| m.max(a.abs()));
         let err = u.iter().zip(&ue).chain(v.iter().zip(&ve)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+        if rows.is_some() {
+            // The bench's copy of the old loop must agree with the library's detected path.
+            let (mut ul, mut vl) = (vec![0.0; n], vec![0.0; n]);
+            kern.velocities(&x, &y, &fx, &fy, &mut ul, &mut vl);
+            let diff = u.iter().zip(&ul).chain(v.iter().zip(&vl)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+            assert!(diff < 1e-13, "avx512-rows differs from the library's {} path by {diff:.2e}", kern.code_path());
+        }
         println!(
             "velocities N = {n:3} ({nsw} swimmer(s), alpha = {alpha}): {:.2} us/call (cpu median; wall min {:.2}), {:.3} ns/pair, {:.3e} pairs/s, 200k steps: {:.3} s; max |u - u_exact| / max |u_exact| = {err:.2e}",
             1e6 * per_call,

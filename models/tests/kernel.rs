@@ -266,7 +266,7 @@ fn code_paths_agree_and_are_deterministic() {
         let (mut ut, mut vt) = (vec![0.0; n], vec![0.0; n]);
         k.velocities_at(&x, &y, &x, &y, &fx, &fy, &mut ut, &mut vt);
         assert!(rel_err(&ut, &vt, &u, &v) < 1e-13, "velocities_at vs velocities");
-        for path in ["scalar", "avx2", "avx512", "avx512-rows"] {
+        for path in ["scalar", "avx2", "avx512"] {
             if !k.set_code_path(path) {
                 continue;
             }

@@ -179,11 +179,11 @@ impl Brinkmanlet {
     pub fn delta(&self) -> f64 {
         self.delta
     }
-    /// The code path of the pair loop in use ("scalar", "avx2", "avx512", "avx512-rows").
+    /// The code path of the pair loop in use ("scalar", "avx2", "avx512").
     pub fn code_path(&self) -> &'static str {
         self.path.name()
     }
-    /// The one override of the detected code path ("scalar", "avx2", "avx512", "avx512-rows"),
+    /// The one override of the detected code path ("scalar", "avx2", "avx512"),
     /// for tests and benches; false (nothing changed) when this CPU lacks it.
     #[doc(hidden)]
     pub fn set_code_path(&mut self, name: &str) -> bool {

@@ -1,9 +1,9 @@
 //! The hot loops: pair sums over a `Table` (docs/kernel.md §4).
 //!
 //! `velocities`: upper-triangle pairs (i < j). With AVX-512 + FMA, tiles of 8 × 8 points
-//! (`sym_tiled`); with AVX2 + FMA (and the `avx512-rows` loop kept for comparison), row by
-//! row in chunks of 4 (8) reading zero-force padding past the end, u_i in a register, u_j
-//! in memory; scalar otherwise. Self terms are H1(0) f_i. The order of every sum is fixed,
+//! (`sym_tiled`); with AVX2 + FMA, row by row in chunks of 4 reading zero-force padding
+//! past the end, u_i in a register, u_j in memory; scalar otherwise. (The earlier
+//! row-by-row AVX-512 loop lives on in the kernel bench, `benches/kernel_rows/`.) Self terms are H1(0) f_i. The order of every sum is fixed,
 //! so results are bitwise reproducible on a given machine (the code path is detected once
 //! per process; `Brinkmanlet::set_code_path` overrides it for tests and benches).
 
@@ -22,13 +22,10 @@ enum Imp {
     Avx2,
     #[cfg(target_arch = "x86_64")]
     Avx512,
-    /// AVX-512 row by row (u_j through memory), line loads + transpose (for comparison).
-    #[cfg(target_arch = "x86_64")]
-    Avx512Rows,
 }
 
 /// The names [`Path::named`] knows.
-const NAMES: [&str; 4] = ["scalar", "avx2", "avx512", "avx512-rows"];
+const NAMES: [&str; 3] = ["scalar", "avx2", "avx512"];
 
 impl Path {
     /// The fastest path this CPU has, detected once per process.
@@ -51,7 +48,7 @@ impl Path {
         Path(Imp::Scalar)
     }
 
-    /// The path of this name ("scalar", "avx2", "avx512", "avx512-rows"), if this CPU has
+    /// The path of this name ("scalar", "avx2", "avx512"), if this CPU has
     /// every feature its loop is compiled for.
     pub fn named(name: &str) -> Option<Path> {
         #[cfg(target_arch = "x86_64")]
@@ -61,7 +58,6 @@ impl Path {
             let avx2 = std::arch::is_x86_feature_detected!("avx2");
             match name {
                 "avx512" if avx512 && fma => return Some(Path(Imp::Avx512)),
-                "avx512-rows" if avx512 => return Some(Path(Imp::Avx512Rows)),
                 "avx2" if avx2 && fma => return Some(Path(Imp::Avx2)),
                 _ => {}
             }
@@ -77,13 +73,11 @@ impl Path {
             Imp::Avx2 => NAMES[1],
             #[cfg(target_arch = "x86_64")]
             Imp::Avx512 => NAMES[2],
-            #[cfg(target_arch = "x86_64")]
-            Imp::Avx512Rows => NAMES[3],
         }
     }
 }
 
-const _: () = assert!(NC == 8 && STRIDE == 8, "sym_avx512t is written for 8 coefficients per line");
+const _: () = assert!(NC == 8 && STRIDE == 8, "sym_tiled is written for 8 coefficients per line");
 
 /// Padding (in points) the buffers carry past n.
 pub const PAD: usize = 8;
@@ -139,7 +133,7 @@ pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
     check_scratch(tab, n, sc);
     match path.0 {
         Imp::Scalar => sym_scalar(tab, n, sc),
-        // The three SIMD arms: `path` was built by detection, so the CPU has the features
+        // The two SIMD arms: `path` was built by detection, so the CPU has the features
         // the loop is compiled for; `check_scratch` asserted the padded lengths, the zero
         // forces past n and the table range that the loops' unchecked reads rely on.
         #[cfg(target_arch = "x86_64")]
@@ -148,9 +142,6 @@ pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: detected avx512f + fma; buffers checked above.
         Imp::Avx512 => unsafe { x86::sym_tiled(tab, n, sc) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: detected avx512f; buffers checked above.
-        Imp::Avx512Rows => unsafe { x86::sym_avx512t(tab, n, sc) },
     }
 }
 
@@ -314,116 +305,6 @@ mod x86 {
         let s = _mm_add_pd(lo, hi);
         let h = _mm_unpackhi_pd(s, s);
         _mm_cvtsd_f64(_mm_add_sd(s, h))
-    }
-
-    /// # Safety
-    /// The CPU has avx512f; the buffers meet [`check_scratch`].
-    #[target_feature(enable = "avx512f")]
-    pub unsafe fn sym_avx512t(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
-        let (h10, _) = tab.eval(0.0);
-        let cf = tab.ptr();
-        let s_lo = _mm512_set1_pd(tab.s_lo);
-        let s_hi = _mm512_set1_pd(tab.s_hi);
-        let base = _mm512_set1_epi64(tab.base as i64);
-        let half = _mm512_set1_epi64(HALF as i64);
-        let px = sc.x.as_ptr();
-        let py = sc.y.as_ptr();
-        let pfx = sc.fx.as_ptr();
-        let pfy = sc.fy.as_ptr();
-        let pu = sc.u.as_mut_ptr();
-        let pv = sc.v.as_mut_ptr();
-        for i in 0..n {
-            // SAFETY: i < n and the 8-wide loads at j < n end before n + 8 = n + PAD (lengths checked by
-            // `check_scratch`); the line loads read table lines of s clamped to [s_lo, s_hi]; the caller has
-            // avx512f.
-            unsafe {
-                let xi = _mm512_set1_pd(*px.add(i));
-                let yi = _mm512_set1_pd(*py.add(i));
-                let fxi = _mm512_set1_pd(*pfx.add(i));
-                let fyi = _mm512_set1_pd(*pfy.add(i));
-                let mut au = _mm512_setzero_pd();
-                let mut av = _mm512_setzero_pd();
-                let mut j = i + 1;
-                while j < n {
-                    let dx = _mm512_sub_pd(xi, _mm512_loadu_pd(px.add(j)));
-                    let dy = _mm512_sub_pd(yi, _mm512_loadu_pd(py.add(j)));
-                    let s = _mm512_fmadd_pd(dx, dx, _mm512_mul_pd(dy, dy));
-                    let scl = _mm512_max_pd(_mm512_min_pd(s, s_hi), s_lo);
-                    let hi = _mm512_srli_epi64::<{ SHIFT }>(_mm512_castpd_si512(scl));
-                    let k = _mm512_sub_epi64(hi, base);
-                    let c = _mm512_castsi512_pd(_mm512_or_si512(_mm512_slli_epi64::<{ SHIFT }>(hi), half));
-                    let t = _mm512_sub_pd(s, c);
-                    // fetch the 8 coefficient lines (one cache line each) and transpose them;
-                    // written out here rather than calling `lines8`, whose volatile offset
-                    // reads suit the tiled loop but made this baseline loop 1.5× slower
-                    let mut ks = Idx([0; 8]);
-                    _mm512_store_si512(ks.0.as_mut_ptr() as *mut __m512i, k);
-                    let r0 = _mm512_load_pd(cf.add(ks.0[0] as usize * STRIDE));
-                    let r1 = _mm512_load_pd(cf.add(ks.0[1] as usize * STRIDE));
-                    let r2 = _mm512_load_pd(cf.add(ks.0[2] as usize * STRIDE));
-                    let r3 = _mm512_load_pd(cf.add(ks.0[3] as usize * STRIDE));
-                    let r4 = _mm512_load_pd(cf.add(ks.0[4] as usize * STRIDE));
-                    let r5 = _mm512_load_pd(cf.add(ks.0[5] as usize * STRIDE));
-                    let r6 = _mm512_load_pd(cf.add(ks.0[6] as usize * STRIDE));
-                    let r7 = _mm512_load_pd(cf.add(ks.0[7] as usize * STRIDE));
-                    let t0 = _mm512_unpacklo_pd(r0, r1);
-                    let t1 = _mm512_unpackhi_pd(r0, r1);
-                    let t2 = _mm512_unpacklo_pd(r2, r3);
-                    let t3 = _mm512_unpackhi_pd(r2, r3);
-                    let t4 = _mm512_unpacklo_pd(r4, r5);
-                    let t5 = _mm512_unpackhi_pd(r4, r5);
-                    let t6 = _mm512_unpacklo_pd(r6, r7);
-                    let t7 = _mm512_unpackhi_pd(r6, r7);
-                    let u0 = _mm512_shuffle_f64x2::<0x88>(t0, t2);
-                    let u1 = _mm512_shuffle_f64x2::<0xDD>(t0, t2);
-                    let u2 = _mm512_shuffle_f64x2::<0x88>(t1, t3);
-                    let u3 = _mm512_shuffle_f64x2::<0xDD>(t1, t3);
-                    let v0 = _mm512_shuffle_f64x2::<0x88>(t4, t6);
-                    let v1 = _mm512_shuffle_f64x2::<0xDD>(t4, t6);
-                    let v2 = _mm512_shuffle_f64x2::<0x88>(t5, t7);
-                    let v3 = _mm512_shuffle_f64x2::<0xDD>(t5, t7);
-                    let c0 = _mm512_shuffle_f64x2::<0x88>(u0, v0);
-                    let c4 = _mm512_shuffle_f64x2::<0xDD>(u0, v0);
-                    let c2 = _mm512_shuffle_f64x2::<0x88>(u1, v1);
-                    let c6 = _mm512_shuffle_f64x2::<0xDD>(u1, v1);
-                    let c1 = _mm512_shuffle_f64x2::<0x88>(u2, v2);
-                    let c5 = _mm512_shuffle_f64x2::<0xDD>(u2, v2);
-                    let c3 = _mm512_shuffle_f64x2::<0x88>(u3, v3);
-                    let c7 = _mm512_shuffle_f64x2::<0xDD>(u3, v3);
-                    let mut a = c7;
-                    let mut d = a;
-                    a = _mm512_fmadd_pd(a, t, c6);
-                    d = _mm512_fmadd_pd(d, t, a);
-                    a = _mm512_fmadd_pd(a, t, c5);
-                    d = _mm512_fmadd_pd(d, t, a);
-                    a = _mm512_fmadd_pd(a, t, c4);
-                    d = _mm512_fmadd_pd(d, t, a);
-                    a = _mm512_fmadd_pd(a, t, c3);
-                    d = _mm512_fmadd_pd(d, t, a);
-                    a = _mm512_fmadd_pd(a, t, c2);
-                    d = _mm512_fmadd_pd(d, t, a);
-                    a = _mm512_fmadd_pd(a, t, c1);
-                    d = _mm512_fmadd_pd(d, t, a);
-                    a = _mm512_fmadd_pd(a, t, c0);
-                    let w2 = _mm512_add_pd(d, d);
-                    let fxj = _mm512_loadu_pd(pfx.add(j));
-                    let fyj = _mm512_loadu_pd(pfy.add(j));
-                    let wj = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyj, _mm512_mul_pd(dy, fxj)));
-                    let wi = _mm512_mul_pd(w2, _mm512_fmsub_pd(dx, fyi, _mm512_mul_pd(dy, fxi)));
-                    au = _mm512_fmadd_pd(a, fxj, _mm512_fnmadd_pd(wj, dy, au));
-                    av = _mm512_fmadd_pd(a, fyj, _mm512_fmadd_pd(wj, dx, av));
-                    let uj = _mm512_loadu_pd(pu.add(j));
-                    let vj = _mm512_loadu_pd(pv.add(j));
-                    _mm512_storeu_pd(pu.add(j), _mm512_fmadd_pd(a, fxi, _mm512_fnmadd_pd(wi, dy, uj)));
-                    _mm512_storeu_pd(pv.add(j), _mm512_fmadd_pd(a, fyi, _mm512_fmadd_pd(wi, dx, vj)));
-                    j += 8;
-                }
-                let su = _mm512_reduce_add_pd(au);
-                let sv = _mm512_reduce_add_pd(av);
-                *pu.add(i) += su + h10 * *pfx.add(i);
-                *pv.add(i) += sv + h10 * *pfy.add(i);
-            }
-        }
     }
 
     #[repr(C, align(64))]
