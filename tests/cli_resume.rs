@@ -46,16 +46,41 @@ fn killed_run_resumes_to_identical_files() {
     let dir = tempdir();
     let d = dir.path();
     write_slow_problem(d, 12_000);
+    kill_and_resume(d, "slow.toml");
+}
 
+/// Metropolis keeps its draws in the step log (`checkpoint.steps`), which the checkpoint
+/// references by length: a killed run resumes to the same files, checkpoint and log included.
+#[test]
+fn killed_metropolis_run_resumes_to_identical_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_slow_problem(d, 12_000);
+    let cfg = std::fs::read_to_string(d.join("slow.toml")).unwrap();
+    let cfg = cfg.replace(
+        "[sampler]\ntype = \"tmcmc\"\nsamples = 300\n",
+        "[sampler]\ntype = \"metropolis\"\nchains = 2\niterations = 6000\nburn_in = 1000\nthin = 3\nblock = 250\n",
+    );
+    assert!(cfg.contains("metropolis"));
+    std::fs::write(d.join("metro.toml"), cfg).unwrap();
+    kill_and_resume(d, "metro.toml");
+    for f in ["checkpoint.bin", "checkpoint.steps"] {
+        assert!(std::fs::read(d.join("ref").join(f)).unwrap() == std::fs::read(d.join("cut").join(f)).unwrap(), "{f} differs");
+    }
+}
+
+/// Run `cfg` into `ref`; run it again into `cut`, SIGKILL it after its first checkpointed
+/// step, resume it, and compare the two run directories.
+fn kill_and_resume(d: &Path, cfg: &str) {
     let t0 = Instant::now();
-    assert_ok(&run_in(d, &["run", "slow.toml", "--out", "ref", "-q"]));
+    assert_ok(&run_in(d, &["run", cfg, "--out", "ref", "-q"]));
     let reference_time = t0.elapsed();
     let ref_stages = std::fs::read_dir(d.join("ref/stages")).unwrap().count();
     assert!(ref_stages >= 4, "the problem is too easy for this test: {ref_stages} stages");
 
     let mut child = pisces()
         .current_dir(d)
-        .args(["run", "slow.toml", "--out", "cut", "-q"])
+        .args(["run", cfg, "--out", "cut", "-q"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -76,7 +101,7 @@ fn killed_run_resumes_to_identical_files() {
     let cut_stages = std::fs::read_dir(d.join("cut/stages")).unwrap().count();
     assert!(cut_stages < ref_stages, "killed after {cut_stages} of {ref_stages} stages");
 
-    let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
+    let o = run_in(d, &["run", cfg, "--out", "cut", "--resume"]);
     assert_ok(&o);
     assert!(stderr(&o).contains("resumed from the checkpoint"), "{}", stderr(&o));
     assert_same_results(&d.join("ref"), &d.join("cut"));
@@ -151,6 +176,16 @@ fn damaged_checkpoints_are_reported() {
         &["run", "line.toml", "--out", "r", "--resume"],
         &["r/checkpoint.bin", "not a Pisces checkpoint"],
     );
+    // The step log the checkpoint refers to: changed, or missing.
+    std::fs::write(&cp, &good).unwrap();
+    let log = d.join("r/checkpoint.steps");
+    let steps = std::fs::read(&log).unwrap();
+    let mut changed = steps.clone();
+    changed[10] ^= 1;
+    std::fs::write(&log, &changed).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.steps", "checksum"]);
+    std::fs::remove_file(&log).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.steps", "cannot read"]);
 }
 
 #[test]

@@ -207,3 +207,39 @@ fn plot_shows_an_unfinished_run_from_its_latest_stage() {
     assert!(!d.join("run/plots/stages.png").exists());
     assert!(stderr(&o).contains("unfinished"), "{}", stderr(&o));
 }
+
+/// Noise parameters are the noise model's, whatever the names: model parameters called
+/// `s_a` and `sigma_b` are shown by name, correlated with each other and have the model's
+/// nominal values; the relative noise level (`s_u`, `s_w` per channel) is σ/β with the
+/// data's noise level as nominal value.
+#[test]
+fn plot_tells_noise_parameters_by_the_noise_model_not_by_name() {
+    let dir = tempdir();
+    let d = dir.path();
+    let p = line_config(d, true, true);
+    let text = std::fs::read_to_string(&p).unwrap();
+    let text = text
+        .replace("names = [\"a\", \"b\"]", "names = [\"s_a\", \"sigma_b\"]")
+        .replace("[prior.a]", "[prior.s_a]")
+        .replace("[prior.b]", "[prior.sigma_b]");
+    std::fs::write(&p, text).unwrap();
+    assert_ok(&run_in(d, &["synth", "line_pc.toml", "--noise", "0.05", "--seed", "3", "-q"]));
+    assert_ok(&run_in(d, &["run", "line_pc.toml", "--out", "run", "-q"]));
+    let o = run_in(d, &["plot", "--table", "run"]);
+    assert_ok(&o);
+    let t = stdout(&o);
+    let row = |label: &str| {
+        t.lines()
+            .find(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" ").contains(label))
+            .unwrap_or_else(|| panic!("no row `{label}` in {t}"))
+            .to_string()
+    };
+    assert!(row("s_a").contains(" 1.000 "), "nominal of s_a: {t}");
+    assert!(row("sigma_b").contains(" 2.000 "), "nominal of sigma_b: {t}");
+    assert!(row("σ/β (u)").contains("0.05000") && row("σ/β (w)").contains("0.05000"), "noise levels: {t}");
+    assert!(t.contains("s_a–sigma_b"), "the two model parameters' correlation is missing: {t}");
+    assert!(!t.contains("σ/β (u)–σ/β (w)"), "noise–noise correlations are not reported: {t}");
+    assert_ok(&run_in(d, &["plot", "run"]));
+    let svg = std::fs::read_to_string(d.join("run/plots/corner.svg")).unwrap();
+    assert!(svg.contains("sigma_b") && svg.contains("σ/β (w)"), "corner plot labels");
+}

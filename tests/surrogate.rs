@@ -17,7 +17,7 @@ use pisces_core::{
 };
 use pisces_models as _;
 use pisces_samplers::driver::Checkpointing;
-use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, Silent};
+use pisces_samplers::{RunDiagnostics, RunResult, SampleSet, SamplerConfig, SamplerError, Silent, StepRecord};
 use std::collections::BTreeMap;
 
 /// The surrogate on top of the default (adaptive) TMCMC kernel, whose moves run on the
@@ -98,13 +98,13 @@ fn surrogate_resume_is_identical() {
     let whole = s.run();
     let dir = tempfile::tempdir().unwrap();
     let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "surrogate-test".into(), resume: false };
-    let mut stop = |step: usize, _: &SampleSet, _: &serde_json::Value| {
+    let mut stop = |step: usize, _: &SampleSet, _: &StepRecord| {
         if step == 2 { Err(SamplerError::Failed("stop here".into())) } else { Ok(()) }
     };
     let e = s.sampler.run(&s.posterior, Some(&cp), &Silent, &mut stop).unwrap_err();
     assert!(e.to_string().contains("stop here"));
     let cp = Checkpointing { resume: true, ..cp };
-    let mut none = |_: usize, _: &SampleSet, _: &serde_json::Value| Ok(());
+    let mut none = |_: usize, _: &SampleSet, _: &StepRecord| Ok(());
     let resumed = s.sampler.run(&s.posterior, Some(&cp), &Silent, &mut none).unwrap();
     assert_eq!(whole.posterior, resumed.posterior);
     assert_eq!(whole.log_evidence, resumed.log_evidence);
@@ -203,22 +203,22 @@ fn jump_sampler(correct: bool) -> SamplerConfig {
 fn surrogate_jump_is_caught_by_the_correction() {
     let post = jump_posterior();
     let reference = jump_reference();
-    let mut none = |_: usize, _: &SampleSet, _: &serde_json::Value| Ok(());
+    let mut none = |_: usize, _: &SampleSet, _: &StepRecord| Ok(());
     let uncorrected = jump_sampler(false).run(&post, None, &Silent, &mut none).unwrap();
     let bad = check("jump, correction off", &uncorrected, &reference, &Tolerances::for_sampler(&uncorrected));
     println!("{bad}");
     bad.assert_failed();
     match jump_sampler(true).run(&post, None, &Silent, &mut none) {
         Ok(r) => {
-            let d = &r.diagnostics;
-            println!("correction: {}, refinements {}", d["correction"], d["refinements"]);
+            let RunDiagnostics::Surrogate(d) = &r.diagnostics else { panic!("not a surrogate run") };
+            println!("correction: {:?}, refinements {}", d.correction, d.refinements);
             let good = check("jump, corrected", &r, &reference, &Tolerances::for_sampler(&r));
             println!("{good}");
             good.assert_passed();
-            let frac = d["correction"]["ess_fraction"].as_f64().unwrap();
+            let frac = d.correction.as_ref().expect("a correction").ess_fraction;
             assert!(frac < 0.999, "the correction weights should show the emulator's error, ESS fraction {frac}");
             if frac < 0.8 {
-                let w = d["warnings"].to_string();
+                let w = d.warnings.join("; ");
                 assert!(w.contains("effective sample size"), "a poor correction must be flagged: {w}");
             }
         }

@@ -17,7 +17,7 @@ use harness::{Reference, Tolerances, check};
 use pisces_core::config::read_table;
 use pisces_core::{BuildContext, Dataset, Posterior, ProblemConfig};
 use pisces_models as _;
-use pisces_samplers::{SampleSet, SamplerConfig, Silent};
+use pisces_samplers::{RunDiagnostics, SampleSet, SamplerConfig, Silent, StepRecord};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -240,7 +240,7 @@ fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usiz
     let t = std::time::Instant::now();
     let reference = reference(&post, beta, &data, prior, nodes, cells);
     println!("{name}: reference in {:.1} s", t.elapsed().as_secs_f64());
-    let mut none = |_: usize, _: &SampleSet, _: &serde_json::Value| Ok(());
+    let mut none = |_: usize, _: &SampleSet, _: &StepRecord| Ok(());
     let r = sampler.run(&post, None, &Silent, &mut none).unwrap();
     // ln Z: within 4 of its reported standard errors (whose coverage docs/evidence.md
     // measures), and never tighter than the harness's 0.15.
@@ -249,15 +249,16 @@ fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usiz
     let report = check(name, &r, &reference, &tol);
     println!("{report}");
     let cost = r.cost.unwrap();
-    let stages = r.diagnostics["tempering_stages"].as_u64().unwrap();
+    let RunDiagnostics::Surrogate(d) = &r.diagnostics else { panic!("not a surrogate run") };
+    let stages = d.tempering_stages as u64;
     let n = r.posterior.samples.len() as u64;
     let paper = n * (stages + 1);
     println!(
         "{name}: {} exact runs ({} training, correction {}), plain TMCMC with the paper's kernel and the same {stages} \
          stages: {paper} ({:.1} %); with the surrogate's mutation settings: {} ({:.2} %)",
         cost.exact_runs,
-        r.diagnostics["training_runs"],
-        r.diagnostics["correction"],
+        d.training_runs,
+        serde_json::to_string(&d.correction).unwrap(),
         100.0 * cost.exact_runs as f64 / paper as f64,
         cost.plain_tmcmc_runs,
         100.0 * cost.exact_runs as f64 / cost.plain_tmcmc_runs as f64

@@ -137,11 +137,11 @@ impl NoiseConfig {
     /// Bind to a data set (its channels and β metadata).
     pub fn build(&self, data: &Dataset) -> Result<GaussianNoise, Error> {
         let (names, group_of) = self.groups().assign(&data.channels)?;
-        let param = |base: &str| -> Vec<String> {
+        let param = |base: &str, relative: bool| -> Vec<NoiseParam> {
             if names.len() == 1 && names[0] == "all" {
-                vec![base.to_string()]
+                vec![NoiseParam { name: base.to_string(), group: None, relative }]
             } else {
-                names.iter().map(|g| format!("{base}_{g}")).collect()
+                names.iter().map(|g| NoiseParam { name: format!("{base}_{g}"), group: Some(g.clone()), relative }).collect()
             }
         };
         let scale = match self {
@@ -160,7 +160,9 @@ impl NoiseConfig {
                 }
                 Scale::Known(s)
             }
-            NoiseConfig::Gaussian { .. } => Scale::Estimated { names: param("sigma"), beta: vec![1.0; names.len()] },
+            NoiseConfig::Gaussian { .. } => {
+                Scale::Estimated { params: param("sigma", false), beta: vec![1.0; names.len()] }
+            }
             NoiseConfig::Relative { .. } => {
                 let beta = names
                     .iter()
@@ -176,7 +178,7 @@ impl NoiseConfig {
                         })
                     })
                     .collect::<Result<_, _>>()?;
-                Scale::Estimated { names: param("s"), beta }
+                Scale::Estimated { params: param("s", true), beta }
             }
         };
         Ok(GaussianNoise { group_of, n_groups: names.len(), scale })
@@ -188,9 +190,21 @@ enum Scale {
     Known(Vec<f64>),
     /// σ_g = parameter_g · beta_g.
     Estimated {
-        names: Vec<String>,
+        params: Vec<NoiseParam>,
         beta: Vec<f64>,
     },
+}
+
+/// An estimated noise parameter: the σ of which outputs it sets, and how. This, not the
+/// parameter's name, tells a noise parameter from a model parameter.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NoiseParam {
+    pub name: String,
+    /// Its group of outputs; `None` when one parameter covers all outputs (`groups = "all"`).
+    pub group: Option<String>,
+    /// `relative` noise: σ = value · β of the group (the data set's `meta.beta`); else
+    /// (`gaussian`) σ = value.
+    pub relative: bool,
 }
 
 /// Independent Gaussian noise with one σ per group of outputs.
@@ -201,12 +215,19 @@ pub struct GaussianNoise {
     scale: Scale,
 }
 
+impl GaussianNoise {
+    /// The estimated noise parameters, in vector order (none for known σ).
+    pub fn params(&self) -> &[NoiseParam] {
+        match &self.scale {
+            Scale::Known(_) => &[],
+            Scale::Estimated { params, .. } => params,
+        }
+    }
+}
+
 impl NoiseModel for GaussianNoise {
     fn param_names(&self) -> Vec<String> {
-        match &self.scale {
-            Scale::Known(_) => Vec::new(),
-            Scale::Estimated { names, .. } => names.clone(),
-        }
+        self.params().iter().map(|p| p.name.clone()).collect()
     }
 
     fn ln_likelihood(&self, data: &[f64], predictions: &[f64], noise: &[f64]) -> f64 {
@@ -282,6 +303,9 @@ mod tests {
         let cfg = NoiseConfig::Relative { groups: Groups::Named("per_channel".into()) };
         let n = cfg.build(&d).unwrap();
         assert_eq!(n.param_names(), vec!["s_tail", "s_head"]);
+        assert_eq!(n.params()[1], NoiseParam { name: "s_head".into(), group: Some("head".into()), relative: true });
+        let one = NoiseConfig::Gaussian { groups: Groups::default() }.build(&d).unwrap();
+        assert_eq!(one.params(), &[NoiseParam { name: "sigma".into(), group: None, relative: false }]);
         let pred = [0.5, 0.5, 2.5, 0.0];
         let (st, sh) = (0.1 * 2.0, 0.2 * 0.5);
         let lp = |x: f64, s: f64| -0.5 * (x * x / (s * s) + (2.0 * std::f64::consts::PI * s * s).ln());

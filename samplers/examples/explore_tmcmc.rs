@@ -13,7 +13,7 @@ mod common;
 use common::{LinearGaussian, moments};
 use pisces_samplers::driver::{self, no_observer};
 use pisces_samplers::tmcmc::Kernel;
-use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};
+use pisces_samplers::{RunDiagnostics, Silent, Tmcmc, TmcmcOptions};
 
 fn run(problem: &LinearGaussian, opts: TmcmcOptions) -> pisces_samplers::RunResult {
     let post = problem.posterior();
@@ -63,14 +63,9 @@ fn explore_coverage() {
             let ev = r.log_evidence.unwrap();
             errs.push(ev.value - truth);
             ses.push(ev.std_error);
-            let dg = &r.diagnostics;
-            accs.push(dg["acceptance_mean"].as_f64().unwrap());
-            rows.push((
-                dg["std_error_iid"].as_f64().unwrap(),
-                dg["std_error_parent"].as_f64().unwrap(),
-                dg["stages"].as_u64().unwrap(),
-                dg["eve_lineages"].as_u64().unwrap(),
-            ));
+            let RunDiagnostics::Tmcmc(dg) = &r.diagnostics else { unreachable!("a TMCMC run") };
+            accs.push(dg.acceptance_mean);
+            rows.push((dg.std_error_iid, dg.std_error_parent, dg.stages, dg.eve_lineages));
         }
         let n = reps as f64;
         let mean_err = errs.iter().sum::<f64>() / n;
@@ -102,7 +97,7 @@ fn explore_stages() {
     let p = LinearGaussian::new(6, 20, 0.5, 3);
     let r = run(&p, TmcmcOptions { seed: 1, kernel: Kernel::Paper, ..Default::default() });
     for s in &r.steps {
-        println!("{}", s);
+        println!("{}", serde_json::to_string(s).unwrap());
     }
     let (m, c) = p.posterior_moments();
     let (sm, sc) = moments(&r.posterior.samples);

@@ -2,6 +2,8 @@
 //! estimator with Geyer's initial monotone sequence), split R-hat, and statistics of
 //! importance weights.
 
+use crate::linalg::{mean, mean_var};
+use crate::sampler::null_as_nan;
 use serde::{Deserialize, Serialize};
 
 /// In-place iterative radix-2 FFT of (re, im); `inverse` without the 1/n factor.
@@ -49,7 +51,7 @@ pub fn autocovariance(x: &[f64]) -> Vec<f64> {
     if n == 0 {
         return vec![];
     }
-    let mean = x.iter().sum::<f64>() / n as f64;
+    let mean = mean(x);
     let m = (2 * n).next_power_of_two();
     let mut re = vec![0.0; m];
     let mut im = vec![0.0; m];
@@ -67,13 +69,6 @@ pub fn autocovariance(x: &[f64]) -> Vec<f64> {
         *v /= (m * n) as f64;
     }
     re
-}
-
-fn mean_var(x: &[f64]) -> (f64, f64) {
-    let n = x.len() as f64;
-    let m = x.iter().sum::<f64>() / n;
-    let v = if n > 1.0 { x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    (m, v)
 }
 
 /// Effective sample size of several chains of one scalar (Stan's estimator: the
@@ -200,11 +195,15 @@ pub fn weight_stats(ln_w: &[f64]) -> WeightStats {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ParamDiagnostics {
     pub name: String,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub mean: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub sd: f64,
     /// Split R-hat.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub rhat: f64,
     /// Multi-chain effective sample size (of the split chains).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub ess: f64,
 }
 

@@ -23,7 +23,7 @@
 //!   samples sharing an ancestor several stages back) is not seen by ESS(f₁).
 
 use crate::diagnostics::ess_single;
-use crate::linalg::{Cholesky, mean_cov};
+use crate::linalg::{Cholesky, mean_cov, mean_var};
 use crate::sampler::{LogEvidence, SampleSet, SamplerError};
 use pisces_core::Posterior;
 use pisces_core::rng::{STAGE_STREAM, stream};
@@ -65,12 +65,6 @@ fn log_sum_exp(v: impl Iterator<Item = f64> + Clone) -> f64 {
         return m;
     }
     m + v.map(|x| (x - m).exp()).sum::<f64>().ln()
-}
-
-fn mean_var(x: &[f64]) -> (f64, f64) {
-    let n = x.len() as f64;
-    let m = x.iter().sum::<f64>() / n;
-    (m, x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0))
 }
 
 /// Bridge-sampling log-evidence from equally weighted posterior samples (with their

@@ -7,7 +7,8 @@
 //!   [`tmcmc::Tmcmc`] or [`metropolis::Metropolis`];
 //! - [`evidence::bridge_sampling`]: a second log-evidence estimate from posterior samples;
 //! - [`compare::compare`]: Bayes factors and posterior model probabilities;
-//! - [`diagnostics`]: ESS, split R-hat, weight statistics.
+//! - [`diagnostics`]: ESS, split R-hat, weight statistics;
+//! - [`linalg`]: sample moments and the Cholesky factor of proposal covariances.
 
 // NaN-aware comparisons (`!(x > 0.0)`) and index loops over small matrices are deliberate.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
@@ -17,7 +18,7 @@ pub mod config;
 pub mod diagnostics;
 pub mod driver;
 pub mod evidence;
-pub(crate) mod linalg;
+pub mod linalg;
 pub mod metropolis;
 pub mod sampler;
 pub mod surrogate;
@@ -29,7 +30,9 @@ pub use config::SamplerConfig;
 pub use driver::{Checkpointing, Observer};
 pub use evidence::bridge_sampling;
 pub use metropolis::{Metropolis, MetropolisOptions};
-pub use sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError, Silent};
+pub use sampler::{
+    LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, Silent, StepRecord,
+};
 pub use surrogate::{Cost, SurrogateOptions, SurrogateTmcmc};
 pub use target::Target;
 pub use tmcmc::{Tmcmc, TmcmcOptions};

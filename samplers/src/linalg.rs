@@ -1,5 +1,11 @@
-//! Small dense linear algebra for proposal covariances (dimensions are small: a few to a
-//! few tens of parameters), hand-rolled so results are bit-for-bit reproducible.
+//! Sample moments and the small dense linear algebra of proposal covariances (a few to a
+//! few tens of parameters): the one mean/variance, mean/covariance and Cholesky routine of
+//! the samplers, the summary statistics and the test harness.
+//!
+//! Hand-rolled rather than faer's: every sum has a fixed order, so a seed gives the same
+//! bits on every machine (faer picks SIMD kernels, and so a summation order, by the CPU it
+//! runs on). faer is used where no sampled output depends on the bits: the exact reference
+//! answers of the toy models and the surrogate's kriging systems.
 
 use pisces_core::Stream;
 use rand_distr::{Distribution, StandardNormal};
@@ -107,6 +113,19 @@ impl Cholesky {
         let q: f64 = y.iter().map(|v| v * v).sum();
         -0.5 * (q + self.ln_det() + self.dim as f64 * (2.0 * std::f64::consts::PI).ln())
     }
+}
+
+/// Arithmetic mean, summed in order (NaN for no values).
+pub fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len() as f64
+}
+
+/// Mean and sample variance (two-pass, divisor n − 1; variance 0 for fewer than 2 values).
+pub fn mean_var(x: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let m = mean(x);
+    let v = if n > 1.0 { x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, v)
 }
 
 /// Weighted mean and covariance (row-major) of samples; `weights` need not be normalised.

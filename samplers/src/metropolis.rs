@@ -11,11 +11,13 @@
 //! target acceptance α*. At the end of burn-in the proposal is fixed.
 //!
 //! Each step runs `block` iterations of every chain (the unit of checkpointing); chain c
-//! in block b draws from `stream(seed, b, c)`, so results do not depend on threads.
+//! in block b draws from `stream(seed, b, c)`, so results do not depend on threads. The
+//! state holds only the draws kept in the last block: the driver collects every block's
+//! ([`Sampler::accumulates`]), so a checkpoint does not grow with the run.
 
-use crate::diagnostics::param_diagnostics;
+use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
 use crate::linalg::{Cholesky, mean_cov};
-use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use pisces_core::Posterior;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use rand::RngExt;
@@ -109,7 +111,7 @@ impl Metropolis {
     }
 }
 
-/// One chain: position, adaptation statistics, and kept draws.
+/// One chain: position, adaptation statistics, and the draws kept in the last block.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChainState {
     pub x: Vec<f64>,
@@ -130,7 +132,7 @@ pub struct ChainState {
     /// Accepted and proposed moves after burn-in.
     pub accepted: u64,
     pub proposed: u64,
-    /// Kept (thinned) draws after burn-in.
+    /// The (thinned) draws kept during the last block.
     pub draws: Vec<Vec<f64>>,
     pub draws_ln_l: Vec<f64>,
     pub draws_ln_p: Vec<f64>,
@@ -149,7 +151,7 @@ pub struct MetropolisState {
 }
 
 /// What one block reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MetropolisBlock {
     /// Block index (0, 1, …).
     pub block: usize,
@@ -158,13 +160,34 @@ pub struct MetropolisBlock {
     /// Whether the block lay (partly) in burn-in.
     pub burn_in: bool,
     /// Acceptance rate of each chain in this block.
+    #[serde(deserialize_with = "null_as_nan::numbers")]
     pub acceptance: Vec<f64>,
     /// λ·2.38²/d of each chain at the end of the block.
+    #[serde(deserialize_with = "null_as_nan::numbers")]
     pub scale: Vec<f64>,
     /// Likelihood evaluations during the block.
     pub evaluations: u64,
     /// Failed evaluations during the block.
     pub failures: u64,
+}
+
+/// What a finished Metropolis run reports beside its draws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetropolisDiagnostics {
+    /// Independent chains.
+    pub chains: usize,
+    /// Draws kept per chain.
+    pub draws_per_chain: usize,
+    /// Acceptance rate of each chain after burn-in.
+    #[serde(deserialize_with = "null_as_nan::numbers")]
+    pub acceptance: Vec<f64>,
+    /// Mean, sd, split R-hat and ESS of each parameter.
+    pub parameters: Vec<ParamDiagnostics>,
+    /// The largest split R-hat and the smallest ESS over the parameters.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub max_rhat: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub min_ess: f64,
 }
 
 /// The proposal covariance λ·(2.38²/d)·C; C is taken from the history once it holds
@@ -368,6 +391,11 @@ impl Sampler for Metropolis {
             (iters * o.chains) as u64,
         );
         let block = st.block as u64;
+        for ch in &mut st.chains {
+            ch.draws.clear();
+            ch.draws_ln_l.clear();
+            ch.draws_ln_p.clear();
+        }
         let safe = Cholesky { dim: post.dim(), l: st.safe_chol.clone(), jitter: 0.0 };
         let outs: Vec<BlockOut> = st
             .chains
@@ -404,7 +432,8 @@ impl Sampler for Metropolis {
         st.iteration >= self.options.burn_in + self.options.iterations
     }
 
-    fn snapshot(&self, st: &MetropolisState) -> SampleSet {
+    /// The draws kept during the last block, chain after chain.
+    fn step_samples(&self, st: &MetropolisState) -> SampleSet {
         let mut s = SampleSet::default();
         for ch in &st.chains {
             s.samples.extend(ch.draws.iter().cloned());
@@ -414,50 +443,49 @@ impl Sampler for Metropolis {
         s
     }
 
-    /// The draws kept during the last block only, so that stage files hold each draw once.
-    fn step_samples(&self, st: &MetropolisState) -> SampleSet {
-        let o = &self.options;
-        let kept = |iter: usize| iter.saturating_sub(o.burn_in) / o.thin;
-        let block_start = if st.iteration.is_multiple_of(o.block) {
-            st.iteration.saturating_sub(o.block)
-        } else {
-            st.iteration - st.iteration % o.block
-        };
-        let (from, to) = (kept(block_start), kept(st.iteration));
-        let mut s = SampleSet::default();
-        for ch in &st.chains {
-            let (from, to) = (from.min(ch.draws.len()), to.min(ch.draws.len()));
-            s.samples.extend(ch.draws[from..to].iter().cloned());
-            s.ln_likelihood.extend(&ch.draws_ln_l[from..to]);
-            s.ln_prior.extend(&ch.draws_ln_p[from..to]);
-        }
-        s
+    fn accumulates(&self) -> bool {
+        true
     }
 
+    /// `draws`: every block's [`step_samples`](Sampler::step_samples); the posterior is
+    /// every chain's draws, chain after chain.
     fn finish(
         &self,
         post: &Posterior,
         st: &MetropolisState,
         blocks: &[MetropolisBlock],
+        draws: &[SampleSet],
     ) -> Result<RunResult, SamplerError> {
-        let chains: Vec<Vec<Vec<f64>>> = st.chains.iter().map(|c| c.draws.clone()).collect();
+        let n_chains = st.chains.len();
+        let mut chains: Vec<Vec<Vec<f64>>> = vec![Vec::new(); n_chains];
+        let mut posterior = SampleSet::default();
+        for (c, chain) in chains.iter_mut().enumerate() {
+            for set in draws {
+                // Each block kept the same number of draws in every chain.
+                let k = set.samples.len() / n_chains;
+                let r = c * k..(c + 1) * k;
+                chain.extend(set.samples[r.clone()].iter().cloned());
+                posterior.ln_likelihood.extend(&set.ln_likelihood[r.clone()]);
+                posterior.ln_prior.extend(&set.ln_prior[r]);
+            }
+            posterior.samples.extend(chain.iter().cloned());
+        }
         let params = param_diagnostics(post.names(), &chains);
-        let acceptance: Vec<f64> = st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect();
-        let diagnostics = serde_json::json!({
-            "chains": st.chains.len(),
-            "draws_per_chain": st.chains.first().map_or(0, |c| c.draws.len()),
-            "acceptance": acceptance,
-            "parameters": params,
-            "max_rhat": params.iter().map(|p| p.rhat).fold(f64::NAN, f64::max),
-            "min_ess": params.iter().map(|p| p.ess).fold(f64::NAN, f64::min),
-        });
+        let diagnostics = MetropolisDiagnostics {
+            chains: n_chains,
+            draws_per_chain: chains.first().map_or(0, |c| c.len()),
+            acceptance: st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect(),
+            max_rhat: params.iter().map(|p| p.rhat).fold(f64::NAN, f64::max),
+            min_ess: params.iter().map(|p| p.ess).fold(f64::NAN, f64::min),
+            parameters: params,
+        };
         Ok(RunResult {
             sampler: self.name().into(),
             names: post.names().to_vec(),
-            posterior: self.snapshot(st),
+            posterior,
             log_evidence: None,
-            steps: blocks.iter().map(|b| serde_json::to_value(b).unwrap_or(serde_json::Value::Null)).collect(),
-            diagnostics,
+            steps: blocks.iter().cloned().map(Into::into).collect(),
+            diagnostics: RunDiagnostics::Metropolis(diagnostics),
             counts: post.counts(),
             cost: None,
         })

@@ -51,7 +51,7 @@
 
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
-use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
 use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
@@ -212,9 +212,35 @@ impl Tmcmc {
         options.validate()?;
         Ok(Tmcmc { options })
     }
-}
 
-impl Tmcmc {
+    /// The whole-run diagnostics of a state and its stages.
+    pub fn diagnostics(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> TmcmcDiagnostics {
+        let ev = evidence_of(st);
+        let acceptance: Vec<f64> = stages.iter().map(|s| s.acceptance).collect();
+        TmcmcDiagnostics {
+            warnings: self.warnings(st, stages),
+            stages: st.stage,
+            log_evidence: ev.value,
+            std_error: ev.std_error,
+            std_error_iid: st.var_iid.sqrt(),
+            std_error_parent: st.var_parent.sqrt(),
+            std_error_method: "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)"
+                .into(),
+            eve_lineages: stages.last().map_or(st.samples.len(), |s| s.eve_lineages),
+            prior_stage: st.init_counts,
+            acceptance_mean: if stages.is_empty() { 0.0 } else { crate::linalg::mean(&acceptance) },
+        }
+    }
+
+    /// The samples of a state (the stage's population).
+    pub fn snapshot(&self, st: &TmcmcState) -> SampleSet {
+        SampleSet {
+            samples: st.samples.clone(),
+            ln_likelihood: st.ln_likelihood.clone(),
+            ln_prior: st.ln_prior.clone(),
+        }
+    }
+
     /// Warnings about a finished run: few surviving lineages, a stage that barely moved.
     pub fn warnings(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> Vec<String> {
         let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
@@ -467,33 +493,42 @@ pub struct TmcmcState {
 }
 
 /// What one stage reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TmcmcStage {
     /// Index of the stage produced (1, 2, …).
     pub stage: usize,
     /// Exponent of the previous stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q_previous: f64,
     /// Exponent of this stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q: f64,
     /// ln S of the weights from the previous stage to this one.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub ln_s: f64,
     /// Running log-evidence Σ ln S.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub log_evidence: f64,
     /// Coefficient of variation the weights reached.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub weight_cov: f64,
     /// Kish effective sample size of the weights.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub weight_ess: f64,
     /// Distinct samples chosen by the resampling.
     pub distinct: usize,
     /// Chains run (distinct samples, more if chains were split).
     pub chains: usize,
     /// Accepted / proposed Metropolis moves.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance: f64,
     /// Proposal scale b used in this stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub scale: f64,
     /// Proposals outside the prior support (rejected without evaluation).
     pub out_of_support: u64,
     /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub proposal_jitter: f64,
     /// Distinct stage-0 ancestors among this stage's samples.
     pub eve_lineages: usize,
@@ -504,10 +539,42 @@ pub struct TmcmcStage {
     /// Metropolis steps per resampled copy (adaptive kernel: sweeps until decorrelated).
     pub steps: usize,
     /// Adaptive kernel: largest start-to-end correlation of a parameter after the sweeps.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub correlation: f64,
     /// Adaptive kernel: acceptance of the independent and of the random-walk proposals.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance_independent: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance_walk: f64,
+}
+
+/// What a finished TMCMC run reports beside its samples and evidence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcDiagnostics {
+    /// Why the result is degenerate or unreliable (few lineages, a stage that barely moved).
+    pub warnings: Vec<String>,
+    /// Stages run.
+    pub stages: usize,
+    /// The log-evidence and its standard error (as `RunResult::log_evidence`).
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// The standard error's parts: as if the samples were independent, and from the
+    /// variance between parents.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error_iid: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error_parent: f64,
+    /// How `std_error` is estimated, in words.
+    pub std_error_method: String,
+    /// Distinct stage-0 ancestors among the final samples.
+    pub eve_lineages: usize,
+    /// Evaluations of the prior stage (stage 0).
+    pub prior_stage: EvalCounts,
+    /// Mean acceptance rate over the stages.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub acceptance_mean: f64,
 }
 
 /// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
@@ -863,15 +930,17 @@ impl Sampler for Tmcmc {
         st.q >= 1.0 || st.stage >= self.options.max_stages
     }
 
-    fn snapshot(&self, st: &TmcmcState) -> SampleSet {
-        SampleSet {
-            samples: st.samples.clone(),
-            ln_likelihood: st.ln_likelihood.clone(),
-            ln_prior: st.ln_prior.clone(),
-        }
+    fn step_samples(&self, st: &TmcmcState) -> SampleSet {
+        self.snapshot(st)
     }
 
-    fn finish(&self, post: &Posterior, st: &TmcmcState, stages: &[TmcmcStage]) -> Result<RunResult, SamplerError> {
+    fn finish(
+        &self,
+        post: &Posterior,
+        st: &TmcmcState,
+        stages: &[TmcmcStage],
+        _: &[SampleSet],
+    ) -> Result<RunResult, SamplerError> {
         if st.q < 1.0 {
             return Err(SamplerError::Failed(format!(
                 "TMCMC reached max_stages = {} at q = {:.4e} < 1: the samples are not from the posterior; \
@@ -879,29 +948,13 @@ impl Sampler for Tmcmc {
                 self.options.max_stages, st.q
             )));
         }
-        let ev = evidence_of(st);
-        let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
-        let warnings = self.warnings(st, stages);
-        let diagnostics = serde_json::json!({
-            "warnings": warnings,
-            "stages": st.stage,
-            "log_evidence": ev.value,
-            "std_error": ev.std_error,
-            "std_error_iid": st.var_iid.sqrt(),
-            "std_error_parent": st.var_parent.sqrt(),
-            "std_error_method": "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)",
-            "eve_lineages": lineages,
-            "prior_stage": { "evaluations": st.init_counts.evaluations, "failures": st.init_counts.failures },
-            "acceptance_mean": if stages.is_empty() { 0.0 } else {
-                stages.iter().map(|s| s.acceptance).sum::<f64>() / stages.len() as f64 },
-        });
         Ok(RunResult {
             sampler: self.name().into(),
             names: post.names().to_vec(),
             posterior: self.snapshot(st),
-            log_evidence: Some(ev),
-            steps: stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect(),
-            diagnostics,
+            log_evidence: Some(evidence_of(st)),
+            steps: stages.iter().cloned().map(Into::into).collect(),
+            diagnostics: RunDiagnostics::Tmcmc(self.diagnostics(st, stages)),
             counts: post.counts(),
             cost: None,
         })

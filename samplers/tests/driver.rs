@@ -5,10 +5,10 @@ mod common;
 
 use common::LinearGaussian;
 use pisces_core::Posterior;
-use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer};
+use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer, step_log_path};
 use pisces_samplers::{
-    Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent, Tmcmc,
-    TmcmcOptions,
+    Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent, StepRecord,
+    Tmcmc, TmcmcOptions,
 };
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -44,14 +44,20 @@ impl<S: Sampler> Sampler for Interrupt<S> {
     fn is_finished(&self, st: &S::State) -> bool {
         self.inner.is_finished(st)
     }
-    fn snapshot(&self, st: &S::State) -> SampleSet {
-        self.inner.snapshot(st)
-    }
     fn step_samples(&self, st: &S::State) -> SampleSet {
         self.inner.step_samples(st)
     }
-    fn finish(&self, post: &Posterior, st: &S::State, d: &[S::Diagnostics]) -> Result<RunResult, SamplerError> {
-        self.inner.finish(post, st, d)
+    fn accumulates(&self) -> bool {
+        self.inner.accumulates()
+    }
+    fn finish(
+        &self,
+        post: &Posterior,
+        st: &S::State,
+        d: &[S::Diagnostics],
+        draws: &[SampleSet],
+    ) -> Result<RunResult, SamplerError> {
+        self.inner.finish(post, st, d, draws)
     }
 }
 
@@ -107,7 +113,7 @@ fn resume_identity<S: Sampler + Clone>(sampler: S, crash_at: usize) {
     let post = problem.posterior();
     let wrapped = Interrupt { inner: sampler.clone(), left: AtomicUsize::new(crash_at) };
     let mut seen = vec![];
-    let err = driver::run(&wrapped, &post, Some(&cp), &Silent, &mut |i, _: &SampleSet, _: &serde_json::Value| {
+    let err = driver::run(&wrapped, &post, Some(&cp), &Silent, &mut |i, _: &SampleSet, _: &StepRecord| {
         seen.push(i);
         Ok(())
     })
@@ -120,7 +126,7 @@ fn resume_identity<S: Sampler + Clone>(sampler: S, crash_at: usize) {
     let rec = Recorder::default();
     let cp = Checkpointing { resume: true, ..cp };
     let mut seen = vec![];
-    let resumed = driver::run(&sampler, &post, Some(&cp), &rec, &mut |i, _: &SampleSet, _: &serde_json::Value| {
+    let resumed = driver::run(&sampler, &post, Some(&cp), &rec, &mut |i, _: &SampleSet, _: &StepRecord| {
         seen.push(i);
         Ok(())
     })
@@ -142,6 +148,88 @@ fn metropolis_resume_is_identical_to_an_uninterrupted_run() {
     resume_identity(metropolis(), 3);
 }
 
+/// Metropolis keeps its draws in the step log, not in the state: a run ten times as long
+/// has a checkpoint of the same size (to a few bytes of varint counts) and a log ten times
+/// as long.
+#[test]
+fn metropolis_checkpoint_size_does_not_grow_with_the_run() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let sizes = |iterations: usize| {
+        let s = Metropolis::new(MetropolisOptions { iterations, ..metropolis().options }).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "n".into(), resume: false };
+        let r = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).unwrap();
+        assert_eq!(r.posterior.samples.len(), 3 * iterations);
+        let len = |p: std::path::PathBuf| std::fs::metadata(p).unwrap().len();
+        (len(checkpoint_path(dir.path())), len(step_log_path(dir.path())))
+    };
+    // 1000 and 10000 iterations in all: 4 and 40 blocks of 250, the last one full.
+    let (cp_short, log_short) = sizes(600);
+    let (cp_long, log_long) = sizes(9600);
+    assert!(cp_long.abs_diff(cp_short) <= 32, "checkpoint {cp_short} vs {cp_long} bytes");
+    assert!(log_long > 10 * log_short, "step log {log_short} vs {log_long} bytes");
+    // Before format 2 the long run's checkpoint held its 28 800 draws (~1 MB).
+    assert!(cp_long < 100_000, "checkpoint of {cp_long} bytes");
+}
+
+/// A crash after a step's record reached the log but before its checkpoint: the resumed run
+/// drops the record, redoes the step and gives the uninterrupted run's result.
+#[test]
+fn metropolis_resume_after_a_crash_between_log_and_checkpoint() {
+    let problem = failing_problem();
+    let s = metropolis();
+    let reference = driver::run(&s, &problem.posterior(), None, &Silent, &mut no_observer()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "c".into(), resume: false };
+    // The observer fails in step 2 (after the log append, before the checkpoint).
+    let e = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut |i, _: &SampleSet, _: &StepRecord| {
+        if i == 2 { Err(SamplerError::Failed("crash".into())) } else { Ok(()) }
+    });
+    assert!(e.is_err());
+    let logged = std::fs::metadata(step_log_path(dir.path())).unwrap().len();
+    let back = driver::load(&cp, &s).unwrap().unwrap();
+    assert_eq!((back.steps_done, back.draws.len()), (2, 2));
+    let cp = Checkpointing { resume: true, ..cp };
+    let resumed = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).unwrap();
+    same(&reference, &resumed);
+    assert!(std::fs::metadata(step_log_path(dir.path())).unwrap().len() > logged);
+}
+
+/// A step log that is missing, cut short, or changed is refused on resume, naming it.
+#[test]
+fn damaged_step_logs_are_refused() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let s = metropolis();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "d".into(), resume: true };
+    let stop = Interrupt { inner: s.clone(), left: AtomicUsize::new(3) };
+    assert!(driver::run(&stop, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).is_err());
+    let path = step_log_path(dir.path());
+    let good = std::fs::read(&path).unwrap();
+    let load = || driver::load(&cp, &s).map(|l| l.map(|l| l.steps_done));
+    assert_eq!(load().unwrap(), Some(3));
+    let mut bad = good.clone();
+    let k = bad.len() - 5;
+    bad[k] ^= 1;
+    std::fs::write(&path, &bad).unwrap();
+    let e = load().unwrap_err().to_string();
+    assert!(e.contains("checkpoint.steps") && e.contains("checksum"), "{e}");
+    std::fs::write(&path, &good[..good.len() - 1]).unwrap();
+    let e = load().unwrap_err().to_string();
+    assert!(e.contains("truncated"), "{e}");
+    std::fs::remove_file(&path).unwrap();
+    let e = load().unwrap_err().to_string();
+    assert!(e.contains("cannot read the step log"), "{e}");
+    // Bytes after the checkpoint's part (a step that was never checkpointed) are fine.
+    let mut longer = good.clone();
+    longer.extend_from_slice(b"half a record");
+    std::fs::write(&path, &longer).unwrap();
+    assert_eq!(load().unwrap(), Some(3));
+    let finished = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).unwrap();
+    let plain = driver::run(&s, &problem.posterior(), None, &Silent, &mut no_observer()).unwrap();
+    same(&plain, &finished);
+}
+
 #[test]
 fn checkpoint_round_trip_keeps_negative_infinity() {
     let problem = failing_problem();
@@ -150,15 +238,19 @@ fn checkpoint_round_trip_keeps_negative_infinity() {
     let st = s.init(&post, &Silent).unwrap();
     assert!(st.ln_likelihood.contains(&f64::NEG_INFINITY));
     let (st1, d1) = s.step(&post, st, &Silent).unwrap();
+    let counts = post.counts();
+    // The same init and step through the driver, stopped after the step's checkpoint.
     let dir = tempfile::tempdir().unwrap();
-    let cp = Checkpointing { dir: dir.path().join("run"), fingerprint: "f".into(), resume: true };
-    driver::save(&cp, &s, 1, post.counts(), &st1, std::slice::from_ref(&d1)).unwrap();
+    let cp = Checkpointing { dir: dir.path().join("run"), fingerprint: "f".into(), resume: false };
+    let stop = Interrupt { inner: s.clone(), left: AtomicUsize::new(1) };
+    assert!(driver::run(&stop, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).is_err());
     let back = driver::load(&cp, &s).unwrap().unwrap();
     assert_eq!(back.state, st1);
     assert_eq!(back.diagnostics, vec![d1]);
     assert_eq!(back.steps_done, 1);
-    assert_eq!(back.counts, post.counts());
-    assert!(!dir.path().join("run/checkpoint.bin.tmp").exists());
+    assert_eq!(back.counts, counts, "the interrupted step's evaluation is not counted");
+    assert!(back.draws.is_empty(), "TMCMC keeps no draws in the step log");
+    assert!(!dir.path().join("run/.checkpoint.bin.tmp").exists());
 }
 
 #[test]
@@ -249,15 +341,15 @@ fn observer_sees_every_step_and_can_stop_the_run() {
     let problem = LinearGaussian::new(2, 6, 0.5, 1);
     let s = tmcmc();
     let mut steps = vec![];
-    let r = driver::run(&s, &problem.posterior(), None, &Silent, &mut |i, set: &SampleSet, d: &serde_json::Value| {
+    let r = driver::run(&s, &problem.posterior(), None, &Silent, &mut |i, set: &SampleSet, d: &StepRecord| {
         assert_eq!(set.samples.len(), 400);
-        assert_eq!(d["stage"].as_u64(), Some(i as u64 + 1));
+        assert_eq!(d.index(), i + 1);
         steps.push(i);
         Ok(())
     })
     .unwrap();
     assert_eq!(steps.len(), r.steps.len());
-    let e = driver::run(&s, &problem.posterior(), None, &Silent, &mut |_, _: &SampleSet, _: &serde_json::Value| {
+    let e = driver::run(&s, &problem.posterior(), None, &Silent, &mut |_, _: &SampleSet, _: &StepRecord| {
         Err(SamplerError::Failed("stop".into()))
     });
     assert!(e.unwrap_err().to_string().contains("stop"));

@@ -6,8 +6,8 @@ mod common;
 
 use common::LinearGaussian;
 use pisces_samplers::driver::{self, no_observer};
-use pisces_samplers::tmcmc::Kernel;
-use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};
+use pisces_samplers::tmcmc::{Kernel, TmcmcStage};
+use pisces_samplers::{RunDiagnostics, Silent, StepRecord, Tmcmc, TmcmcOptions};
 
 fn run(problem: &LinearGaussian, opts: TmcmcOptions) -> pisces_samplers::RunResult {
     let post = problem.posterior();
@@ -66,12 +66,21 @@ fn tmcmc_failures_and_chain_length_limit() {
     assert!(r.counts.failures > 0);
     assert!(r.posterior.ln_likelihood.iter().all(|v| v.is_finite()));
     assert!(r.posterior.samples.iter().all(|s| s[0] <= 0.8));
-    let stage_failures: u64 = r.steps.iter().map(|s| s["failures"].as_u64().unwrap()).sum();
-    let prior_failures = r.diagnostics["prior_stage"]["failures"].as_u64().unwrap();
+    let stages: Vec<&TmcmcStage> = r
+        .steps
+        .iter()
+        .map(|s| match s {
+            StepRecord::Tmcmc(s) => s,
+            other => panic!("not a TMCMC stage: {other:?}"),
+        })
+        .collect();
+    let stage_failures: u64 = stages.iter().map(|s| s.failures).sum();
+    let RunDiagnostics::Tmcmc(d) = &r.diagnostics else { panic!("not TMCMC diagnostics") };
+    let prior_failures = d.prior_stage.failures;
     assert!(prior_failures > 0);
     assert_eq!(stage_failures + prior_failures, r.counts.failures);
-    for s in &r.steps {
-        assert_eq!(s["chains"].as_u64(), Some(500));
+    for s in stages {
+        assert_eq!(s.chains, 500);
     }
 }
 

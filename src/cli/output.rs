@@ -1,4 +1,4 @@
-//! The run directory: file names, sample CSV files, atomic writes.
+//! The run directory: file names, sample CSV files.
 //!
 //! ```text
 //! DIR/config.toml        effective configuration (after --set, --seed, --bridge)
@@ -7,11 +7,13 @@
 //! DIR/summary.json       statistics, evidence, diagnostics (reproducible)
 //! DIR/timing.json        wall-clock times, threads (not reproducible)
 //! ```
-//! plus the sampler driver's checkpoint (`checkpoint.bin`, kept after the run finishes:
+//! plus the sampler driver's checkpoint (`checkpoint.bin` and its step log
+//! `checkpoint.steps`, kept after the run finishes:
 //! `--resume` of a finished run rewrites the same files), `stages/checksums.sha256`
 //! (the SHA-256 of each stage file, checked by `--resume`; `sha256sum -c` reads it) and
 //! `.pisces.lock` (locked while a run writes the directory).
 
+pub use pisces_core::file::{temp_path, write_atomic};
 use pisces_samplers::SampleSet;
 use std::fmt::Write as _;
 use std::io;
@@ -158,15 +160,6 @@ pub fn read_samples_csv(path: &Path) -> Result<(Vec<String>, SampleSet), String>
         set.ln_prior.push(vals[n - 1]);
     }
     Ok((headers[..n - 2].to_vec(), set))
-}
-
-/// Write a file atomically: a temporary file beside it, then a rename, so that a killed
-/// run never leaves a half-written file under the final name.
-pub fn write_atomic(path: &Path, contents: &[u8]) -> io::Result<()> {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, contents)?;
-    std::fs::rename(&tmp, path)
 }
 
 /// `serde_json` pretty text plus a final newline.

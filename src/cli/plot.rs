@@ -18,10 +18,10 @@ use super::bad_input;
 use super::config::LoadedConfig;
 use super::output::{self, SAMPLES, STAGES, SUMMARY, TIMING};
 use super::summary::{Summary, fmt_g};
-use crate::plot::corner::{self, CornerData, CornerOptions, pretty_name};
+use crate::plot::corner::{self, CornerData, CornerOptions};
 use crate::plot::stages::{self, StagePlot};
 use anyhow::Context as _;
-use pisces_core::{DataConfig, Dataset, NoiseConfig};
+use pisces_core::{DataConfig, Dataset, NoiseConfig, NoiseParam};
 use pisces_samplers::SampleSet;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -70,6 +70,9 @@ pub struct RunData {
     pub summary: Option<Summary>,
     /// Nominal value of each parameter, where the data set records it.
     pub nominal: Vec<Option<f64>>,
+    /// The estimated noise parameters of the run's noise model (the other parameters are
+    /// the model's).
+    pub noise: Vec<NoiseParam>,
     /// `timing.json`, when present.
     pub timing: Option<serde_json::Value>,
 }
@@ -93,33 +96,48 @@ fn read_samples(path: &Path) -> anyhow::Result<(Vec<String>, SampleSet)> {
     output::read_samples_csv(path).map_err(bad_input)
 }
 
-/// Nominal parameter values from the data set the run's configuration names: model
-/// parameters from `meta.nominal`; relative-noise parameters `s`, `s_GROUP` are the noise
-/// level γ; estimated absolute σ (`sigma`, `sigma_GROUP`) is γ·β of the group.
-pub fn nominal_values(run_dir: &Path, names: &[String]) -> anyhow::Result<Vec<Option<f64>>> {
+/// What the run's configuration and data set say about its parameters: the nominal value
+/// of each (model parameters from `meta.nominal`; a relative noise level s = σ/β is the
+/// data's noise level γ; an estimated absolute σ is γ·β of its group), and the noise
+/// parameters, as the run's noise model (built from the configuration and data) has them.
+pub fn parameter_roles(run_dir: &Path, names: &[String]) -> anyhow::Result<(Vec<Option<f64>>, Vec<NoiseParam>)> {
     let cfg = LoadedConfig::load(&run_dir.join(output::CONFIG), &[])?;
     let Some(data) = cfg.section::<DataConfig>("data")? else {
-        return Ok(vec![None; names.len()]);
+        return Ok((vec![None; names.len()], Vec::new()));
     };
     let ds = Dataset::read(&cfg.context().resolve(&data.file))?;
-    let noise: Option<NoiseConfig> = cfg.section("noise")?;
+    let noise = match cfg.section::<NoiseConfig>("noise")? {
+        Some(n) => n.build(&ds)?.params().to_vec(),
+        None => Vec::new(),
+    };
     let gamma = ds.meta.noise_level;
-    Ok(names
+    let nominal = names
         .iter()
         .map(|n| {
             if let Some(v) = ds.meta.nominal.get(n) {
                 return Some(*v);
             }
-            match &noise {
-                Some(NoiseConfig::Relative { .. }) if n == "s" || n.starts_with("s_") => gamma,
-                Some(NoiseConfig::Gaussian { .. }) if n == "sigma" => Some(gamma? * ds.meta.beta.get("all").copied()?),
-                Some(NoiseConfig::Gaussian { .. }) if n.starts_with("sigma_") => {
-                    Some(gamma? * ds.meta.beta.get(&n["sigma_".len()..]).copied()?)
-                }
-                _ => None,
-            }
+            let p = noise.iter().find(|p| &p.name == n)?;
+            if p.relative { gamma } else { Some(gamma? * ds.meta.beta.get(p.group.as_deref().unwrap_or("all")).copied()?) }
         })
-        .collect())
+        .collect();
+    Ok((nominal, noise))
+}
+
+/// How a parameter reads in a picture or table: a noise parameter as σ/β (relative) or σ,
+/// with its group; `alpha` as α; any other by its name.
+pub fn param_label(name: &str, noise: &[NoiseParam]) -> String {
+    match noise.iter().find(|p| p.name == name) {
+        Some(p) => {
+            let sym = if p.relative { "σ/β" } else { "σ" };
+            match &p.group {
+                Some(g) => format!("{sym} ({g})"),
+                None => sym.to_string(),
+            }
+        }
+        None if name == "alpha" => "α".to_string(),
+        None => name.to_string(),
+    }
 }
 
 /// Read a run directory: posterior samples (or the latest stage), summary, nominal values.
@@ -145,15 +163,15 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
     } else {
         None
     };
-    let nominal = match nominal_values(dir, &names) {
+    let (nominal, noise) = match parameter_roles(dir, &names) {
         Ok(v) => v,
         Err(e) => {
             super::eprint_line(&format!("note: {}: no nominal values ({})", dir.display(), super::error_text(&e)));
-            vec![None; names.len()]
+            (vec![None; names.len()], Vec::new())
         }
     };
     let timing = std::fs::read_to_string(dir.join(TIMING)).ok().and_then(|t| serde_json::from_str(&t).ok());
-    Ok(RunData { dir: dir.to_path_buf(), names, samples, samples_file, summary, nominal, timing })
+    Ok(RunData { dir: dir.to_path_buf(), names, samples, samples_file, summary, nominal, noise, timing })
 }
 
 fn run_name(dir: &Path) -> String {
@@ -165,7 +183,7 @@ fn run_name(dir: &Path) -> String {
 
 fn corner_data(run: &RunData, names: &[String], set: &SampleSet, what: &str) -> CornerData {
     CornerData {
-        names: names.to_vec(),
+        labels: names.iter().map(|n| param_label(n, &run.noise)).collect(),
         samples: set.samples.clone(),
         ln_likelihood: set.ln_likelihood.clone(),
         nominal: if names == run.names.as_slice() { run.nominal.clone() } else { vec![None; names.len()] },
@@ -274,13 +292,10 @@ pub fn read_reference(path: &Path) -> anyhow::Result<BTreeMap<String, ReferenceE
     Ok(out)
 }
 
-fn is_noise(name: &str) -> bool {
-    name == "s" || name.starts_with("s_") || name == "sigma" || name.starts_with("sigma_")
-}
-
 /// Correlations worth reporting: every noise parameter with every model parameter, and
 /// every pair of model parameters.
-fn correlations(s: &Summary) -> Vec<(String, String, Option<f64>)> {
+fn correlations(s: &Summary, noise: &[NoiseParam]) -> Vec<(String, String, Option<f64>)> {
+    let is_noise = |name: &str| noise.iter().any(|p| p.name == name);
     let names = &s.correlation.names;
     let mut out = Vec::new();
     for i in 0..names.len() {
@@ -314,6 +329,7 @@ fn fmt_duration(secs: f64) -> String {
 struct Row {
     run: String,
     label: String,
+    /// The parameter as the table shows it ([`param_label`]).
     param: String,
     nominal: Option<f64>,
     mean: f64,
@@ -362,7 +378,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
             rows.push(Row {
                 run: name.clone(),
                 label: label.clone(),
-                param: p.name.clone(),
+                param: param_label(&p.name, &run.noise),
                 nominal: run.nominal.get(k).copied().flatten(),
                 mean: p.mean,
                 sd: p.sd,
@@ -394,7 +410,10 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
             evaluations: s.evaluations.evaluations,
             failures: s.evaluations.failures,
             wall,
-            corr: correlations(s),
+            corr: correlations(s, &run.noise)
+                .into_iter()
+                .map(|(a, b, c)| (param_label(&a, &run.noise), param_label(&b, &run.noise), c))
+                .collect(),
             note: r.and_then(|r| r.note.clone()),
         });
     }
@@ -402,7 +421,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
     let corr_text = |l: &RunLine| {
         l.corr
             .iter()
-            .map(|(a, b, c)| format!("{}–{} {}", pretty_name(a), pretty_name(b), fmt_opt(*c, 2)))
+            .map(|(a, b, c)| format!("{a}–{b} {}", fmt_opt(*c, 2)))
             .collect::<Vec<_>>()
             .join(", ")
     };
@@ -421,7 +440,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
                 out,
                 "| {} | {} | {} | {} | {} | {} | {} | {} |",
                 if first { row.label.as_str() } else { "" },
-                pretty_name(&row.param),
+                row.param,
                 fmt_opt(row.nominal, 4),
                 fmt_g(row.mean, 5),
                 fmt_g(row.cov, 3),
@@ -462,7 +481,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
         .max()
         .unwrap_or(0)
         .max(10);
-    let pw = rows.iter().map(|r| pretty_name(&r.param).chars().count()).max().unwrap_or(0).max(9);
+    let pw = rows.iter().map(|r| r.param.chars().count()).max().unwrap_or(0).max(9);
     let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
     let _ = writeln!(
         out,
@@ -484,7 +503,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
                 out,
                 "{}  {}  {:>9}  {:>11}  {:>8}  {:>11}  {:>11}  {:>7}",
                 pad(&row.label, lw),
-                pad(&pretty_name(&row.param), pw),
+                pad(&row.param, pw),
                 fmt_opt(row.nominal, 4),
                 fmt_g(row.mean, 5),
                 fmt_g(row.cov, 3),

@@ -2,7 +2,7 @@
 //! one plain line per step otherwise (the sampler's summary of the step plus wall time).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use pisces_samplers::Progress;
+use pisces_samplers::{Progress, StepRecord};
 use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -79,14 +79,14 @@ impl StepProgress {
     }
 
     /// A step is complete: print its line, with the log-increment of the evidence from the
-    /// step's diagnostics (`ln_s`) when the sampler's own summary does not show it.
-    pub fn step_done(&self, diagnostics: &serde_json::Value) {
+    /// step's diagnostics (ln S) when the sampler's own summary does not show it.
+    pub fn step_done(&self, record: &StepRecord) {
         if self.mode == Mode::Quiet {
             return;
         }
         let mut st = self.lock();
         if let Some(mut line) = st.pending.take() {
-            if let Some(ln_s) = diagnostics.get("ln_s").and_then(serde_json::Value::as_f64)
+            if let Some(ln_s) = record.ln_s().filter(|v| v.is_finite())
                 && !line.contains("ln S")
             {
                 let at = line.rfind(" [").unwrap_or(line.len());

@@ -10,8 +10,8 @@ use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIM
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
-use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing};
-use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, bridge_sampling};
+use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, STEP_LOG_FILE};
+use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -152,8 +152,7 @@ fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
             continue;
         };
         let written = if parent == dir {
-            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, LOCK].contains(&name)
-                || name == format!("{CHECKPOINT_FILE}.tmp")
+            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, STEP_LOG_FILE, LOCK].contains(&name)
                 || (name.starts_with('.') && name.ends_with(".tmp"))
         } else {
             parent == stages && (name.starts_with("stage_") || name.starts_with('.') || name == CHECKSUMS)
@@ -369,7 +368,8 @@ fn check_out_dir(
 fn clear_out_dir(out: &Path) -> anyhow::Result<()> {
     let mut files = output::result_files(out);
     files.push(out.join(CHECKPOINT_FILE));
-    files.push(out.join(format!("{CHECKPOINT_FILE}.tmp")));
+    files.push(output::temp_path(&out.join(CHECKPOINT_FILE)));
+    files.push(out.join(STEP_LOG_FILE));
     for f in files {
         if f.exists() {
             std::fs::remove_file(&f).with_context(|| format!("cannot remove {}", f.display()))?;
@@ -440,7 +440,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let names = p.problem.posterior.names().to_vec();
     let mut step_times = Vec::new();
     let mut last = Instant::now();
-    let mut observer = |step: usize, set: &SampleSet, diag: &serde_json::Value| -> Result<(), SamplerError> {
+    let mut observer = |step: usize, set: &SampleSet, diag: &StepRecord| -> Result<(), SamplerError> {
         progress.step_done(diag);
         let path = output::stage_file(out, step);
         let text = output::samples_csv(&names, set);

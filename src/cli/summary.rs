@@ -4,7 +4,9 @@
 //! order, so the same samples give byte-identical JSON whatever the thread count.
 
 use pisces_core::EvalCounts;
-use pisces_samplers::LogEvidence;
+use pisces_samplers::linalg::{mean, mean_var};
+use pisces_samplers::sampler::null_as_nan;
+use pisces_samplers::{LogEvidence, RunDiagnostics, StepRecord};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -12,49 +14,36 @@ use std::fmt::Write as _;
 /// Format version written as `format` in `summary.json`.
 pub const FORMAT: &str = "pisces-summary-1";
 
-/// Serialise an `f64` as a JSON number when finite and as `null` otherwise; read `null` back
-/// as NaN. JSON has no NaN or infinity, and a summary must round-trip.
-pub mod nullable_f64 {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if v.is_finite() { s.serialize_f64(*v) } else { s.serialize_none() }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-    }
-}
-
 /// One parameter's marginal statistics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ParamSummary {
     pub name: String,
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub mean: f64,
     /// Sample standard deviation (n − 1 denominator).
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub sd: f64,
     /// Coefficient of variation in percent, sd/|mean|·100 (`null` when the mean is 0).
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub cov_percent: f64,
     /// 5 %, 50 % and 95 % quantiles (linear interpolation between order statistics).
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q05: f64,
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q50: f64,
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q95: f64,
 }
 
-/// A log-evidence estimate as stored in `summary.json` (non-finite values as `null`).
+/// A log-evidence estimate as stored in `summary.json` (non-finite values as `null`,
+/// which `serde_json` writes for them and [`null_as_nan`] reads back).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvidenceEntry {
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub value: f64,
-    #[serde(with = "nullable_f64")]
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub std_error: f64,
 }
 
@@ -104,9 +93,11 @@ pub struct Summary {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cost: Option<pisces_samplers::Cost>,
     /// The sampler's per-step diagnostics (one object per step).
-    pub steps: Vec<serde_json::Value>,
+    #[serde(serialize_with = "sorted_keys")]
+    pub steps: Vec<StepRecord>,
     /// The sampler's whole-run diagnostics.
-    pub diagnostics: serde_json::Value,
+    #[serde(serialize_with = "sorted_keys")]
+    pub diagnostics: RunDiagnostics,
     /// SHA-256 of the data file; `pisces compare` refuses runs on different data. Absent
     /// for a `[target]` (no data).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -116,29 +107,17 @@ pub struct Summary {
     pub evidence_failures: BTreeMap<String, String>,
 }
 
+/// Write a diagnostics record with its keys in alphabetical order (as `summary.json` has
+/// always had them), whatever the order of the record's fields.
+fn sorted_keys<T: Serialize, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+    serde_json::to_value(v).map_err(serde::ser::Error::custom)?.serialize(s)
+}
+
 impl Summary {
     /// The sampler's warnings (`diagnostics.warnings`): the result is degenerate or unreliable.
-    pub fn warnings(&self) -> Vec<String> {
-        self.diagnostics
-            .get("warnings")
-            .and_then(serde_json::Value::as_array)
-            .map(|w| w.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
-            .unwrap_or_default()
+    pub fn warnings(&self) -> &[String] {
+        self.diagnostics.warnings()
     }
-}
-
-/// Arithmetic mean, summed in order.
-pub fn mean(xs: &[f64]) -> f64 {
-    xs.iter().sum::<f64>() / xs.len() as f64
-}
-
-/// Sample standard deviation (two-pass, n − 1); 0 for a single value.
-pub fn sd(xs: &[f64]) -> f64 {
-    if xs.len() < 2 {
-        return 0.0;
-    }
-    let m = mean(xs);
-    (xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
 }
 
 /// Quantile `p` of already sorted values, linear interpolation between order statistics
@@ -158,8 +137,8 @@ pub fn quantile_sorted(sorted: &[f64], p: f64) -> f64 {
 
 /// Statistics of one parameter's values.
 pub fn param_summary(name: &str, xs: &[f64]) -> ParamSummary {
-    let m = mean(xs);
-    let s = sd(xs);
+    let (m, var) = mean_var(xs);
+    let s = var.sqrt();
     let mut sorted = xs.to_vec();
     sorted.sort_by(f64::total_cmp);
     let cov = if m != 0.0 { s / m.abs() * 100.0 } else { f64::NAN };
@@ -292,7 +271,7 @@ pub fn table(s: &Summary) -> String {
             );
         }
     }
-    for w in &warnings {
+    for w in warnings {
         let _ = writeln!(out, "warning: {w}");
     }
     out

@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 /// What a corner plot shows.
 #[derive(Debug, Clone, Default)]
 pub struct CornerData {
-    /// Parameter names, in column order.
-    pub names: Vec<String>,
+    /// Axis labels (one per parameter), in column order.
+    pub labels: Vec<String>,
     /// Samples, one row per sample.
     pub samples: Vec<Vec<f64>>,
     /// Log-likelihood of every sample (colours the scatter).
@@ -72,18 +72,6 @@ pub fn viridis(t: f64) -> RGBColor {
     let (a, b) = (A[i], A[i + 1]);
     let mix = |x: f64, y: f64| (x + f * (y - x)).round() as u8;
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
-}
-
-/// How a parameter name reads in a picture: `alpha` → α, `s` → σ/β, `s_tail` → σ/β (tail).
-pub fn pretty_name(name: &str) -> String {
-    match name {
-        "alpha" => "α".to_string(),
-        "s" => "σ/β".to_string(),
-        "sigma" => "σ".to_string(),
-        n if n.starts_with("s_") => format!("σ/β ({})", &n[2..]),
-        n if n.starts_with("sigma_") => format!("σ ({})", &n[6..]),
-        n => n.to_string(),
-    }
 }
 
 /// Tick label for `v` on an axis spanning `span`: enough decimals to tell ticks apart.
@@ -205,7 +193,7 @@ pub fn likelihood_levels(ln_l: &[f64]) -> Vec<f64> {
 
 /// Write `stem.png` and `stem.svg`; returns their paths.
 pub fn write_corner(stem: &Path, data: &CornerData, opts: &CornerOptions) -> anyhow::Result<Vec<PathBuf>> {
-    let d = data.names.len();
+    let d = data.labels.len();
     if d == 0 {
         return Err(anyhow!("corner plot: no parameters"));
     }
@@ -213,7 +201,7 @@ pub fn write_corner(stem: &Path, data: &CornerData, opts: &CornerOptions) -> any
         return Err(anyhow!("corner plot: no samples"));
     }
     if data.samples.iter().any(|s| s.len() != d) || data.ln_likelihood.len() != data.samples.len() {
-        return Err(anyhow!("corner plot: samples, names and log-likelihoods disagree in length"));
+        return Err(anyhow!("corner plot: samples, labels and log-likelihoods disagree in length"));
     }
     let size = (LEFT + RIGHT + opts.panel * d as u32, TOP + BOTTOM + opts.panel * d as u32);
     super::register_font();
@@ -240,7 +228,7 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE)?;
-    let d = data.names.len();
+    let d = data.labels.len();
     let p = opts.panel as i32;
     root.draw(&Text::new(data.title.clone(), (10, 8), ("sans-serif", 17).into_font().color(&BLACK)))?;
     let legend = "diagonal: marginal histograms · below: joint density (yellow likely, blue unlikely) · \
@@ -249,7 +237,7 @@ where
 
     let cols: Vec<Vec<f64>> = (0..d).map(|k| data.samples.iter().map(|s| s[k]).collect()).collect();
     let ranges: Vec<(f64, f64)> = cols.iter().map(|c| axis_range(c)).collect();
-    let labels: Vec<String> = data.names.iter().map(|n| pretty_name(n)).collect();
+    let labels = &data.labels;
     let levels = likelihood_levels(&data.ln_likelihood);
     let mut order: Vec<usize> = (0..data.samples.len()).collect();
     order.sort_by(|&a, &b| levels[a].total_cmp(&levels[b]));

@@ -2,11 +2,12 @@
 //! Metropolis acceptance rate, and ln S_j (the log of the mean plausibility weight, whose
 //! sum over stages is the log-evidence) against the stage index. PNG and SVG.
 //!
-//! Runs of other samplers give whatever of these their per-step records hold; a panel
-//! with no values is left out.
+//! Runs of other samplers give whatever of these their per-step records hold (Metropolis:
+//! the acceptance rate per block); a panel with no values is left out.
 
 use super::corner::{DrawResult, format_tick};
 use anyhow::anyhow;
+use pisces_samplers::StepRecord;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -33,49 +34,31 @@ pub struct StagePlot {
     pub series: Vec<Series>,
 }
 
-/// The series of a run's per-step records (`summary.json` `steps`): `q`, `acceptance`
-/// (a number, or one per chain: their mean) and `ln_s`, keyed by `stage` (or `block`, or
-/// the position).
-pub fn from_steps(steps: &[serde_json::Value]) -> Vec<Series> {
-    let num = |v: &serde_json::Value| -> Option<f64> {
-        match v {
-            serde_json::Value::Number(n) => n.as_f64(),
-            serde_json::Value::Array(a) => {
-                let xs: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
-                if xs.is_empty() { None } else { Some(xs.iter().sum::<f64>() / xs.len() as f64) }
-            }
-            _ => None,
-        }
-    };
-    let pick = |key: &str| -> Vec<(f64, f64)> {
-        steps
-            .iter()
-            .enumerate()
-            .filter_map(|(i, s)| {
-                let x = s.get("stage").or_else(|| s.get("block")).and_then(|v| v.as_f64()).unwrap_or((i + 1) as f64);
-                s.get(key).and_then(num).filter(|v| v.is_finite()).map(|v| (x, v))
-            })
-            .collect()
+/// The series of a run's per-step records (`summary.json` `steps`): q, the acceptance rate
+/// (Metropolis: the mean over chains) and ln S, against the step's number.
+pub fn from_steps(steps: &[StepRecord]) -> Vec<Series> {
+    let pick = |value: fn(&StepRecord) -> Option<f64>| -> Vec<(f64, f64)> {
+        steps.iter().filter_map(|s| value(s).filter(|v| v.is_finite()).map(|v| (s.index() as f64, v))).collect()
     };
     vec![
         Series {
             title: "tempering exponent".into(),
             y_label: "q_j".into(),
-            points: pick("q").into_iter().filter(|p| p.1 > 0.0).collect(),
+            points: pick(StepRecord::q).into_iter().filter(|p| p.1 > 0.0).collect(),
             log_scale: true,
             y_range: None,
         },
         Series {
             title: "acceptance rate".into(),
             y_label: "accepted / proposed".into(),
-            points: pick("acceptance"),
+            points: pick(StepRecord::acceptance),
             log_scale: false,
             y_range: Some((0.0, 1.0)),
         },
         Series {
             title: "log mean weight".into(),
             y_label: "ln S_j".into(),
-            points: pick("ln_s"),
+            points: pick(StepRecord::ln_s),
             log_scale: false,
             y_range: None,
         },
@@ -206,17 +189,17 @@ fn log_label(v: &f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pisces_samplers::metropolis::MetropolisBlock;
+    use pisces_samplers::tmcmc::TmcmcStage;
 
     #[test]
     fn series_from_tmcmc_and_metropolis_records() {
-        let steps: Vec<serde_json::Value> = vec![
-            serde_json::json!({"stage": 1, "q": 0.01, "acceptance": 0.5, "ln_s": -3.0}),
-            serde_json::json!({"stage": 2, "q": 1.0, "acceptance": 0.4, "ln_s": -1.0}),
-        ];
-        let s = from_steps(&steps);
+        let stage = |stage, q, acceptance, ln_s| StepRecord::Tmcmc(TmcmcStage { stage, q, acceptance, ln_s, ..Default::default() });
+        let s = from_steps(&[stage(1, 0.01, 0.5, -3.0), stage(2, 1.0, 0.4, -1.0)]);
         assert_eq!(s.len(), 3);
         assert_eq!(s[0].points, vec![(1.0, 0.01), (2.0, 1.0)]);
-        let m = from_steps(&[serde_json::json!({"block": 1, "acceptance": [0.2, 0.4]})]);
+        let block = MetropolisBlock { block: 1, acceptance: vec![0.2, 0.4, f64::NAN], ..Default::default() };
+        let m = from_steps(&[StepRecord::Metropolis(block)]);
         assert_eq!(m.len(), 1);
         assert!((m[0].points[0].1 - 0.3).abs() < 1e-12);
     }

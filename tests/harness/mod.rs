@@ -44,6 +44,7 @@ use pisces_core::config::apply_overrides;
 use pisces_core::{BuildContext, Posterior, ProblemConfig};
 use pisces_models::toy::{self, Analytic, ModeWeights};
 use pisces_samplers::diagnostics::{ess, split_chains};
+use pisces_samplers::linalg::{mean, mean_var};
 use pisces_samplers::{LogEvidence, RunResult, SamplerConfig, Silent};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -128,7 +129,7 @@ impl Setup {
 
     /// Run another sampler configuration on this posterior.
     pub fn run_with(&self, sampler: &SamplerConfig) -> RunResult {
-        let mut observer = |_: usize, _: &pisces_samplers::SampleSet, _: &serde_json::Value| Ok(());
+        let mut observer = |_: usize, _: &pisces_samplers::SampleSet, _: &pisces_samplers::StepRecord| Ok(());
         sampler
             .run(&self.posterior, None, &Silent, &mut observer)
             .unwrap_or_else(|e| panic!("{}: {} failed: {e}", self.label, sampler.name()))
@@ -171,7 +172,7 @@ impl Tolerances {
     pub fn for_sampler(result: &RunResult) -> Tolerances {
         let ess = match result.sampler.as_str() {
             "metropolis" => {
-                EssMethod::Chains(result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize)
+                EssMethod::Chains(result.diagnostics.chains().expect("metropolis reports `chains`"))
             }
             _ => EssMethod::BatchMeans(20, 40),
         };
@@ -275,27 +276,18 @@ impl fmt::Display for Report {
     }
 }
 
-fn mean(x: &[f64]) -> f64 {
-    x.iter().sum::<f64>() / x.len() as f64
-}
-
-fn variance(x: &[f64]) -> f64 {
-    let m = mean(x);
-    x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (x.len() as f64 - 1.0)
-}
-
 /// Standard error of the batch means estimate with `b` batches (the tail of
 /// N mod b samples is dropped from the batching, not from the mean).
 fn batch_means_se(x: &[f64], b: usize) -> f64 {
     let size = x.len() / b;
     let means: Vec<f64> = (0..b).map(|i| mean(&x[i * size..(i + 1) * size])).collect();
-    (variance(&means) / b as f64).sqrt()
+    (mean_var(&means).1 / b as f64).sqrt()
 }
 
 /// Monte Carlo standard error of the sample average of the series `g`.
 pub fn mc_se(g: &[f64], method: EssMethod) -> f64 {
     let n = g.len();
-    let iid = (variance(g) / n as f64).sqrt();
+    let iid = (mean_var(g).1 / n as f64).sqrt();
     match method {
         EssMethod::Inflation(f) => iid * f.sqrt(),
         // Never claim more precision than independent draws would give.
@@ -304,7 +296,7 @@ pub fn mc_se(g: &[f64], method: EssMethod) -> f64 {
             let len = n / c;
             let chains: Vec<&[f64]> = (0..c).map(|i| &g[i * len..(i + 1) * len]).collect();
             let e = ess(&split_chains(&chains));
-            if e.is_finite() && e > 0.0 { (variance(g) / e.min(n as f64)).sqrt() } else { f64::INFINITY }
+            if e.is_finite() && e > 0.0 { (mean_var(g).1 / e.min(n as f64)).sqrt() } else { f64::INFINITY }
         }
     }
 }
@@ -351,7 +343,7 @@ pub fn check(label: &str, result: &RunResult, reference: &Reference, tol: &Toler
     }
     // A sampler that reports split R-hat must also say it converged: a moment check with an
     // ESS-based se alone passes an unconverged run, whose se is huge.
-    if let Some(rhat) = result.diagnostics.get("max_rhat").and_then(|v| v.as_f64()) {
+    if let Some(rhat) = result.diagnostics.max_rhat() {
         checks.push(Check {
             name: "max split R-hat".into(),
             estimate: rhat,

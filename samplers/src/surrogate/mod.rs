@@ -38,9 +38,9 @@
 pub mod gp;
 
 use crate::diagnostics::weight_stats;
-use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::target::Target;
-use crate::tmcmc::{Tmcmc, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of, next_exponent_offset};
+use crate::tmcmc::{Tmcmc, TmcmcDiagnostics, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of, next_exponent_offset};
 use gp::{Hyper, Kernel, Kriging};
 use pisces_core::rng::stream;
 use pisces_core::{EvalCounts, Posterior, Stream};
@@ -193,12 +193,16 @@ pub struct SurrogateStage {
     /// "tempering" (q increased), "reweight" (q unchanged, emulator refined) or "correction".
     pub kind: String,
     /// Exponent after the step.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q: f64,
     /// ln S of the stage (ln mean w for a correction).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub ln_s: f64,
     /// Running log-evidence.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub log_evidence: f64,
     /// Acceptance rate of the stage's moves (0 for a correction).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance: f64,
     /// Exact runs made during the step, and over the run so far.
     pub exact_runs: u64,
@@ -211,7 +215,9 @@ pub struct SurrogateStage {
     pub emulator_calls: u64,
     /// The `quantile` of q'·(ln L error bound) over the stage's samples, before and after
     /// the step's refinement (0 for a correction).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub error_bound_before: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub error_bound: f64,
     /// The TMCMC stage's own record (tempering and reweight steps).
     pub tmcmc: Option<TmcmcStage>,
@@ -221,6 +227,67 @@ pub struct SurrogateStage {
     /// Whether the correction was accepted (false: the emulator is refined and the last
     /// stage repeated).
     pub correction_accepted: Option<bool>,
+}
+
+/// What a finished surrogate run reports beside its samples and evidence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SurrogateDiagnostics {
+    /// Why the result is degenerate or unreliable.
+    pub warnings: Vec<String>,
+    /// TMCMC stages (tempering and re-weighting), and those that increased q.
+    pub stages: usize,
+    pub tempering_stages: usize,
+    /// The corrected log-evidence and its standard error.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// The emulator's own log-evidence (before the correction) and its standard error.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub emulator_log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub emulator_std_error: f64,
+    /// The accepted exact correction (`null` with `correct = false`).
+    pub correction: Option<CorrectionSummary>,
+    /// Refinements after a poor correction.
+    pub refinements: usize,
+    /// Exact model runs and failed ones.
+    pub exact_runs: u64,
+    pub exact_failures: u64,
+    /// Training-set size at the end.
+    pub training_runs: usize,
+    /// What plain TMCMC with the same N and tempering stages would have run.
+    pub plain_tmcmc_runs: u64,
+    /// Emulator predictions made.
+    pub emulator_calls: u64,
+    /// Each step's error bound (`SurrogateStage::error_bound`).
+    #[serde(deserialize_with = "null_as_nan::numbers")]
+    pub error_bound_per_step: Vec<f64>,
+    /// The fitted correlation lengths (normalised inputs).
+    #[serde(deserialize_with = "null_as_nan::numbers")]
+    pub kernel_lengths: Vec<f64>,
+    /// The diagnostics of the TMCMC run on the emulator.
+    pub tmcmc: TmcmcDiagnostics,
+}
+
+/// The exact correction of a finished surrogate run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionSummary {
+    /// Final-stage samples the model ran at, and the distinct runs among them.
+    pub samples: usize,
+    pub model_runs: usize,
+    /// Effective sample size of the correction weights, and as a fraction of `samples`.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub ess: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub ess_fraction: f64,
+    /// ln mean w, the correction of ln Z, and its standard error.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub ln_mean_w: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// Distinct samples in the corrected posterior.
+    pub distinct_in_posterior: usize,
 }
 
 /// Exact-run cost beside what plain TMCMC would have needed (for the summary and the CLI).
@@ -857,7 +924,7 @@ impl Sampler for SurrogateTmcmc {
         st.done || st.tmcmc.stage >= self.tmcmc.options.max_stages
     }
 
-    fn snapshot(&self, st: &SurrogateState) -> SampleSet {
+    fn step_samples(&self, st: &SurrogateState) -> SampleSet {
         self.tmcmc.snapshot(&st.tmcmc)
     }
 
@@ -866,6 +933,7 @@ impl Sampler for SurrogateTmcmc {
         post: &Posterior,
         st: &SurrogateState,
         stages: &[SurrogateStage],
+        _: &[SampleSet],
     ) -> Result<RunResult, SamplerError> {
         if !st.done {
             return Err(SamplerError::Failed(format!(
@@ -874,16 +942,16 @@ impl Sampler for SurrogateTmcmc {
             )));
         }
         let tmcmc_stages: Vec<TmcmcStage> = stages.iter().filter_map(|s| s.tmcmc.clone()).collect();
-        let mut base = self.tmcmc.finish(post, &st.tmcmc, &tmcmc_stages)?;
+        let mut base = self.tmcmc.finish(post, &st.tmcmc, &tmcmc_stages, &[])?;
         let emu_ev = evidence_of(&st.tmcmc);
         let mut warnings = self.tmcmc.warnings(&st.tmcmc, &tmcmc_stages);
-        let (posterior, log_evidence, correction_json) = match &st.correction {
+        let (posterior, log_evidence, correction) = match &st.correction {
             None => {
                 warnings.push(
                     "surrogate.correct = false: posterior and evidence are the emulator's, without the exact correction"
                         .into(),
                 );
-                (base.posterior.clone(), emu_ev, serde_json::Value::Null)
+                (base.posterior.clone(), emu_ev, None)
             }
             Some(c) => {
                 let n = st.tmcmc.samples.len();
@@ -912,16 +980,16 @@ impl Sampler for SurrogateTmcmc {
                     value: emu_ev.value + c.ln_mean_w,
                     std_error: (emu_ev.std_error.powi(2) + c.std_error.powi(2)).sqrt(),
                 };
-                let json = serde_json::json!({
-                    "samples": m,
-                    "model_runs": c.runs,
-                    "ess": c.ess,
-                    "ess_fraction": c.ess / m as f64,
-                    "ln_mean_w": c.ln_mean_w,
-                    "std_error": c.std_error,
-                    "distinct_in_posterior": counts.iter().filter(|k| **k > 0).count(),
-                });
-                (set, ev, json)
+                let summary = CorrectionSummary {
+                    samples: m,
+                    model_runs: c.runs,
+                    ess: c.ess,
+                    ess_fraction: c.ess / m as f64,
+                    ln_mean_w: c.ln_mean_w,
+                    std_error: c.std_error,
+                    distinct_in_posterior: counts.iter().filter(|k| **k > 0).count(),
+                };
+                (set, ev, Some(summary))
             }
         };
         let exact = post.counts();
@@ -930,30 +998,29 @@ impl Sampler for SurrogateTmcmc {
             plain_tmcmc_runs: st.plain_equivalent,
             emulator_calls: st.emulator_calls,
         };
-        let bounds: Vec<f64> = stages.iter().map(|s| s.error_bound).collect();
-        base.diagnostics = serde_json::json!({
-            "warnings": warnings,
-            "stages": st.tmcmc.stage,
-            "tempering_stages": st.tempering_stages,
-            "log_evidence": log_evidence.value,
-            "std_error": log_evidence.std_error,
-            "emulator_log_evidence": emu_ev.value,
-            "emulator_std_error": emu_ev.std_error,
-            "correction": correction_json,
-            "refinements": st.refinements,
-            "exact_runs": exact.evaluations,
-            "exact_failures": exact.failures,
-            "training_runs": st.train_x.len(),
-            "plain_tmcmc_runs": st.plain_equivalent,
-            "emulator_calls": st.emulator_calls,
-            "error_bound_per_step": bounds,
-            "kernel_lengths": st.hyper.iter().map(|h| h.exp()).collect::<Vec<f64>>(),
-            "tmcmc": base.diagnostics,
-        });
+        base.diagnostics = RunDiagnostics::Surrogate(Box::new(SurrogateDiagnostics {
+            warnings,
+            stages: st.tmcmc.stage,
+            tempering_stages: st.tempering_stages,
+            log_evidence: log_evidence.value,
+            std_error: log_evidence.std_error,
+            emulator_log_evidence: emu_ev.value,
+            emulator_std_error: emu_ev.std_error,
+            correction,
+            refinements: st.refinements,
+            exact_runs: exact.evaluations,
+            exact_failures: exact.failures,
+            training_runs: st.train_x.len(),
+            plain_tmcmc_runs: st.plain_equivalent,
+            emulator_calls: st.emulator_calls,
+            error_bound_per_step: stages.iter().map(|s| s.error_bound).collect(),
+            kernel_lengths: st.hyper.iter().map(|h| h.exp()).collect(),
+            tmcmc: self.tmcmc.diagnostics(&st.tmcmc, &tmcmc_stages),
+        }));
         base.sampler = self.name().into();
         base.posterior = posterior;
         base.log_evidence = Some(log_evidence);
-        base.steps = stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect();
+        base.steps = stages.iter().cloned().map(Into::into).collect();
         base.counts = exact;
         base.cost = Some(cost);
         Ok(base)

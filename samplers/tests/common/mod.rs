@@ -41,32 +41,14 @@ impl Likelihood for LinearGaussian {
     }
 }
 
-/// Solve a symmetric positive-definite system by Cholesky; returns (solution columns, ln det).
+/// Solve a symmetric positive-definite system by Cholesky (faer); returns (solution columns, ln det).
 fn spd_solve(a: &[Vec<f64>], b: &[Vec<f64>]) -> (Vec<Vec<f64>>, f64) {
+    use faer::linalg::solvers::Solve;
     let n = a.len();
-    let mut l = vec![vec![0.0; n]; n];
-    for i in 0..n {
-        for j in 0..=i {
-            let s = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
-            l[i][j] = if i == j { s.sqrt() } else { s / l[j][j] };
-        }
-    }
-    let ln_det = 2.0 * (0..n).map(|i| l[i][i].ln()).sum::<f64>();
-    let sol = b
-        .iter()
-        .map(|col| {
-            let mut z = vec![0.0; n];
-            for i in 0..n {
-                z[i] = (col[i] - (0..i).map(|k| l[i][k] * z[k]).sum::<f64>()) / l[i][i];
-            }
-            let mut x = vec![0.0; n];
-            for i in (0..n).rev() {
-                x[i] = (z[i] - (i + 1..n).map(|k| l[k][i] * x[k]).sum::<f64>()) / l[i][i];
-            }
-            x
-        })
-        .collect();
-    (sol, ln_det)
+    let llt = faer::Mat::<f64>::from_fn(n, n, |i, j| a[i][j]).llt(faer::Side::Lower).expect("positive definite");
+    let ln_det = 2.0 * (0..n).map(|i| llt.L()[(i, i)].ln()).sum::<f64>();
+    let x = llt.solve(faer::Mat::<f64>::from_fn(n, b.len(), |i, j| b[j][i]));
+    ((0..b.len()).map(|j| (0..n).map(|i| x[(i, j)]).collect()).collect(), ln_det)
 }
 
 impl LinearGaussian {
@@ -163,37 +145,19 @@ impl LinearGaussian {
 
 /// Sample mean and covariance (rows).
 pub fn moments(samples: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
-    let n = samples.len() as f64;
-    let d = samples[0].len();
-    let mean: Vec<f64> = (0..d).map(|k| samples.iter().map(|s| s[k]).sum::<f64>() / n).collect();
-    let cov = (0..d)
-        .map(|i| {
-            (0..d)
-                .map(|j| samples.iter().map(|s| (s[i] - mean[i]) * (s[j] - mean[j])).sum::<f64>() / (n - 1.0))
-                .collect()
-        })
-        .collect();
-    (mean, cov)
+    let (mean, cov) = pisces_samplers::linalg::mean_cov(samples);
+    let d = mean.len();
+    (mean, cov.chunks(d).map(<[f64]>::to_vec).collect())
 }
 
 /// Exact posterior draws of a linear-Gaussian problem, as a SampleSet (evaluates ln L).
 pub fn exact_posterior(p: &LinearGaussian, post: &Posterior, n: usize, seed: u64) -> pisces_samplers::SampleSet {
     let (m, c) = p.posterior_moments();
     let d = m.len();
-    let mut l = vec![vec![0.0; d]; d];
-    for i in 0..d {
-        for j in 0..=i {
-            let s = c[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
-            l[i][j] = if i == j { s.sqrt() } else { s / l[j][j] };
-        }
-    }
+    let chol = pisces_samplers::linalg::Cholesky::new_regularised(&c.concat(), d, 1.0);
+    assert_eq!(chol.jitter, 0.0, "the exact posterior covariance is positive definite");
     let mut rng = pisces_core::rng::stream(seed, 77, 0);
-    let samples: Vec<Vec<f64>> = (0..n)
-        .map(|_| {
-            let z: Vec<f64> = (0..d).map(|_| StandardNormal.sample(&mut rng)).collect();
-            (0..d).map(|i| m[i] + (0..=i).map(|k| l[i][k] * z[k]).sum::<f64>()).collect()
-        })
-        .collect();
+    let samples: Vec<Vec<f64>> = (0..n).map(|_| chol.sample(&m, &mut rng)).collect();
     let ln_likelihood = samples.iter().map(|s| post.ln_likelihood(s)).collect();
     let ln_prior = samples.iter().map(|s| post.ln_prior(s)).collect();
     pisces_samplers::SampleSet { samples, ln_likelihood, ln_prior }
