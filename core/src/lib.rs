@@ -16,6 +16,7 @@ pub mod posterior;
 pub mod prior;
 pub mod rng;
 
+pub use batch::{Evaluator, Quantity};
 pub use config::{DataConfig, Problem, ProblemConfig};
 pub use dataset::{Dataset, DatasetMeta};
 pub use error::Error;

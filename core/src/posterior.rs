@@ -1,6 +1,8 @@
 //! The posterior: a prior and a likelihood over the same named parameters, kept apart
-//! (tempering and the evidence need them separately), with evaluation counting.
+//! (tempering and the evidence need them separately), with evaluation counting. Likelihood
+//! evaluations run in batches through its [`Evaluator`] (the rayon pool by default).
 
+use crate::batch::{Evaluator, Outcome, Quantity, Threads};
 use crate::rng::Stream;
 use crate::{Error, Likelihood, Prior};
 use std::sync::Mutex;
@@ -26,6 +28,7 @@ pub struct Posterior {
     prior: Box<dyn Prior>,
     likelihood: Box<dyn Likelihood>,
     names: Vec<String>,
+    evaluator: Box<dyn Evaluator>,
     evaluations: AtomicU64,
     failures: AtomicU64,
     first_failure: Mutex<Option<String>>,
@@ -52,6 +55,7 @@ impl Posterior {
             prior,
             likelihood,
             names,
+            evaluator: Box::new(Threads),
             evaluations: AtomicU64::new(0),
             failures: AtomicU64::new(0),
             first_failure: Mutex::new(None),
@@ -87,15 +91,38 @@ impl Posterior {
         self.prior.sample(rng)
     }
 
-    /// Log-likelihood, counted; a failed evaluation (error, NaN) gives −∞ and is counted
-    /// as a failure, never aborting the run.
+    /// Run likelihood evaluations through `evaluator` from now on (the default is
+    /// [`Threads`], the current rayon pool).
+    pub fn set_evaluator(&mut self, evaluator: Box<dyn Evaluator>) {
+        self.evaluator = evaluator;
+    }
+
+    /// Log-likelihoods of a batch of θ, in order, through the evaluator; `done` is called
+    /// once per finished evaluation (for progress). Every point is counted; a failed
+    /// evaluation (error, panic, NaN) gives −∞ and is counted as a failure, never
+    /// aborting the run.
+    pub fn ln_likelihood_batch(&self, thetas: &[Vec<f64>], done: &(dyn Fn() + Sync)) -> Vec<f64> {
+        let outs = self.evaluate(Quantity::LnLikelihood, thetas, done);
+        outs.into_iter()
+            .map(|o| match o {
+                Ok(v) if v.len() == 1 && !v[0].is_nan() => v[0],
+                Ok(v) if v.len() == 1 => self.fail("log-likelihood is NaN".into()),
+                Ok(v) => self.fail(format!("{} values where one log-likelihood was expected", v.len())),
+                Err(e) => self.fail(e.to_string()),
+            })
+            .collect()
+    }
+
+    /// Log-likelihood of one θ (a batch of one).
     pub fn ln_likelihood(&self, theta: &[f64]) -> f64 {
-        self.evaluations.fetch_add(1, Ordering::Relaxed);
-        match self.likelihood.ln_likelihood(theta) {
-            Ok(v) if !v.is_nan() => v,
-            Ok(_) => self.fail("log-likelihood is NaN".into()),
-            Err(e) => self.fail(e.to_string()),
-        }
+        self.ln_likelihood_batch(&[theta.to_vec()], &|| {})[0]
+    }
+
+    fn evaluate(&self, what: Quantity, points: &[Vec<f64>], done: &(dyn Fn() + Sync)) -> Vec<Outcome> {
+        self.evaluations.fetch_add(points.len() as u64, Ordering::Relaxed);
+        let outs = self.evaluator.evaluate_batch(self.likelihood.as_ref(), what, points, done);
+        assert_eq!(outs.len(), points.len(), "the evaluator returned a result per point");
+        outs
     }
 
     fn fail(&self, msg: String) -> f64 {
@@ -120,26 +147,31 @@ impl Posterior {
         self.likelihood.factored().map_or(1, |f| f.n_outputs())
     }
 
-    /// The expensive part at the model parameters `m` (the first [`n_model`](Self::n_model)
-    /// coordinates): the model's outputs, or `[ln L(m)]` without a split. Counted as an
-    /// evaluation; a failed run (error, non-finite value) is counted and gives `None`.
+    /// The expensive part at a batch of model parameters (each the first
+    /// [`n_model`](Self::n_model) coordinates), in order, through the evaluator: the
+    /// model's outputs, or `[ln L(m)]` without a split. Each point is counted as an
+    /// evaluation; a failed run (error, panic, non-finite value) is counted and gives `None`.
+    pub fn model_outputs_batch(&self, ms: &[Vec<f64>], done: &(dyn Fn() + Sync)) -> Vec<Option<Vec<f64>>> {
+        let outs = self.evaluate(Quantity::ModelOutputs, ms, done);
+        outs.into_iter()
+            .map(|o| match o {
+                Ok(v) if v.iter().all(|x| x.is_finite()) => Some(v),
+                Ok(v) => {
+                    let bad = v.iter().find(|x| !x.is_finite()).copied().unwrap_or(0.0);
+                    self.fail(format!("non-finite value {bad}"));
+                    None
+                }
+                Err(e) => {
+                    self.fail(e.to_string());
+                    None
+                }
+            })
+            .collect()
+    }
+
+    /// The expensive part at one point (a batch of one).
     pub fn model_outputs(&self, m: &[f64]) -> Option<Vec<f64>> {
-        self.evaluations.fetch_add(1, Ordering::Relaxed);
-        let out = match self.likelihood.factored() {
-            Some(f) => f.outputs(m),
-            None => self.likelihood.ln_likelihood(m).map(|v| vec![v]),
-        };
-        match out {
-            Ok(v) if v.iter().all(|x| x.is_finite()) => Some(v),
-            Ok(v) => {
-                self.fail(format!("non-finite value {}", v.iter().find(|x| !x.is_finite()).copied().unwrap_or(0.0)));
-                None
-            }
-            Err(e) => {
-                self.fail(e.to_string());
-                None
-            }
-        }
+        self.model_outputs_batch(&[m.to_vec()], &|| {}).pop().flatten()
     }
 
     /// ln L from the expensive part's values (exact or emulated) and the remaining

@@ -4,7 +4,7 @@
 //! - The samples are split by position: odd positions fit the proposal q = N(μ, Σ) (their
 //!   mean and covariance); even positions (n₁ of them, kept in sampler order) are the
 //!   posterior half of the bridge. n₂ = n₁ draws from q are the other half; those need
-//!   likelihood evaluations, run in parallel (`pisces_core::batch`), except for draws
+//!   likelihood evaluations, run as one batch through the posterior's evaluator, except for draws
 //!   outside the prior support, which have p = 0 and are not evaluated.
 //! - Support: the proposal lives in the original parameter space and is not transformed;
 //!   it may spill over the prior's bounds, which costs efficiency (those draws carry
@@ -127,7 +127,7 @@ pub fn bridge_sampling_detailed(
     let inside: Vec<usize> = (0..n2).filter(|&j| ln_prior[j] > f64::NEG_INFINITY).collect();
     let to_eval: Vec<Vec<f64>> = inside.iter().map(|&j| draws[j].clone()).collect();
     let before = post.counts();
-    let ll = pisces_core::batch::ln_likelihoods(post, &to_eval);
+    let ll = post.ln_likelihood_batch(&to_eval, &|| {});
     let failures = (post.counts() - before).failures as usize;
     let mut l2 = vec![f64::NEG_INFINITY; n2];
     for (k, &j) in inside.iter().enumerate() {

@@ -16,10 +16,11 @@
 use crate::diagnostics::param_diagnostics;
 use crate::linalg::{Cholesky, mean_cov};
 use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
+use pisces_core::batch::par_map_mut;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use rand::RngExt;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Weight of the fixed "safe" component N(x, (0.1²/d)·C₀) of the proposal mixture
@@ -212,74 +213,108 @@ struct BlockOut {
     proposed: u64,
 }
 
+/// One chain during a block: its state and stream, and the iteration's proposal.
+struct Walker<'a> {
+    ch: &'a mut ChainState,
+    rng: Stream,
+    out: BlockOut,
+    use_safe: bool,
+    u: f64,
+    lpy: f64,
+    evaluated: Option<(Vec<f64>, f64)>,
+}
+
+/// `iters` iterations of every chain from iteration `start_iter`, chain c on stream
+/// (seed, `block`, c). The chains advance in lockstep, so that each iteration's
+/// evaluations form one batch.
 #[allow(clippy::too_many_arguments)]
 fn run_block(
     o: &MetropolisOptions,
     post: &Posterior,
     safe: &Cholesky,
-    ch: &mut ChainState,
+    chains: &mut [ChainState],
     start_iter: usize,
     iters: usize,
-    rng: &mut Stream,
+    block: u64,
     progress: &dyn Progress,
-) -> BlockOut {
+) -> Vec<BlockOut> {
     let d = post.dim();
-    let mut out = BlockOut { accepted: 0, proposed: 0 };
     let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + ll };
+    let mut walkers: Vec<Walker> = chains
+        .iter_mut()
+        .enumerate()
+        .map(|(c, ch)| Walker {
+            ch,
+            rng: stream(o.seed, block, c as u64),
+            out: BlockOut { accepted: 0, proposed: 0 },
+            use_safe: false,
+            u: 0.0,
+            lpy: f64::NEG_INFINITY,
+            evaluated: None,
+        })
+        .collect();
     for it in start_iter..start_iter + iters {
         let adapting = it < o.burn_in;
-        let use_safe = rng.random::<f64>() < SAFE_WEIGHT;
-        let y = if use_safe {
-            safe.sample(&ch.x, rng)
-        } else {
-            Cholesky { dim: d, l: ch.chol.clone(), jitter: 0.0 }.sample(&ch.x, rng)
-        };
-        let u: f64 = rng.random();
-        let mut alpha = 0.0;
-        let mut moved = false;
-        if post.in_support(&y) {
-            let lpy = post.ln_prior(&y);
-            if lpy > f64::NEG_INFINITY {
-                let lly = post.ln_likelihood(&y);
-                let log_alpha = target(lly, lpy) - target(ch.ln_l, ch.ln_p);
+        // Propose; a proposal outside the support is rejected unevaluated.
+        let points: Vec<Option<Vec<f64>>> = par_map_mut(&mut walkers, |_, w| {
+            w.use_safe = w.rng.random::<f64>() < SAFE_WEIGHT;
+            let y = if w.use_safe {
+                safe.sample(&w.ch.x, &mut w.rng)
+            } else {
+                Cholesky { dim: d, l: w.ch.chol.clone(), jitter: 0.0 }.sample(&w.ch.x, &mut w.rng)
+            };
+            w.u = w.rng.random();
+            w.lpy = if post.in_support(&y) { post.ln_prior(&y) } else { f64::NEG_INFINITY };
+            (w.lpy > f64::NEG_INFINITY).then_some(y)
+        });
+        for (w, e) in walkers.iter_mut().zip(ln_likelihood_where(post, points, &|| {})) {
+            w.evaluated = e;
+        }
+        // Accept or reject, and adapt.
+        par_map_mut(&mut walkers, |_, w| {
+            let (ch, out) = (&mut *w.ch, &mut w.out);
+            let mut alpha = 0.0;
+            let mut moved = false;
+            if let Some((y, lly)) = w.evaluated.take() {
+                let log_alpha = target(lly, w.lpy) - target(ch.ln_l, ch.ln_p);
                 alpha = if log_alpha >= 0.0 { 1.0 } else { log_alpha.exp() };
-                if u.ln() < log_alpha {
+                if w.u.ln() < log_alpha {
                     ch.x = y;
                     ch.ln_l = lly;
-                    ch.ln_p = lpy;
+                    ch.ln_p = w.lpy;
                     out.accepted += 1;
                     moved = true;
                 }
             }
-        }
-        out.proposed += 1;
-        if adapting {
-            if it > 0 && (it == o.burn_in / 4 || it == o.burn_in / 2) {
-                reset_history(ch);
+            out.proposed += 1;
+            if adapting {
+                if it > 0 && (it == o.burn_in / 4 || it == o.burn_in / 2) {
+                    reset_history(ch);
+                }
+                push_history(ch, d);
+                let t = (it + 1) as f64;
+                if !w.use_safe {
+                    ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
+                }
+                ch.ln_scale = ch.ln_scale.clamp(-30.0, 30.0);
+                let cov = proposal_cov(ch, d);
+                ch.chol = factor(&cov, d, &ch.x);
+            } else {
+                ch.accepted += u64::from(moved);
+                ch.proposed += 1;
+                let k = it - o.burn_in;
+                if (k + 1).is_multiple_of(o.thin) {
+                    ch.draws.push(ch.x.clone());
+                    ch.draws_ln_l.push(ch.ln_l);
+                    ch.draws_ln_p.push(ch.ln_p);
+                }
             }
-            push_history(ch, d);
-            let t = (it + 1) as f64;
-            if !use_safe {
-                ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
-            }
-            ch.ln_scale = ch.ln_scale.clamp(-30.0, 30.0);
-            let cov = proposal_cov(ch, d);
-            ch.chol = factor(&cov, d, &ch.x);
-        } else {
-            ch.accepted += u64::from(moved);
-            ch.proposed += 1;
-            let k = it - o.burn_in;
-            if (k + 1).is_multiple_of(o.thin) {
-                ch.draws.push(ch.x.clone());
-                ch.draws_ln_l.push(ch.ln_l);
-                ch.draws_ln_p.push(ch.ln_p);
-            }
-        }
+        });
         if (it + 1) % 100 == 0 {
-            progress.advance(100);
+            progress.advance(100 * walkers.len() as u64);
         }
     }
-    out
+    walkers.into_iter().map(|w| w.out).collect()
 }
 
 impl Sampler for Metropolis {
@@ -299,33 +334,41 @@ impl Sampler for Metropolis {
         let draws: Vec<Vec<f64>> = (0..m).map(|_| post.sample_prior(&mut rng)).collect();
         let (_, prior_cov) = mean_cov(&draws);
         progress.begin("metropolis: starting points", o.chains as u64);
-        type Start = Result<(Vec<f64>, f64, f64), SamplerError>;
-        let starts: Vec<Start> = (0..o.chains)
-            .into_par_iter()
-            .map(|c| {
-                let mut rng = stream(o.seed, INIT_STAGE, c as u64);
-                for _ in 0..100 {
-                    let x = post.sample_prior(&mut rng);
-                    let lp = post.ln_prior(&x);
-                    if lp == f64::NEG_INFINITY {
-                        continue;
-                    }
-                    let ll = post.ln_likelihood(&x);
-                    if ll > f64::NEG_INFINITY {
-                        progress.advance(1);
-                        return Ok((x, ll, lp));
-                    }
+        // Up to 100 prior draws per chain (its own stream) until one has a positive
+        // likelihood; each round's evaluations are one batch.
+        let mut rngs: Vec<Stream> = (0..o.chains).map(|c| stream(o.seed, INIT_STAGE, c as u64)).collect();
+        let mut starts: Vec<Option<(Vec<f64>, f64, f64)>> = vec![None; o.chains];
+        for _ in 0..100 {
+            if starts.iter().all(Option::is_some) {
+                break;
+            }
+            let draws: Vec<Option<(Vec<f64>, f64)>> = par_map_mut(&mut rngs, |c, rng| {
+                if starts[c].is_some() {
+                    return None;
                 }
-                Err(SamplerError::Failed(format!(
-                    "chain {c}: 100 prior draws all had zero likelihood (failed evaluations?); first failure: {}",
-                    post.first_failure().unwrap_or_else(|| "none".into())
-                )))
-            })
-            .collect();
+                let x = post.sample_prior(rng);
+                let lp = post.ln_prior(&x);
+                (lp > f64::NEG_INFINITY).then_some((x, lp))
+            });
+            let (points, lps): (Vec<_>, Vec<_>) = draws.into_iter().map(Option::unzip).unzip();
+            for ((start, e), lp) in starts.iter_mut().zip(ln_likelihood_where(post, points, &|| {})).zip(lps) {
+                if let (Some((x, ll)), Some(lp)) = (e, lp)
+                    && ll > f64::NEG_INFINITY
+                {
+                    progress.advance(1);
+                    *start = Some((x, ll, lp));
+                }
+            }
+        }
         progress.end("metropolis: chains started");
         let mut chains = Vec::with_capacity(o.chains);
-        for s in starts {
-            let (x, ln_l, ln_p) = s?;
+        for (c, s) in starts.into_iter().enumerate() {
+            let (x, ln_l, ln_p) = s.ok_or_else(|| {
+                SamplerError::Failed(format!(
+                    "chain {c}: 100 prior draws all had zero likelihood (failed evaluations?); first failure: {}",
+                    post.first_failure().unwrap_or_else(|| "none".into())
+                ))
+            })?;
             let ln_scale = (0.1f64).ln() * 2.0;
             let mut ch = ChainState {
                 x,
@@ -369,15 +412,7 @@ impl Sampler for Metropolis {
         );
         let block = st.block as u64;
         let safe = Cholesky { dim: post.dim(), l: st.safe_chol.clone(), jitter: 0.0 };
-        let outs: Vec<BlockOut> = st
-            .chains
-            .par_iter_mut()
-            .enumerate()
-            .map(|(c, ch)| {
-                let mut rng = stream(o.seed, block, c as u64);
-                run_block(o, post, &safe, ch, start, iters, &mut rng, progress)
-            })
-            .collect();
+        let outs = run_block(o, post, &safe, &mut st.chains, start, iters, block, progress);
         let spent = post.counts() - before;
         st.iteration += iters;
         let diag = MetropolisBlock {

@@ -53,11 +53,11 @@ use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
 use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
 use crate::surrogate::SurrogateOptions;
-use crate::target::Target;
+use crate::target::{Target, ln_likelihood_where};
+use pisces_core::batch::par_map_mut;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::{EvalCounts, Posterior};
 use rand::RngExt;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The TMCMC mutation kernel.
@@ -238,14 +238,7 @@ impl Tmcmc {
         let samples: Vec<Vec<f64>> = (0..n).map(|_| post.sample_prior(&mut rng)).collect();
         let ln_prior: Vec<f64> = samples.iter().map(|s| post.ln_prior(s)).collect();
         progress.begin("stage 0: prior samples", n as u64);
-        let ln_likelihood: Vec<f64> = samples
-            .par_iter()
-            .map(|s| {
-                let v = post.ln_likelihood(s);
-                progress.advance(1);
-                v
-            })
-            .collect();
+        let ln_likelihood = post.ln_likelihood_batch(&samples, &|| progress.advance(1));
         let init_counts = post.counts() - before;
         progress.end(&format!("stage 0: {n} prior samples, {} failed evaluations", init_counts.failures));
         Ok(TmcmcState {
@@ -332,24 +325,7 @@ impl Tmcmc {
         let (outs, mix, jitter) = match o.kernel {
             Kernel::Paper => {
                 let chol = Cholesky::new_regularised(&scaled(b * b), d, scale);
-                let outs: Vec<ChainOut> = chains
-                    .par_iter()
-                    .enumerate()
-                    .map(|(c, &(k, len))| {
-                        let mut rng = stream(o.seed, next_stage as u64, c as u64);
-                        let out = run_chain(
-                            post,
-                            &chol,
-                            q_next,
-                            (&st.samples[k], st.ln_likelihood[k], st.ln_prior[k]),
-                            o.burn_in,
-                            len,
-                            &mut rng,
-                        );
-                        progress.advance(len as u64);
-                        out
-                    })
-                    .collect();
+                let outs = run_chains(post, &chol, q_next, &st, &chains, o, next_stage as u64, progress);
                 let mix = Mixing { steps: 1 + o.burn_in, correlation: f64::NAN, acc_ind: f64::NAN, acc_rw: f64::NAN };
                 (outs, mix, chol.jitter)
             }
@@ -703,7 +679,9 @@ fn mutate_adaptive<T: Target>(
     let mut steps = 0;
     let mut corr = 1.0;
     while steps < o.max_steps {
-        chains.par_iter_mut().for_each(|c| {
+        // Propose on every chain's own stream; proposals outside the support are rejected
+        // unevaluated. Then the evaluations as one batch, then accept or reject.
+        let proposals: Vec<Option<(Vec<f64>, Pending)>> = par_map_mut(&mut chains, |_, c| {
             let pick: f64 = c.rng.random();
             let independent = pick < o.independent_fraction;
             let (y, ln_q) = if independent {
@@ -718,21 +696,26 @@ fn mutate_adaptive<T: Target>(
             c.counts[slot] += 1;
             if !post.in_support(&y) {
                 c.counts[4] += 1;
-                return;
+                return None;
             }
             let lpy = post.ln_prior(&y);
             if lpy == f64::NEG_INFINITY {
                 c.counts[4] += 1;
-                return;
+                return None;
             }
-            let lly = post.ln_likelihood(&y);
-            if u.ln() < target(lly, lpy) - target(c.ll, c.lp) + ln_q {
+            Some((y, Pending { lp: lpy, ln_q, u, slot }))
+        });
+        let (points, pending): (Vec<_>, Vec<_>) = proposals.into_iter().map(Option::unzip).unzip();
+        let evaluated = ln_likelihood_where(post, points, &|| {});
+        for ((c, e), m) in chains.iter_mut().zip(evaluated).zip(pending) {
+            let (Some((y, lly)), Some(m)) = (e, m) else { continue };
+            if m.u.ln() < target(lly, m.lp) - target(c.ll, c.lp) + m.ln_q {
                 c.x = y;
                 c.ll = lly;
-                c.lp = lpy;
-                c.counts[slot + 1] += 1;
+                c.lp = m.lp;
+                c.counts[m.slot + 1] += 1;
             }
-        });
+        }
         steps += 1;
         // Largest |correlation| between start and current value over the parameters.
         corr = 0.0f64;
@@ -788,54 +771,100 @@ struct ChainOut {
     outside: u64,
 }
 
+/// A proposal of the adaptive kernel waiting for its evaluation.
+struct Pending {
+    lp: f64,
+    ln_q: f64,
+    u: f64,
+    slot: usize,
+}
+
+/// The paper's kernel: from each start `(k, len)` (chain c with stream (seed, stage, c)) a
+/// random-walk Metropolis chain of `burn_in + len` steps with proposal `chol`, keeping the
+/// last `len` states. The chains advance in lockstep, one step each per round, so that
+/// every round's evaluations form one batch.
 #[allow(clippy::too_many_arguments)]
-fn run_chain<T: Target>(
+fn run_chains<T: Target>(
     post: &T,
     chol: &Cholesky,
     q: f64,
-    start: (&[f64], f64, f64),
-    burn_in: usize,
-    length: usize,
-    rng: &mut Stream,
-) -> ChainOut {
-    let (mut x, mut ll, mut lp) = (start.0.to_vec(), start.1, start.2);
-    let mut out = ChainOut {
-        samples: Vec::with_capacity(length),
-        ln_l: Vec::with_capacity(length),
-        ln_p: Vec::with_capacity(length),
-        accepted: 0,
-        proposed: 0,
-        outside: 0,
-    };
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
-    for it in 0..burn_in + length {
-        let y = chol.sample(&x, rng);
-        let u: f64 = rng.random();
-        out.proposed += 1;
-        if post.in_support(&y) {
-            let lpy = post.ln_prior(&y);
-            if lpy > f64::NEG_INFINITY {
-                let lly = post.ln_likelihood(&y);
-                let log_alpha = target(lly, lpy) - target(ll, lp);
-                if u.ln() < log_alpha {
-                    x = y;
-                    ll = lly;
-                    lp = lpy;
-                    out.accepted += 1;
-                }
-            } else {
-                out.outside += 1;
-            }
-        } else {
-            out.outside += 1;
-        }
-        if it >= burn_in {
-            out.samples.push(x.clone());
-            out.ln_l.push(ll);
-            out.ln_p.push(lp);
-        }
+    st: &TmcmcState,
+    starts: &[(usize, usize)],
+    o: &TmcmcOptions,
+    stage: u64,
+    progress: &dyn Progress,
+) -> Vec<ChainOut> {
+    struct Walker {
+        x: Vec<f64>,
+        ll: f64,
+        lp: f64,
+        rng: Stream,
+        steps: usize,
+        out: ChainOut,
     }
-    out
+    let mut walkers: Vec<Walker> = starts
+        .iter()
+        .enumerate()
+        .map(|(c, &(k, len))| Walker {
+            x: st.samples[k].clone(),
+            ll: st.ln_likelihood[k],
+            lp: st.ln_prior[k],
+            rng: stream(o.seed, stage, c as u64),
+            steps: o.burn_in + len,
+            out: ChainOut {
+                samples: Vec::with_capacity(len),
+                ln_l: Vec::with_capacity(len),
+                ln_p: Vec::with_capacity(len),
+                accepted: 0,
+                proposed: 0,
+                outside: 0,
+            },
+        })
+        .collect();
+    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    let rounds = walkers.iter().map(|w| w.steps).max().unwrap_or(0);
+    for it in 0..rounds {
+        let proposals: Vec<Option<(Vec<f64>, (f64, f64))>> = par_map_mut(&mut walkers, |_, w| {
+            if it >= w.steps {
+                return None;
+            }
+            let y = chol.sample(&w.x, &mut w.rng);
+            let u: f64 = w.rng.random();
+            w.out.proposed += 1;
+            if post.in_support(&y) {
+                let lpy = post.ln_prior(&y);
+                if lpy > f64::NEG_INFINITY {
+                    return Some((y, (lpy, u)));
+                }
+            }
+            w.out.outside += 1;
+            None
+        });
+        let (points, pending): (Vec<_>, Vec<_>) = proposals.into_iter().map(Option::unzip).unzip();
+        let evaluated = ln_likelihood_where(post, points, &|| {});
+        let mut kept = 0;
+        for ((w, e), m) in walkers.iter_mut().zip(evaluated).zip(pending) {
+            if it >= w.steps {
+                continue;
+            }
+            if let (Some((y, lly)), Some((lpy, u))) = (e, m)
+                && u.ln() < target(lly, lpy) - target(w.ll, w.lp)
+            {
+                w.x = y;
+                w.ll = lly;
+                w.lp = lpy;
+                w.out.accepted += 1;
+            }
+            if it >= o.burn_in {
+                w.out.samples.push(w.x.clone());
+                w.out.ln_l.push(w.ll);
+                w.out.ln_p.push(w.lp);
+                kept += 1;
+            }
+        }
+        progress.advance(kept);
+    }
+    walkers.into_iter().map(|w| w.out).collect()
 }
 
 impl Sampler for Tmcmc {

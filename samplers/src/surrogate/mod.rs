@@ -42,10 +42,10 @@ use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, Sampl
 use crate::target::Target;
 use crate::tmcmc::{Tmcmc, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of, next_exponent_offset};
 use gp::{Hyper, Kernel, Kriging};
+use pisces_core::batch::par_map;
 use pisces_core::rng::stream;
 use pisces_core::{EvalCounts, Posterior, Stream};
 use rand::RngExt;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -311,9 +311,14 @@ impl Target for Emulated<'_> {
     fn ln_prior(&self, theta: &[f64]) -> f64 {
         self.post.ln_prior(theta)
     }
-    fn ln_likelihood(&self, theta: &[f64]) -> f64 {
-        self.calls.fetch_add(1, Ordering::Relaxed);
-        self.emu.ln_likelihood(self.post, theta)
+    /// Emulator predictions, in this process (they run no model).
+    fn ln_likelihood_batch(&self, thetas: &[Vec<f64>], done: &(dyn Fn() + Sync)) -> Vec<f64> {
+        self.calls.fetch_add(thetas.len() as u64, Ordering::Relaxed);
+        par_map(thetas.len(), |i| {
+            let v = self.emu.ln_likelihood(self.post, &thetas[i]);
+            done();
+            v
+        })
     }
     fn sample_prior(&self, rng: &mut Stream) -> Vec<f64> {
         self.post.sample_prior(rng)
@@ -390,7 +395,7 @@ impl SurrogateTmcmc {
 
     /// Emulated ln L and error bound at every sample (parallel, in order).
     fn predict_all(&self, post: &Posterior, emu: &Emulator, samples: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
-        samples.par_iter().map(|s| emu.ln_likelihood_and_error(post, s)).unzip()
+        par_map(samples.len(), |i| emu.ln_likelihood_and_error(post, &samples[i])).into_iter().unzip()
     }
 
     /// Greedy batch: the model parameters with the largest error bound above the tolerance,
@@ -425,7 +430,7 @@ impl SurrogateTmcmc {
         let mut cands: Vec<(usize, f64)> = best.into_values().collect();
         cands.sort_by_key(|c| c.0);
         let normed: Vec<Vec<f64>> = cands.iter().map(|&(i, _)| emu.norm(&st.tmcmc.samples[i][..n_model])).collect();
-        let uv: Vec<(f64, Vec<f64>)> = normed.par_iter().map(|x| emu.gp.unit_variance(x)).collect();
+        let uv: Vec<(f64, Vec<f64>)> = par_map(normed.len(), |i| emu.gp.unit_variance(&normed[i]));
         let mut var: Vec<f64> = uv.iter().map(|u| u.0).collect();
         let mut vs: Vec<Vec<f64>> = uv.into_iter().map(|u| u.1).collect();
         let mut score: Vec<f64> = cands.iter().map(|c| c.1).collect();
@@ -532,15 +537,9 @@ impl SurrogateTmcmc {
     }
 }
 
-/// Exact model runs at these model parameters, in parallel, in order (`None`: failed).
+/// Exact model runs at these model parameters, one batch, in order (`None`: failed).
 fn exact_runs(post: &Posterior, xs: &[Vec<f64>], progress: &dyn Progress) -> Vec<Option<Vec<f64>>> {
-    xs.par_iter()
-        .map(|m| {
-            let o = post.model_outputs(m);
-            progress.advance(1);
-            o
-        })
-        .collect()
+    post.model_outputs_batch(xs, &|| progress.advance(1))
 }
 
 fn normalise(m: &[f64], center: &[f64], scale: &[f64]) -> Vec<f64> {

@@ -100,7 +100,12 @@ impl LinearGaussian {
     }
 
     pub fn posterior(&self) -> Posterior {
-        let prior = ProductPrior::new(
+        Posterior::new(Box::new(self.prior()), Box::new(self.clone())).unwrap()
+    }
+
+    /// The prior θ_k ~ N(μ_k, s_k²).
+    pub fn prior(&self) -> ProductPrior {
+        ProductPrior::new(
             self.prior_mean
                 .iter()
                 .zip(&self.prior_sd)
@@ -108,8 +113,7 @@ impl LinearGaussian {
                 .map(|(k, (m, s))| (format!("t{k}"), Univariate::Normal { mean: *m, sd: *s }))
                 .collect(),
         )
-        .unwrap();
-        Posterior::new(Box::new(prior), Box::new(self.clone())).unwrap()
+        .unwrap()
     }
 
     /// Analytic ln Z: y ~ N(A μ, σ² I + A S Aᵀ).

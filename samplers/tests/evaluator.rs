@@ -1,0 +1,168 @@
+//! The evaluation seam: every likelihood evaluation of every sampler (and of bridge
+//! sampling and the surrogate's exact runs) goes through the posterior's `Evaluator`, and a
+//! backend that evaluates each batch in another order gives the same bits. A model that
+//! panics is a failed evaluation, as one that returns an error.
+
+mod common;
+
+use common::LinearGaussian;
+use pisces_core::batch::{Evaluator, Outcome, Quantity, evaluate};
+use pisces_core::{Likelihood, ModelError, Posterior};
+use pisces_samplers::driver::no_observer;
+use pisces_samplers::{
+    MetropolisOptions, RunResult, SamplerConfig, Silent, SurrogateOptions, TmcmcOptions, bridge_sampling,
+};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// A backend that evaluates each batch one point at a time, last point first, and counts
+/// the points and batches it saw.
+#[derive(Debug, Default)]
+struct Reversed {
+    points: AtomicU64,
+    batches: AtomicU64,
+}
+
+#[derive(Debug)]
+struct Shared(Arc<Reversed>);
+
+impl Evaluator for Shared {
+    fn evaluate_batch(
+        &self,
+        lik: &dyn Likelihood,
+        what: Quantity,
+        points: &[Vec<f64>],
+        done: &(dyn Fn() + Sync),
+    ) -> Vec<Outcome> {
+        self.0.points.fetch_add(points.len() as u64, Ordering::Relaxed);
+        self.0.batches.fetch_add(1, Ordering::Relaxed);
+        let mut out: Vec<Outcome> = points
+            .iter()
+            .rev()
+            .map(|x| {
+                let o = evaluate(lik, what, x);
+                done();
+                o
+            })
+            .collect();
+        out.reverse();
+        out
+    }
+}
+
+fn same(a: &RunResult, b: &RunResult) {
+    assert_eq!(a.posterior, b.posterior);
+    assert_eq!(a.log_evidence, b.log_evidence);
+    assert_eq!(a.steps, b.steps);
+    assert_eq!(a.diagnostics, b.diagnostics);
+    assert_eq!(a.counts, b.counts);
+}
+
+fn problem() -> LinearGaussian {
+    // θ_0 > 0.8 fails, so failed evaluations cross the seam too.
+    LinearGaussian { fail_above: Some(0.8), ..LinearGaussian::new(2, 6, 0.5, 1) }
+}
+
+fn configs() -> Vec<SamplerConfig> {
+    vec![
+        SamplerConfig::Tmcmc(TmcmcOptions { samples: 400, seed: 3, ..Default::default() }),
+        SamplerConfig::Tmcmc(TmcmcOptions {
+            samples: 300,
+            seed: 4,
+            kernel: pisces_samplers::tmcmc::Kernel::Paper,
+            burn_in: 2,
+            max_chain_length: Some(4),
+            ..Default::default()
+        }),
+        SamplerConfig::Tmcmc(TmcmcOptions {
+            samples: 300,
+            seed: 5,
+            surrogate: Some(SurrogateOptions { correction_samples: 200, ..Default::default() }),
+            ..Default::default()
+        }),
+        SamplerConfig::Metropolis(MetropolisOptions {
+            chains: 3,
+            iterations: 400,
+            burn_in: 300,
+            block: 150,
+            ..Default::default()
+        }),
+    ]
+}
+
+/// The likelihood, counting the calls that reach it.
+#[derive(Debug, Clone)]
+struct Counting(LinearGaussian, Arc<AtomicU64>);
+
+impl Likelihood for Counting {
+    fn param_names(&self) -> Vec<String> {
+        self.0.param_names()
+    }
+    fn ln_likelihood(&self, theta: &[f64]) -> Result<f64, ModelError> {
+        self.1.fetch_add(1, Ordering::Relaxed);
+        self.0.ln_likelihood(theta)
+    }
+}
+
+#[test]
+fn every_evaluation_goes_through_the_evaluator_and_the_order_does_not_matter() {
+    let p = problem();
+    for cfg in configs() {
+        let plain = cfg.run(&p.posterior(), None, &Silent, &mut no_observer()).unwrap();
+        assert!(plain.counts.failures > 0, "{}: the test needs failed evaluations", cfg.name());
+        let seen = Arc::new(Reversed::default());
+        let calls = Arc::new(AtomicU64::new(0));
+        let mut post = Posterior::new(Box::new(p.prior()), Box::new(Counting(p.clone(), calls.clone()))).unwrap();
+        post.set_evaluator(Box::new(Shared(seen.clone())));
+        let other = cfg.run(&post, None, &Silent, &mut no_observer()).unwrap();
+        same(&plain, &other);
+        // Every call that reached the model came through the evaluator, and was counted.
+        assert_eq!(calls.load(Ordering::Relaxed), seen.points.load(Ordering::Relaxed), "{}", cfg.name());
+        assert_eq!(seen.points.load(Ordering::Relaxed), other.counts.evaluations, "{}", cfg.name());
+        assert!(seen.batches.load(Ordering::Relaxed) > 0);
+
+        // Bridge sampling from the posterior samples, through the same seam.
+        let before = seen.points.load(Ordering::Relaxed);
+        let a = bridge_sampling(&p.posterior(), &plain.posterior, 7).unwrap();
+        let b = bridge_sampling(&post, &other.posterior, 7).unwrap();
+        assert_eq!(a, b);
+        assert!(seen.points.load(Ordering::Relaxed) > before, "bridge sampling used the evaluator");
+    }
+}
+
+/// The same likelihood, panicking where `problem()` returns an error.
+#[derive(Debug, Clone)]
+struct Panicking(LinearGaussian);
+
+impl Likelihood for Panicking {
+    fn param_names(&self) -> Vec<String> {
+        self.0.param_names()
+    }
+    fn ln_likelihood(&self, theta: &[f64]) -> Result<f64, ModelError> {
+        if theta[0] > 0.8 {
+            panic!("deliberate test panic");
+        }
+        self.0.ln_likelihood(theta)
+    }
+}
+
+#[test]
+fn a_panicking_model_is_a_failed_evaluation() {
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !info.to_string().contains("deliberate test panic") {
+            default_hook(info);
+        }
+    }));
+    let p = problem();
+    let post =
+        Posterior::new(Box::new(p.prior()), Box::new(Panicking(LinearGaussian { fail_above: None, ..p.clone() })))
+            .unwrap();
+    for cfg in configs() {
+        let a = cfg.run(&p.posterior(), None, &Silent, &mut no_observer()).unwrap();
+        let b = cfg.run(&post, None, &Silent, &mut no_observer()).unwrap();
+        same(&a, &b);
+        assert!(b.counts.failures > 0);
+        assert!(post.first_failure().unwrap().contains("the model panicked: deliberate test panic"));
+    }
+}
