@@ -64,7 +64,8 @@ impl ProblemConfig {
                     .as_ref()
                     .ok_or_else(|| Error::config("data", "missing: a [model] needs a [data] table with `file`"))?;
                 let file = ctx.resolve(&data.file);
-                let ds = Dataset::read(&file)?;
+                let text = ctx.read_to_string(&file).map_err(|source| Error::Io { path: file.clone(), source })?;
+                let ds = Dataset::parse(&text, &file)?;
                 let noise = noise.build(&ds).map_err(|e| match e {
                     Error::Config { field, reason } => {
                         Error::config(field, format!("{reason} (data file {})", file.display()))

@@ -77,8 +77,13 @@ impl Dataset {
     /// Read JSON or CSV (by extension: `.csv` is CSV, anything else JSON).
     pub fn read(path: &Path) -> Result<Self, Error> {
         let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse the text of the data file `path` (JSON or CSV by its extension).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, Error> {
         // A byte-order mark, as some editors write, is not part of the data.
-        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
         let d = if is_csv {
             Self::from_csv(text).map_err(|r| Error::data(path, r))?

@@ -1,10 +1,12 @@
 //! The forward model seam: parameters in, named output channels out.
 
+use std::collections::BTreeMap;
 use std::fmt::Debug;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 /// Why a model could not be built or evaluated.
-#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum ModelError {
     /// The configuration is inconsistent (field named, reason given).
     #[error("invalid model configuration: field `{field}`: {reason}")]
@@ -70,21 +72,56 @@ pub trait ForwardModel: Send + Sync + Debug {
     }
 }
 
-/// Where relative paths in a configuration are resolved.
+/// Where relative paths in a configuration are resolved, and where the files it names
+/// come from: the disk, or a set of files shipped from another process (an MPI rank
+/// building the same problem as rank 0 without a shared file system). Every file read
+/// through the context is recorded, so that the caller can ship them.
 #[derive(Debug, Clone, Default)]
 pub struct BuildContext {
     pub base_dir: PathBuf,
+    /// Files served instead of the disk, by resolved path.
+    shipped: Arc<BTreeMap<PathBuf, Vec<u8>>>,
+    /// Every file read so far, by resolved path.
+    read: Arc<Mutex<BTreeMap<PathBuf, Vec<u8>>>>,
 }
 
 impl BuildContext {
+    /// Paths relative to `base_dir`, files from the disk.
+    pub fn new(base_dir: impl Into<PathBuf>) -> Self {
+        BuildContext { base_dir: base_dir.into(), ..Default::default() }
+    }
     /// Context resolving paths relative to the directory of `config_file`.
     pub fn for_file(config_file: &Path) -> Self {
-        let base_dir = config_file.parent().map(Path::to_path_buf).unwrap_or_default();
-        BuildContext { base_dir }
+        Self::new(config_file.parent().map(Path::to_path_buf).unwrap_or_default())
+    }
+    /// Paths relative to `base_dir`, files from `files` (by resolved path) where they are
+    /// there, else from the disk.
+    pub fn with_files(base_dir: impl Into<PathBuf>, files: BTreeMap<PathBuf, Vec<u8>>) -> Self {
+        BuildContext { base_dir: base_dir.into(), shipped: Arc::new(files), ..Default::default() }
     }
     /// Resolve a path written in the configuration.
     pub fn resolve(&self, p: &Path) -> PathBuf {
         if p.is_absolute() { p.to_path_buf() } else { self.base_dir.join(p) }
+    }
+    /// The bytes of a file (a resolved path), recorded for [`files_read`](Self::files_read).
+    pub fn read(&self, path: &Path) -> std::io::Result<Vec<u8>> {
+        let bytes = match self.shipped.get(path) {
+            Some(b) => b.clone(),
+            None => std::fs::read(path)?,
+        };
+        if let Ok(mut r) = self.read.lock() {
+            r.insert(path.to_path_buf(), bytes.clone());
+        }
+        Ok(bytes)
+    }
+    /// A text file (UTF-8), as [`read`](Self::read).
+    pub fn read_to_string(&self, path: &Path) -> std::io::Result<String> {
+        String::from_utf8(self.read(path)?)
+            .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "stream did not contain valid UTF-8"))
+    }
+    /// Every file read through this context (and its clones) so far, by resolved path.
+    pub fn files_read(&self) -> BTreeMap<PathBuf, Vec<u8>> {
+        self.read.lock().map(|r| r.clone()).unwrap_or_default()
     }
 }
 

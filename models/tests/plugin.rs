@@ -203,7 +203,7 @@ fn plugin_config_from_toml_resolves_the_library_against_the_config() {
     let lib = cc("models/tests/plugins/broken.c", "relative", &[]);
     let text = "type = \"plugin\"\nlibrary = \"librelative.so\"\nnominal = [1.0, 2.0]\n[settings]\nanything = 1\n";
     let c: Box<dyn ModelConfig> = toml::from_str(text).unwrap();
-    let ctx = BuildContext { base_dir: lib.parent().unwrap().to_path_buf() };
+    let ctx = BuildContext::new(lib.parent().unwrap());
     let m = c.build(&ctx).unwrap();
     assert_eq!(m.nominal(), Some(vec![1.0, 2.0]));
     assert_eq!(m.evaluate(&[1.0, 2.0]).unwrap(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);

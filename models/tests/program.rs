@@ -12,7 +12,7 @@ fn root() -> PathBuf {
 }
 
 fn ctx() -> BuildContext {
-    BuildContext { base_dir: root() }
+    BuildContext::new(root())
 }
 
 fn misbehave(mode: ProgramMode, timeout: f64) -> ProgramConfig {
@@ -116,7 +116,7 @@ fn bad_commands_are_config_errors_on_command() {
         timeout: 5.0,
         nominal: None,
     };
-    let ctx = BuildContext { base_dir: dir.path().to_path_buf() };
+    let ctx = BuildContext::new(dir.path());
     let expect = |cfg: &ProgramConfig, field: &str, needle: &str| match ProgramModel::new(cfg, &ctx) {
         Err(ModelError::Config { field: f, reason }) => {
             assert_eq!(f, field, "{reason}");

@@ -49,7 +49,8 @@ pub fn run_main() -> ExitCode {
     ExitCode::from(run())
 }
 
-/// Parse the arguments, run the subcommand, and map its error to an exit status.
+/// Parse the arguments, run the subcommand, and map its error to an exit status. Under an
+/// MPI launcher (`--features mpi`), rank 0 does this and the other ranks serve it.
 fn run() -> u8 {
     // Die quietly on a closed pipe (`pisces compare ... | head`), as command-line tools do,
     // instead of panicking in `println!`.
@@ -58,7 +59,46 @@ fn run() -> u8 {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = Cli::parse();
+    #[cfg(feature = "mpi")]
+    let session = match super::mpi::Session::init() {
+        Ok(s) => s,
+        Err(e) => {
+            super::eprint_line(&format!("error: MPI: {e}"));
+            return 1;
+        }
+    };
+    #[cfg(feature = "mpi")]
+    if let Some(s) = session.as_ref().filter(|s| !s.is_root()) {
+        // A worker: its own --threads, silently (rank 0 reports bad arguments).
+        if let Ok(Cli { threads: Some(n), .. }) = Cli::try_parse()
+            && n > 0
+        {
+            let _ = rayon::ThreadPoolBuilder::new().num_threads(super::capped_threads(n).0).build_global();
+        }
+        return super::mpi::serve(s);
+    }
+    #[cfg(feature = "mpi")]
+    let backend = super::run::Backend { mpi: session.as_ref() };
+    #[cfg(not(feature = "mpi"))]
+    let backend = super::run::Backend::default();
+    let code = run_command(&backend);
+    #[cfg(feature = "mpi")]
+    if let Some(s) = &session {
+        s.finish();
+    }
+    code
+}
+
+fn run_command(backend: &super::run::Backend) -> u8 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            // What `Cli::parse` does (help on stdout and 0, errors on stderr and 2), but
+            // returning, so that MPI ranks are stopped too.
+            let _ = e.print();
+            return u8::try_from(e.exit_code()).unwrap_or(2);
+        }
+    };
     if let Some(n) = cli.threads {
         if n == 0 {
             super::eprint_line("error: --threads: must be at least 1");
@@ -74,7 +114,7 @@ fn run() -> u8 {
         }
     }
     let result = match cli.command {
-        Command::Run(a) => super::run::run(a),
+        Command::Run(a) => super::run::run(a, backend),
         Command::Compare(a) => super::compare::run(a),
         Command::Simulate(a) => super::simulate::run(a),
         Command::Synth(a) => super::synth::run(a),

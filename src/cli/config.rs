@@ -106,7 +106,7 @@ impl LoadedConfig {
 
     /// The build context (relative paths against `base_dir`).
     pub fn context(&self) -> BuildContext {
-        BuildContext { base_dir: self.base_dir.clone() }
+        BuildContext::new(self.base_dir.clone())
     }
 
     /// Deserialize one table; the error names the file, the table and, where it can be
@@ -170,10 +170,16 @@ impl LoadedConfig {
 
     /// Build the posterior; every failure is bad input naming the file.
     pub fn build_problem(&self) -> anyhow::Result<Problem> {
+        self.build_problem_in(&self.context())
+    }
+
+    /// [`build_problem`](Self::build_problem) in a given context (which records the files
+    /// read, or serves shipped ones).
+    pub fn build_problem_in(&self, ctx: &BuildContext) -> anyhow::Result<Problem> {
         let pc = self.problem_config()?;
         let section = if pc.target.is_some() { "target" } else { "model" };
-        let data_file = pc.data.as_ref().map(|d| self.context().resolve(&d.file));
-        let problem = pc.build(&self.context()).map_err(|e| match e {
+        let data_file = pc.data.as_ref().map(|d| ctx.resolve(&d.file));
+        let problem = pc.build(ctx).map_err(|e| match e {
             Error::Model(pisces_core::ModelError::Config { field, reason }) => {
                 bad_input(format!("{}: `{section}.{field}`: {reason}", self.file.display()))
             }
@@ -290,5 +296,37 @@ mod tests {
         let text = c.text_for(&dir.join("runs/x"), &[]);
         assert!(text.contains("base_dir = \"../../sub\""), "{text}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// What an MPI worker does: build the problem from the files rank 0 read, in a
+    /// directory that does not exist on this machine; the same posterior comes out.
+    #[test]
+    fn problems_build_from_shipped_files() {
+        let dir = std::env::temp_dir().join(format!("pisces-ship-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write(&dir, "design.csv", "a,b\n1,0\n1,1\n1,2\n");
+        write(&dir, "data.json", r#"{"values": [0.1, 1.2, 1.9], "channels": ["y", "y", "y"]}"#);
+        let p = write(
+            &dir,
+            "lin.toml",
+            "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\
+             [noise]\ntype = \"gaussian_known\"\nsigma = 0.5\n[data]\nfile = \"data.json\"\n\
+             [prior.a]\ntype = \"uniform\"\nlow = -3\nhigh = 3\n[prior.b]\ntype = \"uniform\"\nlow = -3\nhigh = 3\n",
+        );
+        let c = LoadedConfig::load(&p, &[]).unwrap();
+        let ctx = c.context();
+        let here = c.build_problem_in(&ctx).unwrap();
+        let files = ctx.files_read();
+        assert_eq!(files.len(), 2, "{:?}", files.keys());
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let there = c.build_problem_in(&BuildContext::with_files(&c.base_dir, files)).unwrap();
+        assert_eq!(here.posterior.names(), there.posterior.names());
+        for t in [[0.3, 0.7], [-1.0, 2.0]] {
+            assert_eq!(here.posterior.ln_likelihood(&t).to_bits(), there.posterior.ln_likelihood(&t).to_bits());
+        }
+        // Without them, the build fails naming the missing file.
+        let e = format!("{:#}", c.build_problem_in(&BuildContext::new(&c.base_dir)).unwrap_err());
+        assert!(e.contains("design.csv"), "{e}");
     }
 }

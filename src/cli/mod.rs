@@ -7,6 +7,8 @@
 mod app;
 pub mod compare;
 pub mod config;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 pub mod output;
 pub mod plot;
 pub mod progress;

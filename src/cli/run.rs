@@ -48,9 +48,25 @@ pub struct Args {
     pub quiet: bool,
 }
 
+/// Where `pisces run` evaluates the likelihood: this process's threads (the default), or
+/// also the other ranks of an MPI job (`--features mpi`).
+#[derive(Default)]
+pub struct Backend<'a> {
+    #[cfg(feature = "mpi")]
+    pub mpi: Option<&'a super::mpi::Session>,
+    #[cfg(not(feature = "mpi"))]
+    pub _none: std::marker::PhantomData<&'a ()>,
+}
+
 /// Everything checked before the run directory is touched.
 struct Prepared {
     problem: pisces_core::Problem,
+    /// The configuration after overrides and the context the problem was built in (which
+    /// recorded the files it read): what MPI workers need to build it again.
+    #[cfg_attr(not(feature = "mpi"), allow(dead_code))]
+    config: LoadedConfig,
+    #[cfg_attr(not(feature = "mpi"), allow(dead_code))]
+    context: pisces_core::BuildContext,
     sampler: SamplerConfig,
     evidence: EvidenceConfig,
     out: PathBuf,
@@ -90,7 +106,8 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let mut evidence: EvidenceConfig = cfg.section("evidence")?.unwrap_or_default();
     evidence.bridge |= args.bridge;
 
-    let problem = cfg.build_problem()?;
+    let context = cfg.context();
+    let problem = cfg.build_problem_in(&context)?;
     check_memory(&file, &sampler, problem.posterior.dim())?;
 
     let out = match &args.out {
@@ -121,7 +138,18 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let data_fingerprint = problem.data_file.as_ref().map(|_| output::sha256_hex(&data_bytes));
     let inputs = input_files(&cfg, &problem);
     check_out_dir(&out, args, &sampler, &checkpoint, &inputs)?;
-    Ok(Prepared { problem, sampler, evidence, out, config_text, checkpoint, data_fingerprint, inputs })
+    Ok(Prepared {
+        problem,
+        config: cfg,
+        context,
+        sampler,
+        evidence,
+        out,
+        config_text,
+        checkpoint,
+        data_fingerprint,
+        inputs,
+    })
 }
 
 /// What a run reads: the configuration file, the data file, and every string in the
@@ -398,7 +426,11 @@ struct StepTime {
 #[derive(serde::Serialize)]
 struct Timing {
     note: &'static str,
+    /// Threads of this process (rank 0 under MPI).
     threads: usize,
+    /// MPI ranks (1 without MPI) and the threads of each other rank.
+    ranks: usize,
+    worker_threads: Vec<usize>,
     started_unix_seconds: f64,
     total_seconds: f64,
     resume_option: bool,
@@ -408,12 +440,33 @@ struct Timing {
 }
 
 /// Run the subcommand.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     let started = Instant::now();
     let started_unix =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
-    let p = prepare(&args)?;
+    #[allow(unused_mut)]
+    let mut p = prepare(&args)?;
     let out = &p.out;
+    #[allow(unused_mut)]
+    let (mut ranks, mut worker_threads) = (1, vec![]);
+    #[cfg(feature = "mpi")]
+    if let Some(s) = backend.mpi {
+        worker_threads = s
+            .attach(&p.config.file, &p.config.table, &p.context, &mut p.problem)
+            .context("cannot start the MPI workers")?;
+        ranks = s.size();
+        if ranks > 1 {
+            super::mpi::explain_termination(&format!(
+                "pisces: terminated while running {dir}: an MPI rank died, or the job was cancelled or ran out of time. \
+                 Every finished step is in {dir}/{CHECKPOINT_FILE}; continue with `pisces run {config} --out {dir} --resume` \
+                 (under any number of ranks, or none).\n",
+                dir = out.display(),
+                config = args.config.display()
+            ));
+        }
+    }
+    #[cfg(not(feature = "mpi"))]
+    let _ = backend;
 
     // Validation passed: from here on the run directory is written, under its lock.
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -500,6 +553,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let timing = Timing {
         note: "wall-clock information of the last invocation; not reproducible (summary.json is)",
         threads: rayon::current_num_threads(),
+        ranks,
+        worker_threads,
         started_unix_seconds: started_unix,
         total_seconds: started.elapsed().as_secs_f64(),
         resume_option: args.resume,

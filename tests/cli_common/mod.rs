@@ -1,6 +1,7 @@
 //! Shared helpers of the end-to-end tests of the `pisces` binary (`tests/cli_*.rs`).
 #![allow(dead_code)]
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -90,4 +91,57 @@ pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
 pub fn read_json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
+}
+
+/// Compile a C plug-in (relative to the repository root) into `dir/lib{name}.so`.
+pub fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
+    let out = dir.join(format!("lib{name}.so"));
+    let mut c = Command::new("cc");
+    c.args(["-O2", "-shared", "-fPIC", "-I"]).arg(root().join("include")).arg(root().join(src));
+    for d in defines {
+        c.arg(format!("-D{d}"));
+    }
+    let o = c.arg("-o").arg(&out).arg("-lm").output().expect("the system C compiler `cc` runs");
+    assert!(o.status.success(), "cc failed: {}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+/// `tests/data/line.toml` with its `[model]` table replaced by `model`.
+pub fn line_with(model: &str) -> String {
+    let text = std::fs::read_to_string(data("line.toml")).unwrap();
+    let start = text.find("[model]").unwrap();
+    let end = text.find("[noise]").unwrap();
+    format!("{}{model}\n{}", &text[..start], &text[end..])
+}
+
+/// A linear-Gaussian problem with a large design matrix (so that each TMCMC stage takes
+/// a noticeable time), written into `dir` as `slow.toml` + `design.csv` + `data.json`.
+pub fn write_slow_problem(dir: &Path, rows: usize) {
+    let theta = [0.7, -0.4, 0.2];
+    let mut design = String::from("t1,t2,t3\n");
+    let mut values = Vec::with_capacity(rows);
+    // Deterministic pseudo-random design and noise (a fixed LCG; no RNG crate needed).
+    let mut s: u64 = 12345;
+    let mut uniform = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..rows {
+        let x = [1.0, 2.0 * uniform() - 1.0, 2.0 * uniform() - 1.0];
+        let _ = writeln!(design, "{},{},{}", x[0], x[1], x[2]);
+        let noise = (uniform() + uniform() + uniform() - 1.5) * 2.0;
+        values.push(x.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() + noise);
+    }
+    std::fs::write(dir.join("design.csv"), design).unwrap();
+    let data = serde_json::json!({ "values": values, "channels": vec!["y"; rows] });
+    std::fs::write(dir.join("data.json"), data.to_string()).unwrap();
+    let mut cfg = String::from(
+        "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\n\
+         [noise]\ntype = \"gaussian_known\"\nsigma = 1.0\n\n[data]\nfile = \"data.json\"\n\n",
+    );
+    for n in ["t1", "t2", "t3"] {
+        let _ = write!(cfg, "[prior.{n}]\ntype = \"uniform\"\nlow = -2.0\nhigh = 2.0\n\n");
+    }
+    cfg.push_str("[sampler]\ntype = \"tmcmc\"\nsamples = 300\nseed = 11\n");
+    std::fs::write(dir.join("slow.toml"), cfg).unwrap();
 }

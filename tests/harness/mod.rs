@@ -87,7 +87,7 @@ impl Setup {
         let mut table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{label}: not valid TOML: {e}"));
         let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
         apply_overrides(&mut table, &sets).unwrap_or_else(|e| panic!("{label}: overrides: {e}"));
-        let ctx = BuildContext { base_dir: base_dir.to_path_buf() };
+        let ctx = BuildContext::new(base_dir);
         let mut problem_table = table.clone();
         let sampler_value = problem_table.remove("sampler").unwrap_or_else(|| panic!("{label}: no [sampler] table"));
         let sampler: SamplerConfig = sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));

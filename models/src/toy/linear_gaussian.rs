@@ -122,9 +122,10 @@ impl ForwardModel for LinearModel {
 }
 
 /// Read a design CSV: numeric rows, `#` comments, an optional header row of names.
-fn read_design(path: &Path) -> Result<(Vec<Vec<f64>>, Option<Vec<String>>), ModelError> {
+fn read_design(ctx: &BuildContext, path: &Path) -> Result<(Vec<Vec<f64>>, Option<Vec<String>>), ModelError> {
     let field = "design_file";
-    let text = std::fs::read_to_string(path)
+    let text = ctx
+        .read_to_string(path)
         .map_err(|e| ModelError::config(field, format!("cannot read {}: {e}", path.display())))?;
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(false)
@@ -161,7 +162,7 @@ impl LinearGaussianConfig {
             (Some(_), Some(_)) => return Err(ModelError::config("design", "give `design` or `design_file`, not both")),
             (None, None) => return Err(ModelError::config("design", "missing: give `design` (rows) or `design_file`")),
             (Some(d), None) => (d.clone(), None),
-            (None, Some(f)) => read_design(&ctx.resolve(f))?,
+            (None, Some(f)) => read_design(ctx, &ctx.resolve(f))?,
         };
         let field = if self.design.is_some() { "design" } else { "design_file" };
         if design.is_empty() {
@@ -512,7 +513,7 @@ mod tests {
         let t: toml::Table =
             "type = \"linear_gaussian\"\ndesign_file = \"X.csv\"\nchannels = [\"u\", \"v\"]\n".parse().unwrap();
         let cfg: Box<dyn ModelConfig> = toml::Value::Table(t).try_into().unwrap();
-        let m = cfg.build(&BuildContext { base_dir: dir.clone() }).unwrap();
+        let m = cfg.build(&BuildContext::new(dir.clone())).unwrap();
         assert_eq!(m.param_names(), vec!["alpha", "beta"]);
         assert_eq!(m.layout().channels, vec!["u", "v"]);
         assert_eq!(m.evaluate(&[2.0, 4.0]).unwrap(), vec![4.0, -3.5]);
@@ -525,7 +526,7 @@ mod tests {
             channels: None,
             nominal: None,
         };
-        let e = c.build_linear(&BuildContext { base_dir: dir.clone() }).unwrap_err().to_string();
+        let e = c.build_linear(&BuildContext::new(dir.clone())).unwrap_err().to_string();
         assert!(e.contains("design_file") && e.contains("record 2"), "{e}");
         let t: toml::Table = "type = \"linear_gaussian\"\ndesign = [[1.0]]\ndesgin_file = \"x\"\n".parse().unwrap();
         let r: Result<Box<dyn ModelConfig>, _> = toml::Value::Table(t).try_into();

@@ -273,7 +273,7 @@ mod tests {
     #[test]
     fn shipped_examples_have_exact_references() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/toy");
-        let ctx = BuildContext { base_dir: dir.clone() };
+        let ctx = BuildContext::new(dir.clone());
         let mut lz = Vec::new();
         for name in [
             "linear_gaussian_2d",
