@@ -20,6 +20,7 @@ pub mod driver;
 pub mod evidence;
 pub mod linalg;
 pub mod metropolis;
+mod mh;
 pub mod sampler;
 pub mod surrogate;
 pub mod target;

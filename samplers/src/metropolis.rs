@@ -18,6 +18,7 @@
 use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
 use crate::linalg::{Cholesky, mean_cov};
 use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
+use crate::mh;
 use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
 use pisces_core::batch::par_map_mut;
@@ -236,15 +237,19 @@ struct BlockOut {
     proposed: u64,
 }
 
-/// One chain during a block: its state and stream, and the iteration's proposal.
+/// One chain during a block: its state and stream, and how the iteration's move went.
 struct Walker<'a> {
     ch: &'a mut ChainState,
     rng: Stream,
     out: BlockOut,
     use_safe: bool,
-    u: f64,
-    lpy: f64,
-    evaluated: Option<(Vec<f64>, f64)>,
+    decision: Option<mh::Decision>,
+}
+
+impl mh::Chain for Walker<'_> {
+    fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+        (&mut self.ch.x, &mut self.ch.ln_l, &mut self.ch.ln_p)
+    }
 }
 
 /// `iters` iterations of every chain from iteration `start_iter`, chain c on stream
@@ -262,7 +267,6 @@ fn run_block(
     progress: &dyn Progress,
 ) -> Vec<BlockOut> {
     let d = post.dim();
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + ll };
     let mut walkers: Vec<Walker> = chains
         .iter_mut()
         .enumerate()
@@ -271,44 +275,33 @@ fn run_block(
             rng: stream(o.seed, block, c as u64),
             out: BlockOut { accepted: 0, proposed: 0 },
             use_safe: false,
-            u: 0.0,
-            lpy: f64::NEG_INFINITY,
-            evaluated: None,
+            decision: None,
         })
         .collect();
     for it in start_iter..start_iter + iters {
         let adapting = it < o.burn_in;
-        // Propose; a proposal outside the support is rejected unevaluated.
-        let points: Vec<Option<Vec<f64>>> = par_map_mut(&mut walkers, |_, w| {
+        let decisions = mh::step(post, 1.0, &mut walkers, |_, w| {
             w.use_safe = w.rng.random::<f64>() < SAFE_WEIGHT;
             let y = if w.use_safe {
                 safe.sample(&w.ch.x, &mut w.rng)
             } else {
                 Cholesky { dim: d, l: w.ch.chol.clone(), jitter: 0.0 }.sample(&w.ch.x, &mut w.rng)
             };
-            w.u = w.rng.random();
-            w.lpy = if post.in_support(&y) { post.ln_prior(&y) } else { f64::NEG_INFINITY };
-            (w.lpy > f64::NEG_INFINITY).then_some(y)
+            let u = w.rng.random();
+            let ln_prior = mh::ln_prior_inside(post, &y)?;
+            Some(mh::Move { y, ln_prior, ln_q: 0.0, u })
         });
-        for (w, e) in walkers.iter_mut().zip(ln_likelihood_where(post, points, &|| {})) {
-            w.evaluated = e;
+        for (w, dec) in walkers.iter_mut().zip(decisions) {
+            w.decision = dec;
         }
-        // Accept or reject, and adapt.
+        // Count and adapt (α = 0 for a move rejected without evaluation).
         par_map_mut(&mut walkers, |_, w| {
             let (ch, out) = (&mut *w.ch, &mut w.out);
-            let mut alpha = 0.0;
-            let mut moved = false;
-            if let Some((y, lly)) = w.evaluated.take() {
-                let log_alpha = target(lly, w.lpy) - target(ch.ln_l, ch.ln_p);
-                alpha = if log_alpha >= 0.0 { 1.0 } else { log_alpha.exp() };
-                if w.u.ln() < log_alpha {
-                    ch.x = y;
-                    ch.ln_l = lly;
-                    ch.ln_p = w.lpy;
-                    out.accepted += 1;
-                    moved = true;
-                }
-            }
+            let (alpha, moved) = match w.decision.take() {
+                Some(m) => (if m.log_alpha >= 0.0 { 1.0 } else { m.log_alpha.exp() }, m.accepted),
+                None => (0.0, false),
+            };
+            out.accepted += u64::from(moved);
             out.proposed += 1;
             if adapting {
                 if it > 0 && (it == o.burn_in / 4 || it == o.burn_in / 2) {

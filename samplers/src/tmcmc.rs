@@ -53,8 +53,8 @@ use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
 use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
-use crate::target::{Target, ln_likelihood_where};
-use pisces_core::batch::par_map_mut;
+use crate::mh;
+use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::{EvalCounts, Posterior};
 use rand::RngExt;
@@ -726,9 +726,17 @@ fn mutate_adaptive<T: Target>(
         ll: f64,
         lp: f64,
         rng: Stream,
+        /// Proposed and accepted independent moves, proposed and accepted random-walk
+        /// moves, moves outside the support.
         counts: [u64; 5],
+        /// Where this round's move is counted: 0 independent, 2 random walk.
+        slot: usize,
     }
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    impl mh::Chain for Chain {
+        fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+            (&mut self.x, &mut self.ll, &mut self.lp)
+        }
+    }
     let mut chains: Vec<Chain> = starts
         .iter()
         .enumerate()
@@ -738,6 +746,7 @@ fn mutate_adaptive<T: Target>(
             lp: st.ln_prior[k],
             rng: stream(o.seed, stage, c as u64),
             counts: [0; 5],
+            slot: 0,
         })
         .collect();
     let d = mean.len();
@@ -746,9 +755,7 @@ fn mutate_adaptive<T: Target>(
     let mut steps = 0;
     let mut corr = 1.0;
     while steps < o.max_steps {
-        // Propose on every chain's own stream; proposals outside the support are rejected
-        // unevaluated. Then the evaluations as one batch, then accept or reject.
-        let proposals: Vec<Option<(Vec<f64>, Pending)>> = par_map_mut(&mut chains, |_, c| {
+        let decisions = mh::step(post, q, &mut chains, |_, c| {
             let pick: f64 = c.rng.random();
             let independent = pick < o.independent_fraction;
             let (y, ln_q) = if independent {
@@ -759,28 +766,17 @@ fn mutate_adaptive<T: Target>(
                 (rw.sample(&c.x, &mut c.rng), 0.0)
             };
             let u: f64 = c.rng.random();
-            let slot = if independent { 0 } else { 2 };
-            c.counts[slot] += 1;
-            if !post.in_support(&y) {
+            c.slot = if independent { 0 } else { 2 };
+            c.counts[c.slot] += 1;
+            let Some(ln_prior) = mh::ln_prior_inside(post, &y) else {
                 c.counts[4] += 1;
                 return None;
-            }
-            let lpy = post.ln_prior(&y);
-            if lpy == f64::NEG_INFINITY {
-                c.counts[4] += 1;
-                return None;
-            }
-            Some((y, Pending { lp: lpy, ln_q, u, slot }))
+            };
+            Some(mh::Move { y, ln_prior, ln_q, u })
         });
-        let (points, pending): (Vec<_>, Vec<_>) = proposals.into_iter().map(Option::unzip).unzip();
-        let evaluated = ln_likelihood_where(post, points, &|| {});
-        for ((c, e), m) in chains.iter_mut().zip(evaluated).zip(pending) {
-            let (Some((y, lly)), Some(m)) = (e, m) else { continue };
-            if m.u.ln() < target(lly, m.lp) - target(c.ll, c.lp) + m.ln_q {
-                c.x = y;
-                c.ll = lly;
-                c.lp = m.lp;
-                c.counts[m.slot + 1] += 1;
+        for (c, d) in chains.iter_mut().zip(decisions) {
+            if d.is_some_and(|d| d.accepted) {
+                c.counts[c.slot + 1] += 1;
             }
         }
         steps += 1;
@@ -838,14 +834,6 @@ struct ChainOut {
     outside: u64,
 }
 
-/// A proposal of the adaptive kernel waiting for its evaluation.
-struct Pending {
-    lp: f64,
-    ln_q: f64,
-    u: f64,
-    slot: usize,
-}
-
 /// The paper's kernel: from each start `(k, len)` (chain c with stream (seed, stage, c)) a
 /// random-walk Metropolis chain of `burn_in + len` steps with proposal `chol`, keeping the
 /// last `len` states. The chains advance in lockstep, one step each per round, so that
@@ -869,6 +857,11 @@ fn run_chains<T: Target>(
         steps: usize,
         out: ChainOut,
     }
+    impl mh::Chain for Walker {
+        fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+            (&mut self.x, &mut self.ll, &mut self.lp)
+        }
+    }
     let mut walkers: Vec<Walker> = starts
         .iter()
         .enumerate()
@@ -888,38 +881,27 @@ fn run_chains<T: Target>(
             },
         })
         .collect();
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
     let rounds = walkers.iter().map(|w| w.steps).max().unwrap_or(0);
     for it in 0..rounds {
-        let proposals: Vec<Option<(Vec<f64>, (f64, f64))>> = par_map_mut(&mut walkers, |_, w| {
+        let decisions = mh::step(post, q, &mut walkers, |_, w| {
             if it >= w.steps {
                 return None;
             }
             let y = chol.sample(&w.x, &mut w.rng);
             let u: f64 = w.rng.random();
             w.out.proposed += 1;
-            if post.in_support(&y) {
-                let lpy = post.ln_prior(&y);
-                if lpy > f64::NEG_INFINITY {
-                    return Some((y, (lpy, u)));
-                }
-            }
-            w.out.outside += 1;
-            None
+            let Some(ln_prior) = mh::ln_prior_inside(post, &y) else {
+                w.out.outside += 1;
+                return None;
+            };
+            Some(mh::Move { y, ln_prior, ln_q: 0.0, u })
         });
-        let (points, pending): (Vec<_>, Vec<_>) = proposals.into_iter().map(Option::unzip).unzip();
-        let evaluated = ln_likelihood_where(post, points, &|| {});
         let mut kept = 0;
-        for ((w, e), m) in walkers.iter_mut().zip(evaluated).zip(pending) {
+        for (w, d) in walkers.iter_mut().zip(decisions) {
             if it >= w.steps {
                 continue;
             }
-            if let (Some((y, lly)), Some((lpy, u))) = (e, m)
-                && u.ln() < target(lly, lpy) - target(w.ll, w.lp)
-            {
-                w.x = y;
-                w.ll = lly;
-                w.lp = lpy;
+            if d.is_some_and(|d| d.accepted) {
                 w.out.accepted += 1;
             }
             if it >= o.burn_in {

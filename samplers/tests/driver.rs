@@ -76,8 +76,9 @@ fn same(a: &RunResult, b: &RunResult) {
     assert_eq!(a.names, b.names);
     assert_eq!(a.posterior, b.posterior);
     assert_eq!(a.log_evidence, b.log_evidence);
-    assert_eq!(a.steps, b.steps);
-    assert_eq!(a.diagnostics, b.diagnostics);
+    // As JSON text, where the records' NaNs (`null`) compare equal.
+    assert_eq!(serde_json::to_string(&a.steps).unwrap(), serde_json::to_string(&b.steps).unwrap());
+    assert_eq!(serde_json::to_string(&a.diagnostics).unwrap(), serde_json::to_string(&b.diagnostics).unwrap());
     assert_eq!(a.counts, b.counts);
 }
 
