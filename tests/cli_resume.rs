@@ -5,57 +5,49 @@
 
 mod cli_common;
 use cli_common::*;
-use std::fmt::Write as _;
 use std::path::Path;
 use std::time::{Duration, Instant};
-
-/// A linear-Gaussian problem with a large design matrix (so that each TMCMC stage takes
-/// a noticeable time), written into `dir` as `slow.toml` + `design.csv` + `data.json`.
-fn write_slow_problem(dir: &Path, rows: usize) {
-    let theta = [0.7, -0.4, 0.2];
-    let mut design = String::from("t1,t2,t3\n");
-    let mut values = Vec::with_capacity(rows);
-    // Deterministic pseudo-random design and noise (a fixed LCG; no RNG crate needed).
-    let mut s: u64 = 12345;
-    let mut uniform = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    for _ in 0..rows {
-        let x = [1.0, 2.0 * uniform() - 1.0, 2.0 * uniform() - 1.0];
-        let _ = writeln!(design, "{},{},{}", x[0], x[1], x[2]);
-        let noise = (uniform() + uniform() + uniform() - 1.5) * 2.0;
-        values.push(x.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() + noise);
-    }
-    std::fs::write(dir.join("design.csv"), design).unwrap();
-    let data = serde_json::json!({ "values": values, "channels": vec!["y"; rows] });
-    std::fs::write(dir.join("data.json"), data.to_string()).unwrap();
-    let mut cfg = String::from(
-        "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\n\
-         [noise]\ntype = \"gaussian_known\"\nsigma = 1.0\n\n[data]\nfile = \"data.json\"\n\n",
-    );
-    for n in ["t1", "t2", "t3"] {
-        let _ = write!(cfg, "[prior.{n}]\ntype = \"uniform\"\nlow = -2.0\nhigh = 2.0\n\n");
-    }
-    cfg.push_str("[sampler]\ntype = \"tmcmc\"\nsamples = 300\nseed = 11\n");
-    std::fs::write(dir.join("slow.toml"), cfg).unwrap();
-}
 
 #[test]
 fn killed_run_resumes_to_identical_files() {
     let dir = tempdir();
     let d = dir.path();
     write_slow_problem(d, 12_000);
+    kill_and_resume(d, "slow.toml");
+}
 
+/// Metropolis keeps its draws in the step log (`checkpoint.steps`), which the checkpoint
+/// references by length: a killed run resumes to the same files, checkpoint and log included.
+#[test]
+fn killed_metropolis_run_resumes_to_identical_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_slow_problem(d, 12_000);
+    let cfg = std::fs::read_to_string(d.join("slow.toml")).unwrap();
+    let cfg = cfg.replace(
+        "[sampler]\ntype = \"tmcmc\"\nsamples = 300\n",
+        "[sampler]\ntype = \"metropolis\"\nchains = 2\niterations = 6000\nburn_in = 1000\nthin = 3\nblock = 250\n",
+    );
+    assert!(cfg.contains("metropolis"));
+    std::fs::write(d.join("metro.toml"), cfg).unwrap();
+    kill_and_resume(d, "metro.toml");
+    for f in ["checkpoint.bin", "checkpoint.steps"] {
+        assert!(std::fs::read(d.join("ref").join(f)).unwrap() == std::fs::read(d.join("cut").join(f)).unwrap(), "{f} differs");
+    }
+}
+
+/// Run `cfg` into `ref`; run it again into `cut`, SIGKILL it after its first checkpointed
+/// step, resume it, and compare the two run directories.
+fn kill_and_resume(d: &Path, cfg: &str) {
     let t0 = Instant::now();
-    assert_ok(&run_in(d, &["run", "slow.toml", "--out", "ref", "-q"]));
+    assert_ok(&run_in(d, &["run", cfg, "--out", "ref", "-q"]));
     let reference_time = t0.elapsed();
     let ref_stages = std::fs::read_dir(d.join("ref/stages")).unwrap().count();
     assert!(ref_stages >= 4, "the problem is too easy for this test: {ref_stages} stages");
 
     let mut child = pisces()
         .current_dir(d)
-        .args(["run", "slow.toml", "--out", "cut", "-q"])
+        .args(["run", cfg, "--out", "cut", "-q"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -76,7 +68,7 @@ fn killed_run_resumes_to_identical_files() {
     let cut_stages = std::fs::read_dir(d.join("cut/stages")).unwrap().count();
     assert!(cut_stages < ref_stages, "killed after {cut_stages} of {ref_stages} stages");
 
-    let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
+    let o = run_in(d, &["run", cfg, "--out", "cut", "--resume"]);
     assert_ok(&o);
     assert!(stderr(&o).contains("resumed from the checkpoint"), "{}", stderr(&o));
     assert_same_results(&d.join("ref"), &d.join("cut"));
@@ -163,6 +155,16 @@ fn damaged_checkpoints_are_reported() {
         &["run", "line.toml", "--out", "r", "--resume"],
         &["r/checkpoint.bin", "not a Pisces checkpoint"],
     );
+    // The step log the checkpoint refers to: changed, or missing.
+    std::fs::write(&cp, &good).unwrap();
+    let log = d.join("r/checkpoint.steps");
+    let steps = std::fs::read(&log).unwrap();
+    let mut changed = steps.clone();
+    changed[10] ^= 1;
+    std::fs::write(&log, &changed).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.steps", "checksum"]);
+    std::fs::remove_file(&log).unwrap();
+    expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.steps", "cannot read"]);
 }
 
 #[test]
