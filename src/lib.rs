@@ -1,6 +1,7 @@
 //! Pisces: Bayesian uncertainty quantification for expensive simulators.
 //!
-//! A thin facade over the workspace crates plus the command line's modules.
+//! A thin facade over the workspace crates, plus the command line's modules, its pictures
+//! ([`plot`]) and simulation-based calibration of the samplers ([`sbc`]).
 
 pub use pisces_core as core;
 pub use pisces_models as models;
@@ -8,3 +9,4 @@ pub use pisces_samplers as samplers;
 
 pub mod cli;
 pub mod plot;
+pub mod sbc;

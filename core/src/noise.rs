@@ -201,6 +201,36 @@ pub struct GaussianNoise {
     scale: Scale,
 }
 
+impl GaussianNoise {
+    /// σ of every group at the noise parameters `noise`.
+    fn sigmas(&self, noise: &[f64]) -> Vec<f64> {
+        match &self.scale {
+            Scale::Known(s) => s.clone(),
+            Scale::Estimated { beta, .. } => noise.iter().zip(beta).map(|(p, b)| p * b).collect(),
+        }
+    }
+
+    /// Data drawn from this noise model around `predictions`: d_k = g_k + σ_{c(k)} ε_k with
+    /// ε_k standard normal draws from `rng`, in output order (for simulation-based
+    /// calibration). `None` when a σ is not finite and > 0 or a value is not finite.
+    pub fn simulate(&self, predictions: &[f64], noise: &[f64], rng: &mut crate::Stream) -> Option<Vec<f64>> {
+        use rand_distr::Distribution as _;
+        let sigma = self.sigmas(noise);
+        if sigma.len() != self.n_groups || sigma.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
+            return None;
+        }
+        let data: Vec<f64> = predictions
+            .iter()
+            .zip(&self.group_of)
+            .map(|(g, &k)| {
+                let z: f64 = rand_distr::StandardNormal.sample(rng);
+                g + sigma[k] * z
+            })
+            .collect();
+        data.iter().all(|d| d.is_finite()).then_some(data)
+    }
+}
+
 impl NoiseModel for GaussianNoise {
     fn param_names(&self) -> Vec<String> {
         match &self.scale {
@@ -243,10 +273,7 @@ impl NoiseModel for GaussianNoise {
     /// sd is about sqrt(Σ (r_i s_i/σ_i²)² + ½ Σ s_i⁴/σ_i⁴) and mean −½ Σ s_i²/σ_i²; the bound
     /// is the sd plus |mean|.
     fn ln_likelihood_error(&self, data: &[f64], predictions: &[f64], sd: &[f64], noise: &[f64]) -> f64 {
-        let sigma: Vec<f64> = match &self.scale {
-            Scale::Known(s) => s.clone(),
-            Scale::Estimated { beta, .. } => noise.iter().zip(beta).map(|(p, b)| p * b).collect(),
-        };
+        let sigma = self.sigmas(noise);
         if sigma.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
             return 0.0;
         }
@@ -289,6 +316,32 @@ mod tests {
         let got = n.ln_likelihood(&d.values, &pred, &[0.1, 0.2]);
         assert!((got - want).abs() < 1e-12, "{got} vs {want}");
         assert_eq!(n.ln_likelihood(&d.values, &pred, &[0.0, 0.2]), f64::NEG_INFINITY);
+    }
+
+    #[test]
+    fn simulated_residuals_have_the_groups_sigma() {
+        // 20 000 outputs alternating between two groups with β = 2 (tail) and 0.5 (head):
+        // the residual sd of each group is s·β within 4 standard errors (se ≈ sd/sqrt(2n)).
+        let n = 20_000;
+        let channels: Vec<String> = (0..n).map(|i| if i % 2 == 0 { "tail".into() } else { "head".into() }).collect();
+        let mut meta = DatasetMeta::default();
+        meta.beta.insert("tail".into(), 2.0);
+        meta.beta.insert("head".into(), 0.5);
+        let d = Dataset::new(vec![0.0; n], channels, meta).unwrap();
+        let noise = NoiseConfig::Relative { groups: Groups::Named("per_channel".into()) }.build(&d).unwrap();
+        let pred: Vec<f64> = (0..n).map(|i| i as f64).collect();
+        let mut rng = crate::rng::stream(3, 0, 0);
+        let data = noise.simulate(&pred, &[0.1, 0.2], &mut rng).unwrap();
+        for (parity, want) in [(0, 0.2), (1, 0.1)] {
+            let r: Vec<f64> = (parity..n).step_by(2).map(|i| data[i] - pred[i]).collect();
+            let sd = (r.iter().map(|x| x * x).sum::<f64>() / r.len() as f64).sqrt();
+            let se = want / (2.0 * r.len() as f64).sqrt();
+            assert!((sd - want).abs() < 4.0 * se, "group {parity}: sd {sd} vs {want}");
+        }
+        let again = noise.simulate(&pred, &[0.1, 0.2], &mut crate::rng::stream(3, 0, 0)).unwrap();
+        assert_eq!(data, again);
+        assert!(noise.simulate(&pred, &[0.0, 0.2], &mut rng).is_none());
+        assert!(noise.simulate(&pred, &[0.1], &mut rng).is_none());
     }
 
     #[test]

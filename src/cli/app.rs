@@ -32,6 +32,8 @@ enum Command {
     Synth(super::synth::Args),
     /// Corner plot and per-stage diagnostics of a run directory.
     Plot(super::plot::Args),
+    /// Simulation-based calibration: rank statistics of prior draws among posterior samples.
+    Sbc(super::sbc::Args),
 }
 
 /// The `pisces` command line, for a binary of your own that links more models:
@@ -79,6 +81,7 @@ fn run() -> u8 {
         Command::Simulate(a) => super::simulate::run(a),
         Command::Synth(a) => super::synth::run(a),
         Command::Plot(a) => super::plot::run(a),
+        Command::Sbc(a) => super::sbc::run(a),
     };
     match result {
         Ok(()) => 0,

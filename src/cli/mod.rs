@@ -11,6 +11,7 @@ pub mod output;
 pub mod plot;
 pub mod progress;
 pub mod run;
+pub mod sbc;
 pub mod simulate;
 pub mod summary;
 pub mod synth;

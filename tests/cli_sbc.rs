@@ -1,0 +1,216 @@
+//! `pisces sbc` end to end: a small SBC writes its table and files; a partial SBC resumed
+//! to more replicates, one with a deleted replicate, one killed inside a replicate and one
+//! run on another thread count give byte-identical files; bad input is refused with exit
+//! code 2, leaving an existing SBC untouched.
+
+mod cli_common;
+use cli_common::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The linear-Gaussian toy with σ estimated, in `dir` as `lg.toml`.
+fn write_toy(dir: &Path) {
+    let toy = root().join("examples/toy");
+    std::fs::copy(toy.join("linear_gaussian_2d.json"), dir.join("linear_gaussian_2d.json")).unwrap();
+    let cfg = std::fs::read_to_string(toy.join("linear_gaussian_2d.toml")).unwrap();
+    let cfg = cfg.replace("type = \"gaussian_known\"\nsigma = 0.5", "type = \"gaussian\"");
+    let cfg = cfg.replace("samples = 2000", "samples = 300");
+    std::fs::write(dir.join("lg.toml"), cfg + "\n[prior.sigma]\ntype = \"uniform\"\nlow = 0.2\nhigh = 1.0\n").unwrap();
+}
+
+/// The files of an SBC directory that must be reproducible, relative to it, sorted.
+fn sbc_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> =
+        ["config.toml", "sbc.json", "ranks.csv", "calibration.json", "rank_histograms.png", "rank_histograms.svg"]
+            .iter()
+            .map(PathBuf::from)
+            .collect();
+    let mut reps: Vec<PathBuf> = std::fs::read_dir(dir.join("replicates"))
+        .expect("a replicates directory")
+        .map(|e| PathBuf::from("replicates").join(e.unwrap().file_name()))
+        .collect();
+    reps.sort();
+    v.extend(reps);
+    v
+}
+
+fn assert_same_sbc(a: &Path, b: &Path) {
+    let (fa, fb) = (sbc_files(a), sbc_files(b));
+    assert_eq!(fa, fb, "different file sets in {} and {}", a.display(), b.display());
+    for f in &fa {
+        let x = std::fs::read(a.join(f)).unwrap();
+        let y = std::fs::read(b.join(f)).unwrap();
+        assert!(x == y, "{} differs between {} and {}", f.display(), a.display(), b.display());
+    }
+}
+
+#[test]
+fn sbc_writes_results_and_resumes_to_identical_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_toy(d);
+    let o = run_in(d, &["sbc", "lg.toml", "--replicates", "30", "--out", "full"]);
+    assert_ok(&o);
+    let table = stdout(&o);
+    for needle in ["p-value", "90% cover", "\na ", "\nb ", "\nsigma ", "failed replicates: 0"] {
+        assert!(table.contains(needle), "no `{needle}` in:\n{table}");
+    }
+    assert!(stderr(&o).contains("replicate"), "no progress on stderr: {}", stderr(&o));
+    let ranks = std::fs::read_to_string(d.join("full/ranks.csv")).unwrap();
+    assert_eq!(ranks.lines().count(), 1 + 30 * 3);
+    assert!(ranks.starts_with("replicate,parameter,truth,rank,fraction_below,posterior_mean,posterior_sd\n"));
+    let cal = read_json(&d.join("full/calibration.json"));
+    assert_eq!(cal["calibration"]["replicates"], 30);
+    assert_eq!(cal["calibration"]["parameters"].as_array().unwrap().len(), 3);
+    let hist: u64 =
+        cal["calibration"]["parameters"][0]["histogram"].as_array().unwrap().iter().map(|h| h.as_u64().unwrap()).sum();
+    assert_eq!(hist, 30);
+    assert!(std::fs::read_dir(d.join("full/partial")).unwrap().next().is_none(), "checkpoints left behind");
+
+    // 12 replicates on one thread, then resumed to 30 on two.
+    assert_ok(&run_in(d, &["-j", "1", "sbc", "lg.toml", "-r", "12", "--out", "part", "-q"]));
+    let o = run_in(d, &["-j", "2", "sbc", "lg.toml", "-r", "30", "--out", "part", "--resume"]);
+    assert_ok(&o);
+    assert!(stderr(&o).contains("12 done before"), "{}", stderr(&o));
+    assert_same_sbc(&d.join("full"), &d.join("part"));
+    // A lost replicate file is run again.
+    std::fs::remove_file(d.join("part/replicates/rep_000004.json")).unwrap();
+    assert_ok(&run_in(d, &["sbc", "lg.toml", "-r", "30", "--out", "part", "--resume", "-q"]));
+    assert_same_sbc(&d.join("full"), &d.join("part"));
+}
+
+/// A problem whose replicates take long enough to be killed inside one: a linear-Gaussian
+/// model with many outputs, written into `dir` as `slow.toml`.
+fn write_slow_problem(dir: &Path, rows: usize) {
+    let mut design = String::from("t1,t2,t3\n");
+    let mut s: u64 = 12345;
+    let mut uniform = || {
+        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..rows {
+        let _ = writeln!(design, "1.0,{},{}", 2.0 * uniform() - 1.0, 2.0 * uniform() - 1.0);
+    }
+    std::fs::write(dir.join("design.csv"), design).unwrap();
+    let data = serde_json::json!({ "values": vec![0.0; rows], "channels": vec!["y"; rows] });
+    std::fs::write(dir.join("data.json"), data.to_string()).unwrap();
+    let mut cfg = String::from(
+        "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\n\
+         [noise]\ntype = \"gaussian_known\"\nsigma = 1.0\n\n[data]\nfile = \"data.json\"\n\n",
+    );
+    for n in ["t1", "t2", "t3"] {
+        let _ = write!(cfg, "[prior.{n}]\ntype = \"uniform\"\nlow = -2.0\nhigh = 2.0\n\n");
+    }
+    cfg.push_str("[sampler]\ntype = \"tmcmc\"\nsamples = 300\nseed = 11\n");
+    std::fs::write(dir.join("slow.toml"), cfg).unwrap();
+}
+
+#[test]
+fn killed_sbc_resumes_inside_a_replicate() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_slow_problem(d, 8_000);
+    let args = |out: &'static str| vec!["-j", "1", "sbc", "slow.toml", "-r", "2", "--draws", "49", "--out", out, "-q"];
+    let t0 = Instant::now();
+    assert_ok(&run_in(d, &args("ref")));
+    let reference_time = t0.elapsed();
+
+    let mut child = pisces()
+        .current_dir(d)
+        .args(args("cut"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until a replicate has checkpointed a step, then kill the SBC inside it.
+    let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
+    let cp = d.join("cut/partial/rep_000000/checkpoint.bin");
+    while !(cp.exists() && std::fs::metadata(&cp).map(|m| m.len() > 0).unwrap_or(false)) {
+        assert!(child.try_wait().unwrap().is_none(), "the SBC ended before its first replicate checkpointed");
+        assert!(Instant::now() < deadline, "no checkpoint appeared");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(child.try_wait().unwrap().is_none(), "the SBC had finished before it could be killed");
+    child.kill().unwrap(); // SIGKILL
+    assert!(!child.wait().unwrap().success());
+    assert!(!d.join("cut/calibration.json").exists(), "the killed SBC wrote its calibration");
+
+    let mut resume = args("cut");
+    resume.push("--resume");
+    assert_ok(&run_in(d, &resume));
+    assert_same_sbc(&d.join("ref"), &d.join("cut"));
+}
+
+/// Expect exit code 2 with every needle in the message and `dir` (if given) unchanged.
+fn expect_refused(d: &Path, args: &[&str], needles: &[&str], untouched: Option<&Path>) {
+    let snapshot = |p: &Path| -> Vec<(PathBuf, Vec<u8>)> {
+        sbc_files(p).into_iter().map(|f| (f.clone(), std::fs::read(p.join(&f)).unwrap())).collect()
+    };
+    let before = untouched.map(snapshot);
+    let o = run_in(d, args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: no `{n}` in: {err}");
+    }
+    if let (Some(p), Some(b)) = (untouched, before) {
+        assert!(b == snapshot(p), "{args:?}: {} changed", p.display());
+    }
+}
+
+#[test]
+fn sbc_refuses_bad_input() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_toy(d);
+    expect_refused(d, &["sbc", "lg.toml", "-r", "0", "--out", "x"], &["--replicates", "0"], None);
+    expect_refused(d, &["sbc", "lg.toml", "-r", "5", "--bins", "7", "--out", "x"], &["--bins", "divide", "100"], None);
+    expect_refused(
+        d,
+        &["sbc", "lg.toml", "-r", "5", "--draws", "301", "--out", "x"],
+        &["--draws", "300 samples"],
+        None,
+    );
+    expect_refused(
+        d,
+        &[
+            "sbc",
+            "lg.toml",
+            "-r",
+            "5",
+            "--out",
+            "x",
+            "--set",
+            "prior.sigma={ type = \"gamma\", shape = 1e-300, rate = 1 }",
+        ],
+        &["prior of `sigma`", "cannot be sampled"],
+        None,
+    );
+    let banana = root().join("examples/toy/banana.toml");
+    expect_refused(d, &["sbc", banana.to_str().unwrap(), "-r", "5", "--out", "x"], &["[target]", "[model]"], None);
+    expect_refused(d, &["sbc", "lg.toml", "-r", "5", "--out", "x", "--set", "sampler.samples=1"], &["samples"], None);
+    assert!(!d.join("x").exists(), "a refused SBC left files");
+
+    assert_ok(&run_in(d, &["sbc", "lg.toml", "-r", "4", "--out", "s", "-q"]));
+    let s = d.join("s");
+    expect_refused(d, &["sbc", "lg.toml", "-r", "4", "--out", "s"], &["already holds an SBC", "--resume"], Some(&s));
+    expect_refused(
+        d,
+        &["sbc", "lg.toml", "-r", "4", "--out", "s", "--resume", "--seed", "5"],
+        &["another configuration", "seed"],
+        Some(&s),
+    );
+    expect_refused(
+        d,
+        &["sbc", "lg.toml", "-r", "4", "--out", "s", "--resume", "--set", "sampler.samples=200"],
+        &["another configuration"],
+        Some(&s),
+    );
+    std::fs::write(d.join("s/replicates/rep_000001.json"), "{ not json").unwrap();
+    expect_refused(d, &["sbc", "lg.toml", "-r", "4", "--out", "s", "--resume"], &["rep_000001.json", "damaged"], None);
+    // A `pisces run` directory is not an SBC directory.
+    assert_ok(&run_in(d, &["run", "lg.toml", "--out", "r", "-q"]));
+    expect_refused(d, &["sbc", "lg.toml", "-r", "4", "--out", "r", "--resume"], &["not an SBC directory"], None);
+}

@@ -1,0 +1,152 @@
+//! Simulation-based calibration (`pisces::sbc`) of TMCMC, Metropolis and the surrogate
+//! sampler on the linear-Gaussian toy (examples/toy/linear_gaussian_2d.toml) with its noise
+//! σ estimated (prior U(0.2, 1)), so that the replicates draw model and noise parameters;
+//! and the negative control: TMCMC's posterior samples shrunk toward their mean by 0.7,
+//! which must fail.
+//!
+//! How R and the threshold were chosen. Each parameter's ranks (among L = 99 draws) are
+//! binned into B = 10 bins and tested by chi-square (9 dof); the check passes when every
+//! p-value is at least α = 0.001 and both coverages lie within 4 standard errors of 50 % and
+//! 90 % (se = sqrt(p(1 − p)/R)). With a sampler that is exactly calibrated, a false alarm
+//! has probability ≤ 0.1 % per parameter, about 1 % over the 9 p-values of this file (the
+//! 4-se coverage bands add ~6e-5 each). Against the negative control's alternative (a
+//! Gaussian posterior 0.7× too narrow: u = Φ(z/0.7)), a simulation of the test (200 trials
+//! each, /tmp scratch script, Python) gave power 0.43 at R = 100, 0.91 at R = 200 and 1.00
+//! (100/100) at R = 400, while a sampler 10 % too narrow fails only ~5 % of the time at
+//! R = 400 — so R = 400 separates a broken sampler from a slightly imperfect one. The
+//! seeds are fixed, so the outcome is deterministic; the numbers above say how likely a
+//! seed would have been to mislead. All four checks take about 20 s in release.
+//!
+//! `cargo test --release --test sbc -- --nocapture` prints the tables.
+
+use pisces::cli::config::LoadedConfig;
+use pisces::sbc::{Calibration, PosteriorSampler, Sbc, SbcOptions, Simulator, calibrate};
+use pisces_core::Posterior;
+use pisces_models as _;
+use pisces_samplers::driver::Checkpointing;
+use pisces_samplers::{RunResult, SamplerConfig, SamplerError};
+
+const R: u64 = 400;
+const DRAWS: usize = 99;
+const BINS: usize = 10;
+const ALPHA: f64 = 1e-3;
+const SEED: u64 = 2026;
+
+/// The toy with σ estimated, plus `sets`; its simulator and sampler.
+fn problem(sets: &[&str]) -> (Simulator, SamplerConfig) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/toy/linear_gaussian_2d.toml");
+    let mut all: Vec<String> = [
+        "noise={ type = \"gaussian\" }",
+        "prior.sigma={ type = \"uniform\", low = 0.2, high = 1.0 }",
+        "sampler.samples=500",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    all.extend(sets.iter().map(|s| s.to_string()));
+    let cfg = LoadedConfig::load(&path, &all).unwrap();
+    let sampler: SamplerConfig = cfg.section("sampler").unwrap().expect("a [sampler] table");
+    sampler.validate().unwrap();
+    let sim = Simulator::from_config(&cfg.problem_config().unwrap(), &cfg.context()).unwrap();
+    assert_eq!(sim.names(), ["a", "b", "sigma"]);
+    (sim, sampler)
+}
+
+fn calibration(label: &str, sim: &Simulator, sampler: &dyn PosteriorSampler) -> Calibration {
+    let sbc = Sbc::new(sim, sampler, SbcOptions { seed: SEED, draws: DRAWS }).unwrap();
+    let indices: Vec<u64> = (0..R).collect();
+    let reps = sbc.run(&indices, None, &|_| Ok(())).unwrap();
+    let failed: Vec<u64> = reps.iter().filter(|r| r.failure.is_some()).map(|r| r.index).collect();
+    assert!(failed.is_empty(), "{label}: the sampler failed on replicates {failed:?}");
+    let c = calibrate(sim.names(), &reps, DRAWS, BINS).unwrap();
+    println!("{label}: R = {}, L = {DRAWS}, B = {BINS}", c.replicates);
+    for p in &c.parameters {
+        println!(
+            "  {:<6} p = {:.4}  50% cover {:.3} ± {:.3}  90% cover {:.3} ± {:.3}  histogram {:?}",
+            p.name,
+            p.p_value.unwrap(),
+            p.coverage_50,
+            c.coverage_50_se,
+            p.coverage_90,
+            c.coverage_90_se,
+            p.histogram
+        );
+    }
+    c
+}
+
+fn assert_calibrated(label: &str, c: &Calibration) {
+    for p in &c.parameters {
+        let pv = p.p_value.unwrap();
+        assert!(pv >= ALPHA, "{label}: `{}` ranks not uniform, p = {pv:.2e}: {:?}", p.name, p.histogram);
+        assert!(
+            (p.coverage_50 - 0.5).abs() <= 4.0 * c.coverage_50_se,
+            "{label}: `{}` 50% coverage {}",
+            p.name,
+            p.coverage_50
+        );
+        assert!(
+            (p.coverage_90 - 0.9).abs() <= 4.0 * c.coverage_90_se,
+            "{label}: `{}` 90% coverage {}",
+            p.name,
+            p.coverage_90
+        );
+    }
+}
+
+#[test]
+fn tmcmc_is_calibrated() {
+    let (sim, sampler) = problem(&[]);
+    assert_calibrated("tmcmc", &calibration("tmcmc", &sim, &sampler));
+}
+
+#[test]
+fn metropolis_is_calibrated() {
+    let (sim, sampler) =
+        problem(&["sampler={ type = \"metropolis\", chains = 4, iterations = 2000, burn_in = 1000, seed = 1 }"]);
+    assert_calibrated("metropolis", &calibration("metropolis", &sim, &sampler));
+}
+
+#[test]
+fn surrogate_tmcmc_is_calibrated() {
+    let (sim, sampler) = problem(&["sampler.surrogate.tolerance=0.1"]);
+    assert_calibrated("surrogate", &calibration("surrogate", &sim, &sampler));
+}
+
+/// A sampler that is wrong on purpose: its samples shrunk toward their mean by `factor`.
+struct Shrunk {
+    inner: SamplerConfig,
+    factor: f64,
+}
+
+impl PosteriorSampler for Shrunk {
+    fn sample(&self, post: &Posterior, seed: u64, cp: Option<&Checkpointing>) -> Result<RunResult, SamplerError> {
+        let mut r = self.inner.sample(post, seed, cp)?;
+        let n = r.posterior.samples.len() as f64;
+        for p in 0..r.names.len() {
+            let mean = r.posterior.samples.iter().map(|s| s[p]).sum::<f64>() / n;
+            for s in &mut r.posterior.samples {
+                s[p] = mean + self.factor * (s[p] - mean);
+            }
+        }
+        Ok(r)
+    }
+
+    fn n_samples(&self) -> usize {
+        self.inner.n_samples()
+    }
+}
+
+#[test]
+fn shrunk_posteriors_fail_the_negative_control() {
+    let (sim, sampler) = problem(&[]);
+    let c = calibration("tmcmc shrunk by 0.7", &sim, &Shrunk { inner: sampler, factor: 0.7 });
+    for p in &c.parameters {
+        let pv = p.p_value.unwrap();
+        assert!(pv < ALPHA, "`{}`: the shrunk sampler passed, p = {pv}: {:?}", p.name, p.histogram);
+        // Too narrow: the truth falls outside the 90 % interval far more often than 10 %.
+        assert!(p.coverage_90 < 0.9 - 4.0 * c.coverage_90_se, "`{}`: 90% coverage {}", p.name, p.coverage_90);
+        // The ∪ shape: the outer bins hold more than the 99 % band allows.
+        assert!(p.histogram[0] + p.histogram[BINS - 1] > 2 * c.band_99[1], "`{}`: {:?}", p.name, p.histogram);
+    }
+}
