@@ -5,41 +5,8 @@
 
 mod cli_common;
 use cli_common::*;
-use std::fmt::Write as _;
 use std::path::Path;
 use std::time::{Duration, Instant};
-
-/// A linear-Gaussian problem with a large design matrix (so that each TMCMC stage takes
-/// a noticeable time), written into `dir` as `slow.toml` + `design.csv` + `data.json`.
-fn write_slow_problem(dir: &Path, rows: usize) {
-    let theta = [0.7, -0.4, 0.2];
-    let mut design = String::from("t1,t2,t3\n");
-    let mut values = Vec::with_capacity(rows);
-    // Deterministic pseudo-random design and noise (a fixed LCG; no RNG crate needed).
-    let mut s: u64 = 12345;
-    let mut uniform = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    for _ in 0..rows {
-        let x = [1.0, 2.0 * uniform() - 1.0, 2.0 * uniform() - 1.0];
-        let _ = writeln!(design, "{},{},{}", x[0], x[1], x[2]);
-        let noise = (uniform() + uniform() + uniform() - 1.5) * 2.0;
-        values.push(x.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() + noise);
-    }
-    std::fs::write(dir.join("design.csv"), design).unwrap();
-    let data = serde_json::json!({ "values": values, "channels": vec!["y"; rows] });
-    std::fs::write(dir.join("data.json"), data.to_string()).unwrap();
-    let mut cfg = String::from(
-        "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\n\
-         [noise]\ntype = \"gaussian_known\"\nsigma = 1.0\n\n[data]\nfile = \"data.json\"\n\n",
-    );
-    for n in ["t1", "t2", "t3"] {
-        let _ = write!(cfg, "[prior.{n}]\ntype = \"uniform\"\nlow = -2.0\nhigh = 2.0\n\n");
-    }
-    cfg.push_str("[sampler]\ntype = \"tmcmc\"\nsamples = 300\nseed = 11\n");
-    std::fs::write(dir.join("slow.toml"), cfg).unwrap();
-}
 
 #[test]
 fn killed_run_resumes_to_identical_files() {

@@ -5,7 +5,6 @@
 
 mod cli_common;
 use cli_common::*;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -80,37 +79,11 @@ fn sbc_writes_results_and_resumes_to_identical_files() {
     assert_same_sbc(&d.join("full"), &d.join("part"));
 }
 
-/// A problem whose replicates take long enough to be killed inside one: a linear-Gaussian
-/// model with many outputs, written into `dir` as `slow.toml`.
-fn write_slow_problem(dir: &Path, rows: usize) {
-    let mut design = String::from("t1,t2,t3\n");
-    let mut s: u64 = 12345;
-    let mut uniform = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    for _ in 0..rows {
-        let _ = writeln!(design, "1.0,{},{}", 2.0 * uniform() - 1.0, 2.0 * uniform() - 1.0);
-    }
-    std::fs::write(dir.join("design.csv"), design).unwrap();
-    let data = serde_json::json!({ "values": vec![0.0; rows], "channels": vec!["y"; rows] });
-    std::fs::write(dir.join("data.json"), data.to_string()).unwrap();
-    let mut cfg = String::from(
-        "[model]\ntype = \"linear_gaussian\"\ndesign_file = \"design.csv\"\n\n\
-         [noise]\ntype = \"gaussian_known\"\nsigma = 1.0\n\n[data]\nfile = \"data.json\"\n\n",
-    );
-    for n in ["t1", "t2", "t3"] {
-        let _ = write!(cfg, "[prior.{n}]\ntype = \"uniform\"\nlow = -2.0\nhigh = 2.0\n\n");
-    }
-    cfg.push_str("[sampler]\ntype = \"tmcmc\"\nsamples = 300\nseed = 11\n");
-    std::fs::write(dir.join("slow.toml"), cfg).unwrap();
-}
-
 #[test]
 fn killed_sbc_resumes_inside_a_replicate() {
     let dir = tempdir();
     let d = dir.path();
-    write_slow_problem(d, 8_000);
+    write_slow_problem(d, 8_000); // replicates slow enough to be killed inside one
     let args = |out: &'static str| vec!["-j", "1", "sbc", "slow.toml", "-r", "2", "--draws", "49", "--out", out, "-q"];
     let t0 = Instant::now();
     assert_ok(&run_in(d, &args("ref")));
