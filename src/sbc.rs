@@ -226,7 +226,9 @@ pub trait PosteriorSampler: Sync {
         seed: u64,
         checkpoint: Option<&Checkpointing>,
     ) -> Result<RunResult, SamplerError>;
-    /// How many posterior samples a run gives (at least the L draws ranks are taken among).
+    /// How many distinct posterior draws a run gives, the most L may be: the samples (TMCMC,
+    /// Metropolis), or the surrogate's `correction_samples` (its N final samples are
+    /// resampled copies of those).
     fn n_samples(&self) -> usize;
 }
 
