@@ -1,4 +1,4 @@
-//! `pisces --help` and the help of `run` and `compare` document every option.
+//! `pisces --help` and the help of `run`, `compare` and `sbc` document every option.
 
 mod cli_common;
 use cli_common::*;
@@ -29,7 +29,7 @@ fn assert_documented(text: &str, options: &[&str]) {
 #[test]
 fn top_level_help_lists_subcommands_and_global_options() {
     let h = help(&["--help"]);
-    for sub in ["run", "compare", "simulate", "synth", "plot"] {
+    for sub in ["run", "compare", "simulate", "synth", "plot", "sbc"] {
         assert!(h.lines().any(|l| l.trim_start().starts_with(sub)), "no `{sub}` in:\n{h}");
     }
     assert_documented(&h, &["--threads", "--help", "--version"]);
@@ -53,4 +53,14 @@ fn compare_help_documents_every_option() {
     for v in ["auto", "tmcmc", "bridge"] {
         assert!(h.contains(v), "--evidence value `{v}` undocumented:\n{h}");
     }
+}
+
+#[test]
+fn sbc_help_documents_every_option() {
+    let h = help(&["sbc", "--help"]);
+    assert!(h.contains("<CONFIG.toml>") && h.contains("--replicates <R>"));
+    assert_documented(
+        &h,
+        &["--replicates", "--out", "--seed", "--draws", "--bins", "--set", "--resume", "--quiet", "--threads", "--help"],
+    );
 }

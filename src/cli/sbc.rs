@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long, value_name = "S", value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
     pub seed: Option<u64>,
     /// L: the truth is ranked among L posterior draws, evenly spaced through the sampler's
-    /// samples, so ranks are 0..=L; at most the number of samples a run gives.
+    /// samples, so ranks are 0..=L; at most the distinct samples a run gives.
     #[arg(long, value_name = "L", default_value_t = 99)]
     pub draws: usize,
     /// Rank bins B of the histograms and the chi-square test; must divide L + 1 [default:
