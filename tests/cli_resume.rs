@@ -32,7 +32,10 @@ fn killed_metropolis_run_resumes_to_identical_files() {
     std::fs::write(d.join("metro.toml"), cfg).unwrap();
     kill_and_resume(d, "metro.toml");
     for f in ["checkpoint.bin", "checkpoint.steps"] {
-        assert!(std::fs::read(d.join("ref").join(f)).unwrap() == std::fs::read(d.join("cut").join(f)).unwrap(), "{f} differs");
+        assert!(
+            std::fs::read(d.join("ref").join(f)).unwrap() == std::fs::read(d.join("cut").join(f)).unwrap(),
+            "{f} differs"
+        );
     }
 }
 
@@ -52,9 +55,11 @@ fn kill_and_resume(d: &Path, cfg: &str) {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Wait for the first stage's checkpoint, then kill the run during the next stage.
+    // Wait for the first stage's files (its stage file and, written after it, the timing
+    // record), then kill the run during the next stage.
     let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
-    while !(d.join("cut/checkpoint.bin").exists() && d.join("cut/stages/stage_001.csv").exists()) {
+    let first = ["cut/checkpoint.bin", "cut/stages/stage_001.csv", "cut/timing.json"];
+    while !first.iter().all(|f| d.join(f).exists()) {
         assert!(child.try_wait().unwrap().is_none(), "the run ended before its first stage was checkpointed");
         assert!(Instant::now() < deadline, "no checkpoint appeared");
         std::thread::sleep(Duration::from_millis(2));

@@ -141,7 +141,10 @@ impl NoiseConfig {
             if names.len() == 1 && names[0] == "all" {
                 vec![NoiseParam { name: base.to_string(), group: None, relative }]
             } else {
-                names.iter().map(|g| NoiseParam { name: format!("{base}_{g}"), group: Some(g.clone()), relative }).collect()
+                names
+                    .iter()
+                    .map(|g| NoiseParam { name: format!("{base}_{g}"), group: Some(g.clone()), relative })
+                    .collect()
             }
         };
         let scale = match self {

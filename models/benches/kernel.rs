@@ -123,8 +123,12 @@ fn main() {
             let t = Instant::now();
             for _ in 0..reps {
                 match rows.as_mut() {
-                    Some(r) => r.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v),
-                    None => kern.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v),
+                    Some(r) => {
+                        r.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v)
+                    }
+                    None => {
+                        kern.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v)
+                    }
                 }
                 black_box(&u);
             }
@@ -152,7 +156,8 @@ fn main() {
             // The bench's copy of the old loop must agree with the library's detected path.
             let (mut ul, mut vl) = (vec![0.0; n], vec![0.0; n]);
             kern.velocities(&x, &y, &fx, &fy, &mut ul, &mut vl);
-            let diff = u.iter().zip(&ul).chain(v.iter().zip(&vl)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+            let diff =
+                u.iter().zip(&ul).chain(v.iter().zip(&vl)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
             assert!(diff < 1e-13, "avx512-rows differs from the library's {} path by {diff:.2e}", kern.code_path());
         }
         println!(

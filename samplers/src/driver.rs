@@ -220,10 +220,7 @@ fn read<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<(Loaded<S>
     let (format, _): (u32, &[u8]) =
         postcard::take_from_bytes(payload).map_err(|e| cp_err(&path, format!("corrupt header: {e}; {UNUSABLE}")))?;
     if format != FORMAT {
-        return Err(cp_err(
-            &path,
-            format!("format version {format} (an older Pisces) is not {FORMAT}; {UNUSABLE}"),
-        ));
+        return Err(cp_err(&path, format!("format version {format} (an older Pisces) is not {FORMAT}; {UNUSABLE}")));
     }
     let (header, rest): (Header, &[u8]) =
         postcard::take_from_bytes(payload).map_err(|e| cp_err(&path, format!("corrupt header: {e}; {UNUSABLE}")))?;

@@ -17,8 +17,8 @@
 
 use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
 use crate::linalg::{Cholesky, mean_cov};
-use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::mh;
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
 use pisces_core::batch::par_map_mut;

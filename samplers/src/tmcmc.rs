@@ -51,9 +51,9 @@
 
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
+use crate::mh;
 use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
-use crate::mh;
 use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::{EvalCounts, Posterior};

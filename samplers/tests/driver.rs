@@ -7,8 +7,8 @@ use common::LinearGaussian;
 use pisces_core::Posterior;
 use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer, step_log_path};
 use pisces_samplers::{
-    Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent, StepRecord,
-    Tmcmc, TmcmcOptions,
+    Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent,
+    StepRecord, Tmcmc, TmcmcOptions,
 };
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -118,7 +118,11 @@ pub fn parameter_roles(run_dir: &Path, names: &[String]) -> anyhow::Result<(Vec<
                 return Some(*v);
             }
             let p = noise.iter().find(|p| &p.name == n)?;
-            if p.relative { gamma } else { Some(gamma? * ds.meta.beta.get(p.group.as_deref().unwrap_or("all")).copied()?) }
+            if p.relative {
+                gamma
+            } else {
+                Some(gamma? * ds.meta.beta.get(p.group.as_deref().unwrap_or("all")).copied()?)
+            }
         })
         .collect();
     Ok((nominal, noise))
@@ -427,11 +431,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
     }
     let z = |row: &Row| row.nominal.map(|n| (row.mean - n) / row.sd).filter(|v| v.is_finite());
     let corr_text = |l: &RunLine| {
-        l.corr
-            .iter()
-            .map(|(a, b, c)| format!("{a}–{b} {}", fmt_opt(*c, 2)))
-            .collect::<Vec<_>>()
-            .join(", ")
+        l.corr.iter().map(|(a, b, c)| format!("{a}–{b} {}", fmt_opt(*c, 2))).collect::<Vec<_>>().join(", ")
     };
     let mut out = String::new();
     if markdown {

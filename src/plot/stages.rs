@@ -194,7 +194,9 @@ mod tests {
 
     #[test]
     fn series_from_tmcmc_and_metropolis_records() {
-        let stage = |stage, q, acceptance, ln_s| StepRecord::Tmcmc(TmcmcStage { stage, q, acceptance, ln_s, ..Default::default() });
+        let stage = |stage, q, acceptance, ln_s| {
+            StepRecord::Tmcmc(TmcmcStage { stage, q, acceptance, ln_s, ..Default::default() })
+        };
         let s = from_steps(&[stage(1, 0.01, 0.5, -3.0), stage(2, 1.0, 0.4, -1.0)]);
         assert_eq!(s.len(), 3);
         assert_eq!(s[0].points, vec![(1.0, 0.01), (2.0, 1.0)]);

@@ -171,9 +171,7 @@ impl Tolerances {
     /// The defaults for a run: Stan ESS over Metropolis chains, batch means for TMCMC.
     pub fn for_sampler(result: &RunResult) -> Tolerances {
         let ess = match result.sampler.as_str() {
-            "metropolis" => {
-                EssMethod::Chains(result.diagnostics.chains().expect("metropolis reports `chains`"))
-            }
+            "metropolis" => EssMethod::Chains(result.diagnostics.chains().expect("metropolis reports `chains`")),
             _ => EssMethod::BatchMeans(20, 40),
         };
         Tolerances { k_sigma: 4.0, ess, log_evidence: 0.15, mode_weight: 0.05, rhat: 0.05 }

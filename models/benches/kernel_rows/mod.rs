@@ -36,7 +36,9 @@ impl Rows {
         assert!(n > 0 && [y.len(), fx.len(), fy.len(), u.len(), v.len()].iter().all(|&l| l == n));
         let len = n + PAD;
         let [bx, by, bfx, bfy, bu, bv] = &mut self.buf;
-        for (b, src, pad) in [(&mut *bx, x, x[n - 1]), (&mut *by, y, y[n - 1]), (&mut *bfx, fx, 0.0), (&mut *bfy, fy, 0.0)] {
+        for (b, src, pad) in
+            [(&mut *bx, x, x[n - 1]), (&mut *by, y, y[n - 1]), (&mut *bfx, fx, 0.0), (&mut *bfy, fy, 0.0)]
+        {
             b.clear();
             b.extend_from_slice(src);
             b.resize(len, pad);
