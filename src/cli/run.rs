@@ -431,6 +431,10 @@ struct Timing {
     /// MPI ranks (1 without MPI) and the threads of each other rank.
     ranks: usize,
     worker_threads: Vec<usize>,
+    /// Rank 0's messages to and from the workers (with more than one rank).
+    #[cfg(feature = "mpi")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mpi: Option<super::mpi::TrafficReport>,
     started_unix_seconds: f64,
     total_seconds: f64,
     resume_option: bool,
@@ -450,10 +454,13 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     #[allow(unused_mut)]
     let (mut ranks, mut worker_threads) = (1, vec![]);
     #[cfg(feature = "mpi")]
+    let mut traffic = None;
+    #[cfg(feature = "mpi")]
     if let Some(s) = backend.mpi {
-        worker_threads = s
+        let (threads, t) = s
             .attach(&p.config.file, &p.config.table, &p.context, &mut p.problem)
             .context("cannot start the MPI workers")?;
+        (worker_threads, traffic) = (threads, Some(t));
         ranks = s.size();
         if ranks > 1 {
             super::mpi::explain_termination(&format!(
@@ -555,6 +562,8 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         threads: rayon::current_num_threads(),
         ranks,
         worker_threads,
+        #[cfg(feature = "mpi")]
+        mpi: traffic.filter(|_| ranks > 1).map(|t| t.report()),
         started_unix_seconds: started_unix,
         total_seconds: started.elapsed().as_secs_f64(),
         resume_option: args.resume,

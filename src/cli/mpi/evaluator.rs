@@ -11,8 +11,58 @@ use super::protocol::{self, Backoff, ToRoot, ToWorker};
 use mpi::topology::{Communicator, SimpleCommunicator};
 use pisces_core::batch::{Evaluator, Outcome, evaluate};
 use pisces_core::{Likelihood, Quantity};
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::time::Instant;
+
+/// What rank 0 spent on the workers (for `timing.json`): its cost per remote evaluation
+/// is `busy_seconds / remote_evaluations`.
+#[derive(Debug, Default)]
+pub struct Traffic {
+    messages_sent: AtomicU64,
+    messages_received: AtomicU64,
+    bytes_sent: AtomicU64,
+    bytes_received: AtomicU64,
+    remote_evaluations: AtomicU64,
+    local_evaluations: AtomicU64,
+    /// Nanoseconds rank 0's main thread spent encoding, sending, receiving and decoding.
+    busy_ns: AtomicU64,
+}
+
+/// [`Traffic`] as plain numbers.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrafficReport {
+    pub messages_sent: u64,
+    pub messages_received: u64,
+    pub bytes_sent: u64,
+    pub bytes_received: u64,
+    pub remote_evaluations: u64,
+    pub local_evaluations: u64,
+    pub busy_seconds: f64,
+    /// `busy_seconds` per remote evaluation, in microseconds.
+    pub busy_us_per_remote_evaluation: f64,
+}
+
+impl Traffic {
+    pub fn report(&self) -> TrafficReport {
+        let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        let busy = g(&self.busy_ns) as f64 * 1e-9;
+        let remote = g(&self.remote_evaluations);
+        TrafficReport {
+            messages_sent: g(&self.messages_sent),
+            messages_received: g(&self.messages_received),
+            bytes_sent: g(&self.bytes_sent),
+            bytes_received: g(&self.bytes_received),
+            remote_evaluations: remote,
+            local_evaluations: g(&self.local_evaluations),
+            busy_seconds: busy,
+            busy_us_per_remote_evaluation: if remote > 0 { busy * 1e6 / remote as f64 } else { 0.0 },
+        }
+    }
+    fn add(a: &AtomicU64, v: u64) {
+        a.fetch_add(v, Ordering::Relaxed);
+    }
+}
 
 /// A worker as rank 0 sees it between batches (nothing in flight, owed an answer).
 #[derive(Debug, Clone, Copy)]
@@ -27,13 +77,14 @@ pub struct Ranks {
     workers: Vec<Worker>,
     /// The thread that initialised MPI: the only one allowed to call it (Funneled).
     main_thread: std::thread::ThreadId,
+    traffic: Arc<Traffic>,
 }
 
 impl Ranks {
     /// `workers`: (rank, threads) of every other rank.
-    pub fn new(workers: Vec<(i32, usize)>, main_thread: std::thread::ThreadId) -> Self {
+    pub fn new(workers: Vec<(i32, usize)>, main_thread: std::thread::ThreadId, traffic: Arc<Traffic>) -> Self {
         let workers = workers.into_iter().map(|(rank, threads)| Worker { rank, threads: threads.max(1) }).collect();
-        Ranks { workers, main_thread }
+        Ranks { workers, main_thread, traffic }
     }
 }
 
@@ -75,6 +126,7 @@ impl Evaluator for Ranks {
                             break;
                         }
                         let _ = slots[i].set(evaluate(lik, what, &points[i]));
+                        Traffic::add(&self.traffic.local_evaluations, 1);
                         done();
                     }
                 });
@@ -93,17 +145,22 @@ impl Evaluator for Ranks {
                         continue; // nothing to give and nothing to hear: it waits for the next batch
                     }
                     b.in_flight += tasks.len();
-                    protocol::send(
-                        &world.process_at_rank(b.w.rank),
-                        &protocol::encode(&ToWorker::Tasks { what, tasks }),
-                    );
+                    let t = Instant::now();
+                    let bytes = protocol::encode(&ToWorker::Tasks { what, tasks });
+                    protocol::send(&world.process_at_rank(b.w.rank), &bytes);
+                    Traffic::add(&self.traffic.busy_ns, t.elapsed().as_nanos() as u64);
+                    Traffic::add(&self.traffic.messages_sent, 1);
+                    Traffic::add(&self.traffic.bytes_sent, bytes.len() as u64);
                     b.owed = false;
                     active = true;
                 }
                 if next.load(Ordering::Relaxed) >= n && busy.iter().all(|b| b.in_flight == 0) {
                     break;
                 }
+                let t = Instant::now();
                 if let Some((bytes, from)) = protocol::try_receive(&world) {
+                    Traffic::add(&self.traffic.messages_received, 1);
+                    Traffic::add(&self.traffic.bytes_received, bytes.len() as u64);
                     let Some(b) = busy.iter_mut().find(|b| b.w.rank == from) else {
                         panic!("pisces: a message from MPI rank {from}, which is not a worker of this run");
                     };
@@ -117,6 +174,7 @@ impl Evaluator for Ranks {
                                     panic!("pisces: MPI rank {from} sent point {i} twice");
                                 }
                                 b.in_flight -= 1;
+                                Traffic::add(&self.traffic.remote_evaluations, 1);
                                 done();
                             }
                         }
@@ -124,6 +182,7 @@ impl Evaluator for Ranks {
                     }
                     b.owed = true;
                     active = true;
+                    Traffic::add(&self.traffic.busy_ns, t.elapsed().as_nanos() as u64);
                 }
                 if active { wait.reset() } else { wait.idle() }
             }

@@ -17,12 +17,14 @@ mod evaluator;
 mod protocol;
 mod worker;
 
+pub use evaluator::{Traffic, TrafficReport};
 use mpi::Threading;
 use mpi::topology::{Communicator, SimpleCommunicator};
 use pisces_core::{BuildContext, Problem};
 use protocol::{Ready, Shipment, ToWorker};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 pub use worker::serve;
 
@@ -74,17 +76,19 @@ impl Session {
 
     /// Rank 0: send `problem` (built from `table` in `ctx`) to every worker, wait until
     /// each has built it, and make the posterior evaluate across the ranks. Returns the
-    /// worker ranks' thread counts. A worker that cannot build it (a plug-in library
-    /// missing on its node) is an error naming the rank and host.
+    /// worker ranks' thread counts and the traffic counters of the evaluator. A worker
+    /// that cannot build it (a plug-in library missing on its node) is an error naming
+    /// the rank and host.
     pub fn attach(
         &self,
         file: &std::path::Path,
         table: &toml::Table,
         ctx: &BuildContext,
         problem: &mut Problem,
-    ) -> anyhow::Result<Vec<usize>> {
+    ) -> anyhow::Result<(Vec<usize>, Arc<Traffic>)> {
+        let traffic = Arc::new(Traffic::default());
         if self.size < 2 {
-            return Ok(vec![]);
+            return Ok((vec![], traffic));
         }
         let files: BTreeMap<PathBuf, Vec<u8>> = ctx.files_read();
         let shipment = Shipment {
@@ -113,8 +117,8 @@ impl Session {
             return Err(anyhow::anyhow!("{}", failures.join("; ")));
         }
         let workers = threads.iter().enumerate().map(|(i, &t)| (i as i32 + 1, t)).collect();
-        problem.posterior.set_evaluator(Box::new(evaluator::Ranks::new(workers, self.main_thread)));
-        Ok(threads)
+        problem.posterior.set_evaluator(Box::new(evaluator::Ranks::new(workers, self.main_thread, traffic.clone())));
+        Ok((threads, traffic))
     }
 
     /// Rank 0, at the end of every command: tell the workers to exit.
