@@ -51,10 +51,10 @@
 
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
-use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::mh;
+use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
-use crate::target::{Target, ln_likelihood_where};
-use pisces_core::batch::par_map_mut;
+use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::{EvalCounts, Posterior};
 use rand::RngExt;
@@ -230,9 +230,35 @@ impl Tmcmc {
         options.validate()?;
         Ok(Tmcmc { options })
     }
-}
 
-impl Tmcmc {
+    /// The whole-run diagnostics of a state and its stages.
+    pub fn diagnostics(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> TmcmcDiagnostics {
+        let ev = evidence_of(st);
+        let acceptance: Vec<f64> = stages.iter().map(|s| s.acceptance).collect();
+        TmcmcDiagnostics {
+            warnings: self.warnings(st, stages),
+            stages: st.stage,
+            log_evidence: ev.value,
+            std_error: ev.std_error,
+            std_error_iid: st.var_iid.sqrt(),
+            std_error_parent: st.var_parent.sqrt(),
+            std_error_method: "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)"
+                .into(),
+            eve_lineages: stages.last().map_or(st.samples.len(), |s| s.eve_lineages),
+            prior_stage: st.init_counts,
+            acceptance_mean: if stages.is_empty() { 0.0 } else { crate::linalg::mean(&acceptance) },
+        }
+    }
+
+    /// The samples of a state (the stage's population).
+    pub fn snapshot(&self, st: &TmcmcState) -> SampleSet {
+        SampleSet {
+            samples: st.samples.clone(),
+            ln_likelihood: st.ln_likelihood.clone(),
+            ln_prior: st.ln_prior.clone(),
+        }
+    }
+
     /// Warnings about a finished run: few surviving lineages, a stage that barely moved.
     pub fn warnings(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> Vec<String> {
         let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
@@ -461,33 +487,42 @@ pub struct TmcmcState {
 }
 
 /// What one stage reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TmcmcStage {
     /// Index of the stage produced (1, 2, …).
     pub stage: usize,
     /// Exponent of the previous stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q_previous: f64,
     /// Exponent of this stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q: f64,
     /// ln S of the weights from the previous stage to this one.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub ln_s: f64,
     /// Running log-evidence Σ ln S.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub log_evidence: f64,
     /// Coefficient of variation the weights reached.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub weight_cov: f64,
     /// Kish effective sample size of the weights.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub weight_ess: f64,
     /// Distinct samples chosen by the resampling.
     pub distinct: usize,
     /// Chains run (distinct samples, more if chains were split).
     pub chains: usize,
     /// Accepted / proposed Metropolis moves.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance: f64,
     /// Proposal scale b used in this stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub scale: f64,
     /// Proposals outside the prior support (rejected without evaluation).
     pub out_of_support: u64,
     /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub proposal_jitter: f64,
     /// Distinct stage-0 ancestors among this stage's samples.
     pub eve_lineages: usize,
@@ -498,10 +533,42 @@ pub struct TmcmcStage {
     /// Metropolis steps per resampled copy (adaptive kernel: sweeps until decorrelated).
     pub steps: usize,
     /// Adaptive kernel: largest start-to-end correlation of a parameter after the sweeps.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub correlation: f64,
     /// Adaptive kernel: acceptance of the independent and of the random-walk proposals.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance_independent: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance_walk: f64,
+}
+
+/// What a finished TMCMC run reports beside its samples and evidence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcDiagnostics {
+    /// Why the result is degenerate or unreliable (few lineages, a stage that barely moved).
+    pub warnings: Vec<String>,
+    /// Stages run.
+    pub stages: usize,
+    /// The log-evidence and its standard error (as `RunResult::log_evidence`).
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// The standard error's parts: as if the samples were independent, and from the
+    /// variance between parents.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error_iid: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error_parent: f64,
+    /// How `std_error` is estimated, in words.
+    pub std_error_method: String,
+    /// Distinct stage-0 ancestors among the final samples.
+    pub eve_lineages: usize,
+    /// Evaluations of the prior stage (stage 0).
+    pub prior_stage: EvalCounts,
+    /// Mean acceptance rate over the stages.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub acceptance_mean: f64,
 }
 
 /// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
@@ -679,9 +746,17 @@ fn mutate_adaptive<T: Target>(
         ll: f64,
         lp: f64,
         rng: Stream,
+        /// Proposed and accepted independent moves, proposed and accepted random-walk
+        /// moves, moves outside the support.
         counts: [u64; 5],
+        /// Where this round's move is counted: 0 independent, 2 random walk.
+        slot: usize,
     }
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    impl mh::Chain for Chain {
+        fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+            (&mut self.x, &mut self.ll, &mut self.lp)
+        }
+    }
     let mut chains: Vec<Chain> = starts
         .iter()
         .enumerate()
@@ -691,6 +766,7 @@ fn mutate_adaptive<T: Target>(
             lp: st.ln_prior[k],
             rng: stream(o.seed, stage, c as u64),
             counts: [0; 5],
+            slot: 0,
         })
         .collect();
     let d = mean.len();
@@ -699,9 +775,7 @@ fn mutate_adaptive<T: Target>(
     let mut steps = 0;
     let mut corr = 1.0;
     while steps < o.max_steps {
-        // Propose on every chain's own stream; proposals outside the support are rejected
-        // unevaluated. Then the evaluations as one batch, then accept or reject.
-        let proposals: Vec<Option<(Vec<f64>, Pending)>> = par_map_mut(&mut chains, |_, c| {
+        let decisions = mh::step(post, q, &mut chains, |_, c| {
             let pick: f64 = c.rng.random();
             let independent = pick < o.independent_fraction;
             let (y, ln_q) = if independent {
@@ -712,28 +786,17 @@ fn mutate_adaptive<T: Target>(
                 (rw.sample(&c.x, &mut c.rng), 0.0)
             };
             let u: f64 = c.rng.random();
-            let slot = if independent { 0 } else { 2 };
-            c.counts[slot] += 1;
-            if !post.in_support(&y) {
+            c.slot = if independent { 0 } else { 2 };
+            c.counts[c.slot] += 1;
+            let Some(ln_prior) = mh::ln_prior_inside(post, &y) else {
                 c.counts[4] += 1;
                 return None;
-            }
-            let lpy = post.ln_prior(&y);
-            if lpy == f64::NEG_INFINITY {
-                c.counts[4] += 1;
-                return None;
-            }
-            Some((y, Pending { lp: lpy, ln_q, u, slot }))
+            };
+            Some(mh::Move { y, ln_prior, ln_q, u })
         });
-        let (points, pending): (Vec<_>, Vec<_>) = proposals.into_iter().map(Option::unzip).unzip();
-        let evaluated = ln_likelihood_where(post, points, &|| {});
-        for ((c, e), m) in chains.iter_mut().zip(evaluated).zip(pending) {
-            let (Some((y, lly)), Some(m)) = (e, m) else { continue };
-            if m.u.ln() < target(lly, m.lp) - target(c.ll, c.lp) + m.ln_q {
-                c.x = y;
-                c.ll = lly;
-                c.lp = m.lp;
-                c.counts[m.slot + 1] += 1;
+        for (c, d) in chains.iter_mut().zip(decisions) {
+            if d.is_some_and(|d| d.accepted) {
+                c.counts[c.slot + 1] += 1;
             }
         }
         steps += 1;
@@ -791,14 +854,6 @@ struct ChainOut {
     outside: u64,
 }
 
-/// A proposal of the adaptive kernel waiting for its evaluation.
-struct Pending {
-    lp: f64,
-    ln_q: f64,
-    u: f64,
-    slot: usize,
-}
-
 /// The paper's kernel: from each start `(k, len)` (chain c with stream (seed, stage, c)) a
 /// random-walk Metropolis chain of `burn_in + len` steps with proposal `chol`, keeping the
 /// last `len` states. The chains advance in lockstep, one step each per round, so that
@@ -822,6 +877,11 @@ fn run_chains<T: Target>(
         steps: usize,
         out: ChainOut,
     }
+    impl mh::Chain for Walker {
+        fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+            (&mut self.x, &mut self.ll, &mut self.lp)
+        }
+    }
     let mut walkers: Vec<Walker> = starts
         .iter()
         .enumerate()
@@ -841,38 +901,27 @@ fn run_chains<T: Target>(
             },
         })
         .collect();
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
     let rounds = walkers.iter().map(|w| w.steps).max().unwrap_or(0);
     for it in 0..rounds {
-        let proposals: Vec<Option<(Vec<f64>, (f64, f64))>> = par_map_mut(&mut walkers, |_, w| {
+        let decisions = mh::step(post, q, &mut walkers, |_, w| {
             if it >= w.steps {
                 return None;
             }
             let y = chol.sample(&w.x, &mut w.rng);
             let u: f64 = w.rng.random();
             w.out.proposed += 1;
-            if post.in_support(&y) {
-                let lpy = post.ln_prior(&y);
-                if lpy > f64::NEG_INFINITY {
-                    return Some((y, (lpy, u)));
-                }
-            }
-            w.out.outside += 1;
-            None
+            let Some(ln_prior) = mh::ln_prior_inside(post, &y) else {
+                w.out.outside += 1;
+                return None;
+            };
+            Some(mh::Move { y, ln_prior, ln_q: 0.0, u })
         });
-        let (points, pending): (Vec<_>, Vec<_>) = proposals.into_iter().map(Option::unzip).unzip();
-        let evaluated = ln_likelihood_where(post, points, &|| {});
         let mut kept = 0;
-        for ((w, e), m) in walkers.iter_mut().zip(evaluated).zip(pending) {
+        for (w, d) in walkers.iter_mut().zip(decisions) {
             if it >= w.steps {
                 continue;
             }
-            if let (Some((y, lly)), Some((lpy, u))) = (e, m)
-                && u.ln() < target(lly, lpy) - target(w.ll, w.lp)
-            {
-                w.x = y;
-                w.ll = lly;
-                w.lp = lpy;
+            if d.is_some_and(|d| d.accepted) {
                 w.out.accepted += 1;
             }
             if it >= o.burn_in {
@@ -912,15 +961,17 @@ impl Sampler for Tmcmc {
         st.q >= 1.0 || st.stage >= self.options.max_stages
     }
 
-    fn snapshot(&self, st: &TmcmcState) -> SampleSet {
-        SampleSet {
-            samples: st.samples.clone(),
-            ln_likelihood: st.ln_likelihood.clone(),
-            ln_prior: st.ln_prior.clone(),
-        }
+    fn step_samples(&self, st: &TmcmcState) -> SampleSet {
+        self.snapshot(st)
     }
 
-    fn finish(&self, post: &Posterior, st: &TmcmcState, stages: &[TmcmcStage]) -> Result<RunResult, SamplerError> {
+    fn finish(
+        &self,
+        post: &Posterior,
+        st: &TmcmcState,
+        stages: &[TmcmcStage],
+        _: &[SampleSet],
+    ) -> Result<RunResult, SamplerError> {
         if st.q < 1.0 {
             return Err(SamplerError::Failed(format!(
                 "TMCMC reached max_stages = {} at q = {:.4e} < 1: the samples are not from the posterior; \
@@ -928,29 +979,13 @@ impl Sampler for Tmcmc {
                 self.options.max_stages, st.q
             )));
         }
-        let ev = evidence_of(st);
-        let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
-        let warnings = self.warnings(st, stages);
-        let diagnostics = serde_json::json!({
-            "warnings": warnings,
-            "stages": st.stage,
-            "log_evidence": ev.value,
-            "std_error": ev.std_error,
-            "std_error_iid": st.var_iid.sqrt(),
-            "std_error_parent": st.var_parent.sqrt(),
-            "std_error_method": "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)",
-            "eve_lineages": lineages,
-            "prior_stage": { "evaluations": st.init_counts.evaluations, "failures": st.init_counts.failures },
-            "acceptance_mean": if stages.is_empty() { 0.0 } else {
-                stages.iter().map(|s| s.acceptance).sum::<f64>() / stages.len() as f64 },
-        });
         Ok(RunResult {
             sampler: self.name().into(),
             names: post.names().to_vec(),
             posterior: self.snapshot(st),
-            log_evidence: Some(ev),
-            steps: stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect(),
-            diagnostics,
+            log_evidence: Some(evidence_of(st)),
+            steps: stages.iter().cloned().map(Into::into).collect(),
+            diagnostics: RunDiagnostics::Tmcmc(self.diagnostics(st, stages)),
             counts: post.counts(),
             cost: None,
         })
