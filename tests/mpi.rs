@@ -66,7 +66,7 @@ fn same_under_ranks(d: &Path, name: &str, args: &[&str]) {
         assert_ok(&o);
         assert_same_run(&d.join(format!("{name}_threads")), &d.join(&out));
         let timing = read_json(&d.join(&out).join("timing.json"));
-        assert_eq!(timing["ranks"].as_u64(), Some(k as u64), "{name}: {timing}");
+        assert_eq!(timing["invocations"][0]["ranks"].as_u64(), Some(k as u64), "{name}: {timing}");
     }
 }
 
