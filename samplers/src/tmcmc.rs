@@ -194,7 +194,9 @@ impl TmcmcOptions {
                 format!("must be in [0, 1], got {}", self.independent_fraction),
             ));
         }
-        if !(self.independent_inflation.is_finite() && self.independent_inflation > 0.0 && self.independent_inflation <= 100.0)
+        if !(self.independent_inflation.is_finite()
+            && self.independent_inflation > 0.0
+            && self.independent_inflation <= 100.0)
         {
             return Err(SamplerError::options(
                 "independent_inflation",

@@ -428,9 +428,19 @@ struct StepTime {
 struct Invocation {
     started_unix_seconds: f64,
     seconds: f64,
+    /// Threads of this process (rank 0 under MPI).
     threads: usize,
+    /// MPI ranks (1 without MPI) and the threads of each other rank.
+    #[serde(default = "one")]
+    ranks: usize,
+    #[serde(default)]
+    worker_threads: Vec<usize>,
     /// Sampler steps this invocation ran (0: a finished run re-summarised).
     steps_run: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 #[derive(serde::Serialize)]
@@ -441,9 +451,10 @@ struct Timing {
     invocations: Vec<Invocation>,
     /// Threads of this process (rank 0 under MPI).
     threads: usize,
-    /// MPI ranks (1 without MPI) and the threads of each other rank.
-    ranks: usize,
-    worker_threads: Vec<usize>,
+    /// Rank 0's messages to and from the workers (with more than one rank).
+    #[cfg(feature = "mpi")]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mpi: Option<super::mpi::TrafficReport>,
     started_unix_seconds: f64,
     resume_option: bool,
     /// This invocation's steps.
@@ -453,18 +464,10 @@ struct Timing {
 }
 
 impl Timing {
-    const NOTE: &'static str =
-        "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
+    const NOTE: &'static str = "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
 
-    /// The record after `current`, carrying the earlier invocations of a resumed run;
-    /// `(ranks, worker_threads)` of an MPI job ((1, []) without MPI).
-    fn new(
-        previous: &[Invocation],
-        current: Invocation,
-        resume: bool,
-        steps: Vec<StepTime>,
-        (ranks, worker_threads): (usize, &[usize]),
-    ) -> Timing {
+    /// The record after `current`, carrying the earlier invocations of a resumed run.
+    fn new(previous: &[Invocation], current: Invocation, resume: bool, steps: Vec<StepTime>) -> Timing {
         let mut invocations = previous.to_vec();
         invocations.push(current.clone());
         Timing {
@@ -472,8 +475,8 @@ impl Timing {
             total_seconds: invocations.iter().map(|i| i.seconds).sum(),
             invocations,
             threads: current.threads,
-            ranks,
-            worker_threads: worker_threads.to_vec(),
+            #[cfg(feature = "mpi")]
+            mpi: None,
             started_unix_seconds: current.started_unix_seconds,
             resume_option: resume,
             steps,
@@ -486,7 +489,8 @@ impl Timing {
 /// The invocations recorded in a run directory's `timing.json` (a file from before
 /// invocations were recorded counts as one); none if it is missing or unreadable.
 fn previous_invocations(out: &Path) -> Vec<Invocation> {
-    let Some(t) = std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    let Some(t) =
+        std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     else {
         return Vec::new();
     };
@@ -499,6 +503,8 @@ fn previous_invocations(out: &Path) -> Vec<Invocation> {
             started_unix_seconds: num("started_unix_seconds").unwrap_or(0.0),
             seconds,
             threads: num("threads").unwrap_or(0.0) as usize,
+            ranks: 1,
+            worker_threads: vec![],
             steps_run: t.get("steps").and_then(|s| s.as_array()).map_or(0, |s| s.len()),
         }],
         None => Vec::new(),
@@ -516,10 +522,13 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     #[allow(unused_mut)]
     let (mut ranks, mut worker_threads) = (1, vec![]);
     #[cfg(feature = "mpi")]
+    let mut traffic = None;
+    #[cfg(feature = "mpi")]
     if let Some(s) = backend.mpi {
-        worker_threads = s
+        let (threads, t) = s
             .attach(&p.config.file, &p.config.table, &p.context, &mut p.problem)
             .context("cannot start the MPI workers")?;
+        (worker_threads, traffic) = (threads, Some(t));
         ranks = s.size();
         if ranks > 1 {
             super::mpi::explain_termination(&format!(
@@ -560,6 +569,8 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         started_unix_seconds: started_unix,
         seconds: started.elapsed().as_secs_f64(),
         threads,
+        ranks,
+        worker_threads: worker_threads.clone(),
         steps_run,
     };
     let timing_path = out.join(TIMING);
@@ -584,13 +595,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         })?;
         step_times.push(StepTime { step: step + 1, seconds: last.elapsed().as_secs_f64() });
         last = Instant::now();
-        let timing = Timing::new(
-            &previous,
-            invocation(step_times.len()),
-            args.resume,
-            step_times.clone(),
-            (ranks, &worker_threads),
-        );
+        let timing = Timing::new(&previous, invocation(step_times.len()), args.resume, step_times.clone());
         output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
             .map_err(|source| SamplerError::Io { path: timing_path.display().to_string(), source })?;
         Ok(())
@@ -637,9 +642,13 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         ));
     }
     let steps_run = step_times.len();
-    let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times, (ranks, &worker_threads));
+    let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times);
     timing.bridge_seconds = bridge_seconds;
     timing.first_failure = p.problem.posterior.first_failure();
+    #[cfg(feature = "mpi")]
+    {
+        timing.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());
+    }
     output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
         .with_context(|| io_context(&timing_path))?;
     let summary_path = out.join(SUMMARY);
