@@ -61,6 +61,17 @@ fn sbc_help_documents_every_option() {
     assert!(h.contains("<CONFIG.toml>") && h.contains("--replicates <R>"));
     assert_documented(
         &h,
-        &["--replicates", "--out", "--seed", "--draws", "--bins", "--set", "--resume", "--quiet", "--threads", "--help"],
+        &[
+            "--replicates",
+            "--out",
+            "--seed",
+            "--draws",
+            "--bins",
+            "--set",
+            "--resume",
+            "--quiet",
+            "--threads",
+            "--help",
+        ],
     );
 }

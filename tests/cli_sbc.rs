@@ -73,6 +73,10 @@ fn sbc_writes_results_and_resumes_to_identical_files() {
     assert_ok(&o);
     assert!(stderr(&o).contains("12 done before"), "{}", stderr(&o));
     assert_same_sbc(&d.join("full"), &d.join("part"));
+    let timing = read_json(&d.join("part/timing.json"));
+    let runs: Vec<u64> =
+        timing["invocations"].as_array().unwrap().iter().map(|i| i["replicates_run"].as_u64().unwrap()).collect();
+    assert_eq!(runs, vec![12, 18], "timing.json keeps both invocations: {timing}");
     // A lost replicate file is run again.
     std::fs::remove_file(d.join("part/replicates/rep_000004.json")).unwrap();
     assert_ok(&run_in(d, &["sbc", "lg.toml", "-r", "30", "--out", "part", "--resume", "-q"]));

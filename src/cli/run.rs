@@ -421,8 +421,7 @@ struct Timing {
 }
 
 impl Timing {
-    const NOTE: &'static str =
-        "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
+    const NOTE: &'static str = "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
 
     /// The record after `current`, carrying the earlier invocations of a resumed run.
     fn new(previous: &[Invocation], current: Invocation, resume: bool, steps: Vec<StepTime>) -> Timing {
@@ -445,7 +444,8 @@ impl Timing {
 /// The invocations recorded in a run directory's `timing.json` (a file from before
 /// invocations were recorded counts as one); none if it is missing or unreadable.
 fn previous_invocations(out: &Path) -> Vec<Invocation> {
-    let Some(t) = std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    let Some(t) =
+        std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     else {
         return Vec::new();
     };

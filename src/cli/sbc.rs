@@ -9,7 +9,7 @@
 //! DIR/ranks.csv                ranks per replicate and parameter
 //! DIR/calibration.json         histograms, chi-square p-values, coverages
 //! DIR/rank_histograms.{png,svg}
-//! DIR/timing.json              wall-clock times of the last invocation (not reproducible)
+//! DIR/timing.json              wall-clock times of every invocation (not reproducible)
 //! ```
 
 use super::bad_input;
@@ -118,13 +118,65 @@ struct CalibrationFile<'a> {
     evaluations: EvalCounts,
 }
 
-#[derive(Debug, Serialize)]
-struct Timing {
-    note: &'static str,
+/// One invocation of `pisces sbc` on DIR (a resumed SBC has several).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Invocation {
+    /// When it started (`null` where an older record did not say).
+    started_unix_seconds: Option<f64>,
+    seconds: f64,
     threads: usize,
-    total_seconds: f64,
+    /// Replicates it finished.
     replicates_run: usize,
-    seconds_per_replicate: Option<f64>,
+}
+
+/// `DIR/timing.json`: every invocation's wall-clock time, rewritten after each replicate so
+/// that a killed invocation's time is not lost.
+#[derive(Debug, Serialize)]
+struct Timing<'a> {
+    note: &'static str,
+    /// All invocations together: the wall-clock cost of the SBC.
+    total_seconds: f64,
+    invocations: &'a [Invocation],
+}
+
+const TIMING: &str = "timing.json";
+
+/// The invocations recorded in DIR's `timing.json` (an older record of one invocation
+/// counts as one); none if it is missing or unreadable.
+fn previous_invocations(out: &Path) -> Vec<Invocation> {
+    let Some(t) =
+        std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    if let Some(list) = t.get("invocations") {
+        return serde_json::from_value(list.clone()).unwrap_or_default();
+    }
+    let num = |k: &str| t.get(k).and_then(|v| v.as_f64());
+    match (num("total_seconds"), num("threads"), num("replicates_run")) {
+        (Some(seconds), Some(threads), Some(n)) => {
+            vec![Invocation {
+                started_unix_seconds: None,
+                seconds,
+                threads: threads as usize,
+                replicates_run: n as usize,
+            }]
+        }
+        _ => Vec::new(),
+    }
+}
+
+fn write_timing(out: &Path, previous: &[Invocation], current: Invocation) -> Result<(), String> {
+    let mut all = previous.to_vec();
+    all.push(current);
+    let timing = Timing {
+        note: "wall-clock times of every invocation (total_seconds: all together); not reproducible",
+        total_seconds: all.iter().map(|i| i.seconds).sum(),
+        invocations: &all,
+    };
+    let path = out.join(TIMING);
+    output::write_atomic(&path, output::json_text(&timing).as_bytes())
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 /// The sampler's name as results call it.
@@ -253,7 +305,7 @@ fn check_out_dir(args: &Args, p: &Prepared) -> anyhow::Result<()> {
         )));
     }
     // An input inside DIR under a name the SBC writes would be replaced.
-    for name in [MANIFEST, RANKS, CALIBRATION, "timing.json", "rank_histograms.png", "rank_histograms.svg"] {
+    for name in [MANIFEST, RANKS, CALIBRATION, TIMING, "rank_histograms.png", "rank_histograms.svg"] {
         if let Ok(c) = out.join(name).canonicalize()
             && p.inputs.contains(&c)
         {
@@ -293,30 +345,45 @@ fn load_finished(out: &Path, r: u64, fingerprint: &str) -> anyhow::Result<BTreeM
 
 /// Progress lines on stderr: at most one a second (and the last), with an estimate of the
 /// time left.
-struct Reporter {
+struct Reporter<'a> {
     quiet: bool,
     total: usize,
     started: Instant,
+    started_unix: f64,
+    out: &'a Path,
+    previous: Vec<Invocation>,
     state: Mutex<(usize, Option<Instant>)>,
 }
 
-impl Reporter {
+impl Reporter<'_> {
     fn line(&self, text: &str) {
         if !self.quiet {
             super::eprint_line(text);
         }
     }
 
-    fn finished(&self, rep: &Replicate) {
+    /// This invocation so far.
+    fn invocation(&self, replicates_run: usize) -> Invocation {
+        Invocation {
+            started_unix_seconds: Some(self.started_unix),
+            seconds: self.started.elapsed().as_secs_f64(),
+            threads: rayon::current_num_threads(),
+            replicates_run,
+        }
+    }
+
+    /// A replicate finished: record the time, and print a line (at most one a second).
+    fn finished(&self, rep: &Replicate) -> Result<(), String> {
         if let Some(reason) = &rep.failure {
             self.line(&format!("warning: replicate {}: the sampler failed: {reason}", rep.index));
         }
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
         st.0 += 1;
         let done = st.0;
+        write_timing(self.out, &self.previous, self.invocation(done))?;
         let now = Instant::now();
         if done < self.total && st.1.is_some_and(|t| now.duration_since(t).as_secs_f64() < 1.0) {
-            return;
+            return Ok(());
         }
         st.1 = Some(now);
         let elapsed = self.started.elapsed().as_secs_f64();
@@ -329,6 +396,7 @@ impl Reporter {
             fmt_secs(elapsed),
             fmt_secs(left)
         ));
+        Ok(())
     }
 }
 
@@ -339,6 +407,8 @@ fn fmt_secs(s: f64) -> String {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let started = Instant::now();
+    let started_unix =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     let p = prepare(&args)?;
     check_out_dir(&args, &p)?;
     let out = &p.out;
@@ -352,7 +422,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         output::LockError::Io(e) => anyhow::anyhow!("cannot lock {}: {e}", out.join(LOCK).display()),
     })?;
     check_out_dir(&args, &p)?;
-    if args.resume && !out.join(MANIFEST).exists() && !args.quiet {
+    let resuming = args.resume && out.join(MANIFEST).exists();
+    if args.resume && !resuming && !args.quiet {
         super::eprint_line(&format!("no SBC in {}; starting a fresh one", out.display()));
     }
     for dir in [REPLICATES, PARTIAL] {
@@ -377,8 +448,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     let todo: Vec<u64> = (0..r).filter(|i| !finished.contains_key(i)).collect();
-    let reporter =
-        Reporter { quiet: args.quiet, total: todo.len(), started: Instant::now(), state: Mutex::new((0, None)) };
+    let reporter = Reporter {
+        quiet: args.quiet,
+        total: todo.len(),
+        started,
+        started_unix,
+        out,
+        previous: if resuming { previous_invocations(out) } else { Vec::new() },
+        state: Mutex::new((0, None)),
+    };
     reporter.line(&format!(
         "sbc: {r} replicates ({} done before), sampler {}, {} thread(s); results in {}",
         finished.len(),
@@ -394,8 +472,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ReplicateFile { format: REPLICATE_FORMAT.into(), fingerprint: fingerprint.clone(), replicate: rep.clone() };
         output::write_atomic(&path, output::json_text(&file).as_bytes())
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-        reporter.finished(rep);
-        Ok(())
+        reporter.finished(rep)
     };
     let new = sbc.run(&todo, Some(&workspace), &save).map_err(|e| match e {
         SbcError::Invalid(m) => bad_input(format!("{}: {m}", args.config.display())),
@@ -440,16 +517,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if calibration.replicates > 0 {
         crate::plot::ranks::write_ranks(&stem, &calibration, &title)?;
     }
-    let timing = Timing {
-        note: "wall-clock information of the last invocation; not reproducible",
-        threads: rayon::current_num_threads(),
-        total_seconds: started.elapsed().as_secs_f64(),
-        replicates_run: run_count,
-        seconds_per_replicate: (run_count > 0).then(|| reporter.started.elapsed().as_secs_f64() / run_count as f64),
-    };
-    let timing_path = out.join("timing.json");
-    output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
-        .with_context(|| format!("cannot write {}", timing_path.display()))?;
+    write_timing(out, &reporter.previous, reporter.invocation(run_count)).map_err(|e| anyhow::anyhow!(e))?;
     super::print_out(&table(&file, &args.config, out))?;
     Ok(())
 }
