@@ -501,7 +501,7 @@ impl Calibration {
 /// Check a bin count for L draws: B ≥ 1 dividing L + 1, so that every bin holds as many rank
 /// values.
 pub fn check_bins(bins: usize, draws: usize) -> Result<(), SbcError> {
-    if bins < 1 || bins > draws + 1 || (draws + 1) % bins != 0 {
+    if bins < 1 || bins > draws + 1 || !(draws + 1).is_multiple_of(bins) {
         return Err(SbcError::Invalid(format!(
             "bins B = {bins}: must divide L + 1 = {} (the number of rank values), so that every bin holds as many",
             draws + 1
@@ -514,7 +514,7 @@ pub fn check_bins(bins: usize, draws: usize) -> Result<(), SbcError> {
 /// least 10 replicates per bin (1 for fewer than 20 replicates: no test).
 pub fn default_bins(replicates: usize, draws: usize) -> usize {
     let cap = (replicates / 10).clamp(1, 20);
-    (1..=cap).rev().find(|b| (draws + 1) % b == 0).unwrap_or(1)
+    (1..=cap).rev().find(|&b| (draws + 1).is_multiple_of(b)).unwrap_or(1)
 }
 
 /// Bin the ranks of `replicates` (those with ranks), test each parameter's for uniformity and
