@@ -141,29 +141,16 @@ struct Timing<'a> {
 
 const TIMING: &str = "timing.json";
 
-/// The invocations recorded in DIR's `timing.json` (an older record of one invocation
-/// counts as one); none if it is missing or unreadable.
+/// The invocations recorded in DIR's `timing.json`; none if it is missing or unreadable.
 fn previous_invocations(out: &Path) -> Vec<Invocation> {
-    let Some(t) =
-        std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
-        return Vec::new();
-    };
-    if let Some(list) = t.get("invocations") {
-        return serde_json::from_value(list.clone()).unwrap_or_default();
+    #[derive(Deserialize)]
+    struct Recorded {
+        invocations: Vec<Invocation>,
     }
-    let num = |k: &str| t.get(k).and_then(|v| v.as_f64());
-    match (num("total_seconds"), num("threads"), num("replicates_run")) {
-        (Some(seconds), Some(threads), Some(n)) => {
-            vec![Invocation {
-                started_unix_seconds: None,
-                seconds,
-                threads: threads as usize,
-                replicates_run: n as usize,
-            }]
-        }
-        _ => Vec::new(),
-    }
+    std::fs::read_to_string(out.join(TIMING))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Recorded>(&t).ok())
+        .map_or_else(Vec::new, |r| r.invocations)
 }
 
 fn write_timing(out: &Path, previous: &[Invocation], current: Invocation) -> Result<(), String> {
