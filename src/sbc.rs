@@ -94,6 +94,11 @@ pub struct Draw {
 }
 
 impl Simulator {
+    /// The estimated noise parameters (their roles, for labels).
+    pub fn noise_params(&self) -> &[pisces_core::NoiseParam] {
+        self.noise.params()
+    }
+
     /// Tie the pieces together; `template` (read from `data_file`) must fit the model.
     pub fn new(
         model: Box<dyn ForwardModel>,

@@ -51,13 +51,13 @@
 
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
-use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
+use crate::mh;
 use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use pisces_core::{EvalCounts, Posterior};
 use rand::RngExt;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// The TMCMC mutation kernel.
@@ -113,6 +113,14 @@ pub struct TmcmcOptions {
     /// Adaptive kernel: probability that a step proposes from the fitted Gaussian (else a
     /// random-walk step with covariance (2.38²/d)·Σ, its scale adapted between stages).
     pub independent_fraction: f64,
+    /// Adaptive kernel: the independent proposals are N(μ, f·Σ), μ and Σ the weighted
+    /// mean and covariance of the samples at the next exponent, f this factor (1: the
+    /// fitted Gaussian itself; docs/evidence.md measures why wider is worse). Not written
+    /// into a run's effective configuration when 1.21, the fixed value before it was an
+    /// option, so that run directories made then keep their fingerprint: resume those with
+    /// `--set sampler.independent_inflation=1.21`.
+    #[serde(skip_serializing_if = "is_legacy_inflation")]
+    pub independent_inflation: f64,
     /// Run the stages on an emulator of the model, refined by exact runs, with an exact
     /// correction at the end (`[sampler.surrogate]`; unset: plain TMCMC).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -135,6 +143,7 @@ impl Default for TmcmcOptions {
             decorrelation: 0.2,
             max_steps: 20,
             independent_fraction: 0.9,
+            independent_inflation: 1.0,
             surrogate: None,
         }
     }
@@ -185,6 +194,13 @@ impl TmcmcOptions {
                 format!("must be in [0, 1], got {}", self.independent_fraction),
             ));
         }
+        if !(self.independent_inflation.is_finite() && self.independent_inflation > 0.0 && self.independent_inflation <= 100.0)
+        {
+            return Err(SamplerError::options(
+                "independent_inflation",
+                format!("must be in (0, 100], got {}", self.independent_inflation),
+            ));
+        }
         if self.kernel == Kernel::Adaptive && (self.burn_in > 0 || self.max_chain_length.is_some() || self.adapt_scale)
         {
             return Err(SamplerError::options(
@@ -212,9 +228,35 @@ impl Tmcmc {
         options.validate()?;
         Ok(Tmcmc { options })
     }
-}
 
-impl Tmcmc {
+    /// The whole-run diagnostics of a state and its stages.
+    pub fn diagnostics(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> TmcmcDiagnostics {
+        let ev = evidence_of(st);
+        let acceptance: Vec<f64> = stages.iter().map(|s| s.acceptance).collect();
+        TmcmcDiagnostics {
+            warnings: self.warnings(st, stages),
+            stages: st.stage,
+            log_evidence: ev.value,
+            std_error: ev.std_error,
+            std_error_iid: st.var_iid.sqrt(),
+            std_error_parent: st.var_parent.sqrt(),
+            std_error_method: "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)"
+                .into(),
+            eve_lineages: stages.last().map_or(st.samples.len(), |s| s.eve_lineages),
+            prior_stage: st.init_counts,
+            acceptance_mean: if stages.is_empty() { 0.0 } else { crate::linalg::mean(&acceptance) },
+        }
+    }
+
+    /// The samples of a state (the stage's population).
+    pub fn snapshot(&self, st: &TmcmcState) -> SampleSet {
+        SampleSet {
+            samples: st.samples.clone(),
+            ln_likelihood: st.ln_likelihood.clone(),
+            ln_prior: st.ln_prior.clone(),
+        }
+    }
+
     /// Warnings about a finished run: few surviving lineages, a stage that barely moved.
     pub fn warnings(&self, st: &TmcmcState, stages: &[TmcmcStage]) -> Vec<String> {
         let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
@@ -238,14 +280,7 @@ impl Tmcmc {
         let samples: Vec<Vec<f64>> = (0..n).map(|_| post.sample_prior(&mut rng)).collect();
         let ln_prior: Vec<f64> = samples.iter().map(|s| post.ln_prior(s)).collect();
         progress.begin("stage 0: prior samples", n as u64);
-        let ln_likelihood: Vec<f64> = samples
-            .par_iter()
-            .map(|s| {
-                let v = post.ln_likelihood(s);
-                progress.advance(1);
-                v
-            })
-            .collect();
+        let ln_likelihood = post.ln_likelihood_batch(&samples, &|| progress.advance(1));
         let init_counts = post.counts() - before;
         progress.end(&format!("stage 0: {n} prior samples, {} failed evaluations", init_counts.failures));
         Ok(TmcmcState {
@@ -332,29 +367,12 @@ impl Tmcmc {
         let (outs, mix, jitter) = match o.kernel {
             Kernel::Paper => {
                 let chol = Cholesky::new_regularised(&scaled(b * b), d, scale);
-                let outs: Vec<ChainOut> = chains
-                    .par_iter()
-                    .enumerate()
-                    .map(|(c, &(k, len))| {
-                        let mut rng = stream(o.seed, next_stage as u64, c as u64);
-                        let out = run_chain(
-                            post,
-                            &chol,
-                            q_next,
-                            (&st.samples[k], st.ln_likelihood[k], st.ln_prior[k]),
-                            o.burn_in,
-                            len,
-                            &mut rng,
-                        );
-                        progress.advance(len as u64);
-                        out
-                    })
-                    .collect();
+                let outs = run_chains(post, &chol, q_next, &st, &chains, o, next_stage as u64, progress);
                 let mix = Mixing { steps: 1 + o.burn_in, correlation: f64::NAN, acc_ind: f64::NAN, acc_rw: f64::NAN };
                 (outs, mix, chol.jitter)
             }
             Kernel::Adaptive => {
-                let ind = Cholesky::new_regularised(&scaled(INDEPENDENT_INFLATION), d, scale);
+                let ind = Cholesky::new_regularised(&scaled(o.independent_inflation), d, scale);
                 let rw = Cholesky::new_regularised(&scaled(b * b * 2.38 * 2.38 / d as f64), d, scale);
                 let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
                 let (outs, mix) =
@@ -467,33 +485,42 @@ pub struct TmcmcState {
 }
 
 /// What one stage reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TmcmcStage {
     /// Index of the stage produced (1, 2, …).
     pub stage: usize,
     /// Exponent of the previous stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q_previous: f64,
     /// Exponent of this stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q: f64,
     /// ln S of the weights from the previous stage to this one.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub ln_s: f64,
     /// Running log-evidence Σ ln S.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub log_evidence: f64,
     /// Coefficient of variation the weights reached.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub weight_cov: f64,
     /// Kish effective sample size of the weights.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub weight_ess: f64,
     /// Distinct samples chosen by the resampling.
     pub distinct: usize,
     /// Chains run (distinct samples, more if chains were split).
     pub chains: usize,
     /// Accepted / proposed Metropolis moves.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance: f64,
     /// Proposal scale b used in this stage.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub scale: f64,
     /// Proposals outside the prior support (rejected without evaluation).
     pub out_of_support: u64,
     /// Jitter added to the proposal covariance's diagonal (0 if it was positive definite).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub proposal_jitter: f64,
     /// Distinct stage-0 ancestors among this stage's samples.
     pub eve_lineages: usize,
@@ -504,10 +531,42 @@ pub struct TmcmcStage {
     /// Metropolis steps per resampled copy (adaptive kernel: sweeps until decorrelated).
     pub steps: usize,
     /// Adaptive kernel: largest start-to-end correlation of a parameter after the sweeps.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub correlation: f64,
     /// Adaptive kernel: acceptance of the independent and of the random-walk proposals.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance_independent: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance_walk: f64,
+}
+
+/// What a finished TMCMC run reports beside its samples and evidence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TmcmcDiagnostics {
+    /// Why the result is degenerate or unreliable (few lineages, a stage that barely moved).
+    pub warnings: Vec<String>,
+    /// Stages run.
+    pub stages: usize,
+    /// The log-evidence and its standard error (as `RunResult::log_evidence`).
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// The standard error's parts: as if the samples were independent, and from the
+    /// variance between parents.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error_iid: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error_parent: f64,
+    /// How `std_error` is estimated, in words.
+    pub std_error_method: String,
+    /// Distinct stage-0 ancestors among the final samples.
+    pub eve_lineages: usize,
+    /// Evaluations of the prior stage (stage 0).
+    pub prior_stage: EvalCounts,
+    /// Mean acceptance rate over the stages.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub acceptance_mean: f64,
 }
 
 /// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
@@ -647,10 +706,12 @@ pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<us
     counts
 }
 
-/// Adaptive kernel: the fitted Gaussian's covariance is inflated by this factor for the
-/// independent proposals (a proposal a little wider than the target keeps the importance
-/// ratio bounded in the tails).
-const INDEPENDENT_INFLATION: f64 = 1.21;
+/// The adaptive kernel's inflation of the independent proposals before it was an option.
+const LEGACY_INFLATION: f64 = 1.21;
+
+fn is_legacy_inflation(f: &f64) -> bool {
+    *f == LEGACY_INFLATION
+}
 /// Adaptive kernel: acceptance rate the random-walk scale is steered to between stages.
 const WALK_ACCEPTANCE: f64 = 0.3;
 
@@ -683,9 +744,17 @@ fn mutate_adaptive<T: Target>(
         ll: f64,
         lp: f64,
         rng: Stream,
+        /// Proposed and accepted independent moves, proposed and accepted random-walk
+        /// moves, moves outside the support.
         counts: [u64; 5],
+        /// Where this round's move is counted: 0 independent, 2 random walk.
+        slot: usize,
     }
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
+    impl mh::Chain for Chain {
+        fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+            (&mut self.x, &mut self.ll, &mut self.lp)
+        }
+    }
     let mut chains: Vec<Chain> = starts
         .iter()
         .enumerate()
@@ -695,6 +764,7 @@ fn mutate_adaptive<T: Target>(
             lp: st.ln_prior[k],
             rng: stream(o.seed, stage, c as u64),
             counts: [0; 5],
+            slot: 0,
         })
         .collect();
     let d = mean.len();
@@ -703,7 +773,7 @@ fn mutate_adaptive<T: Target>(
     let mut steps = 0;
     let mut corr = 1.0;
     while steps < o.max_steps {
-        chains.par_iter_mut().for_each(|c| {
+        let decisions = mh::step(post, q, &mut chains, |_, c| {
             let pick: f64 = c.rng.random();
             let independent = pick < o.independent_fraction;
             let (y, ln_q) = if independent {
@@ -714,25 +784,19 @@ fn mutate_adaptive<T: Target>(
                 (rw.sample(&c.x, &mut c.rng), 0.0)
             };
             let u: f64 = c.rng.random();
-            let slot = if independent { 0 } else { 2 };
-            c.counts[slot] += 1;
-            if !post.in_support(&y) {
+            c.slot = if independent { 0 } else { 2 };
+            c.counts[c.slot] += 1;
+            let Some(ln_prior) = mh::ln_prior_inside(post, &y) else {
                 c.counts[4] += 1;
-                return;
-            }
-            let lpy = post.ln_prior(&y);
-            if lpy == f64::NEG_INFINITY {
-                c.counts[4] += 1;
-                return;
-            }
-            let lly = post.ln_likelihood(&y);
-            if u.ln() < target(lly, lpy) - target(c.ll, c.lp) + ln_q {
-                c.x = y;
-                c.ll = lly;
-                c.lp = lpy;
-                c.counts[slot + 1] += 1;
-            }
+                return None;
+            };
+            Some(mh::Move { y, ln_prior, ln_q, u })
         });
+        for (c, d) in chains.iter_mut().zip(decisions) {
+            if d.is_some_and(|d| d.accepted) {
+                c.counts[c.slot + 1] += 1;
+            }
+        }
         steps += 1;
         // Largest |correlation| between start and current value over the parameters.
         corr = 0.0f64;
@@ -788,54 +852,86 @@ struct ChainOut {
     outside: u64,
 }
 
+/// The paper's kernel: from each start `(k, len)` (chain c with stream (seed, stage, c)) a
+/// random-walk Metropolis chain of `burn_in + len` steps with proposal `chol`, keeping the
+/// last `len` states. The chains advance in lockstep, one step each per round, so that
+/// every round's evaluations form one batch.
 #[allow(clippy::too_many_arguments)]
-fn run_chain<T: Target>(
+fn run_chains<T: Target>(
     post: &T,
     chol: &Cholesky,
     q: f64,
-    start: (&[f64], f64, f64),
-    burn_in: usize,
-    length: usize,
-    rng: &mut Stream,
-) -> ChainOut {
-    let (mut x, mut ll, mut lp) = (start.0.to_vec(), start.1, start.2);
-    let mut out = ChainOut {
-        samples: Vec::with_capacity(length),
-        ln_l: Vec::with_capacity(length),
-        ln_p: Vec::with_capacity(length),
-        accepted: 0,
-        proposed: 0,
-        outside: 0,
-    };
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + q * ll };
-    for it in 0..burn_in + length {
-        let y = chol.sample(&x, rng);
-        let u: f64 = rng.random();
-        out.proposed += 1;
-        if post.in_support(&y) {
-            let lpy = post.ln_prior(&y);
-            if lpy > f64::NEG_INFINITY {
-                let lly = post.ln_likelihood(&y);
-                let log_alpha = target(lly, lpy) - target(ll, lp);
-                if u.ln() < log_alpha {
-                    x = y;
-                    ll = lly;
-                    lp = lpy;
-                    out.accepted += 1;
-                }
-            } else {
-                out.outside += 1;
-            }
-        } else {
-            out.outside += 1;
-        }
-        if it >= burn_in {
-            out.samples.push(x.clone());
-            out.ln_l.push(ll);
-            out.ln_p.push(lp);
+    st: &TmcmcState,
+    starts: &[(usize, usize)],
+    o: &TmcmcOptions,
+    stage: u64,
+    progress: &dyn Progress,
+) -> Vec<ChainOut> {
+    struct Walker {
+        x: Vec<f64>,
+        ll: f64,
+        lp: f64,
+        rng: Stream,
+        steps: usize,
+        out: ChainOut,
+    }
+    impl mh::Chain for Walker {
+        fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+            (&mut self.x, &mut self.ll, &mut self.lp)
         }
     }
-    out
+    let mut walkers: Vec<Walker> = starts
+        .iter()
+        .enumerate()
+        .map(|(c, &(k, len))| Walker {
+            x: st.samples[k].clone(),
+            ll: st.ln_likelihood[k],
+            lp: st.ln_prior[k],
+            rng: stream(o.seed, stage, c as u64),
+            steps: o.burn_in + len,
+            out: ChainOut {
+                samples: Vec::with_capacity(len),
+                ln_l: Vec::with_capacity(len),
+                ln_p: Vec::with_capacity(len),
+                accepted: 0,
+                proposed: 0,
+                outside: 0,
+            },
+        })
+        .collect();
+    let rounds = walkers.iter().map(|w| w.steps).max().unwrap_or(0);
+    for it in 0..rounds {
+        let decisions = mh::step(post, q, &mut walkers, |_, w| {
+            if it >= w.steps {
+                return None;
+            }
+            let y = chol.sample(&w.x, &mut w.rng);
+            let u: f64 = w.rng.random();
+            w.out.proposed += 1;
+            let Some(ln_prior) = mh::ln_prior_inside(post, &y) else {
+                w.out.outside += 1;
+                return None;
+            };
+            Some(mh::Move { y, ln_prior, ln_q: 0.0, u })
+        });
+        let mut kept = 0;
+        for (w, d) in walkers.iter_mut().zip(decisions) {
+            if it >= w.steps {
+                continue;
+            }
+            if d.is_some_and(|d| d.accepted) {
+                w.out.accepted += 1;
+            }
+            if it >= o.burn_in {
+                w.out.samples.push(w.x.clone());
+                w.out.ln_l.push(w.ll);
+                w.out.ln_p.push(w.lp);
+                kept += 1;
+            }
+        }
+        progress.advance(kept);
+    }
+    walkers.into_iter().map(|w| w.out).collect()
 }
 
 impl Sampler for Tmcmc {
@@ -863,15 +959,17 @@ impl Sampler for Tmcmc {
         st.q >= 1.0 || st.stage >= self.options.max_stages
     }
 
-    fn snapshot(&self, st: &TmcmcState) -> SampleSet {
-        SampleSet {
-            samples: st.samples.clone(),
-            ln_likelihood: st.ln_likelihood.clone(),
-            ln_prior: st.ln_prior.clone(),
-        }
+    fn step_samples(&self, st: &TmcmcState) -> SampleSet {
+        self.snapshot(st)
     }
 
-    fn finish(&self, post: &Posterior, st: &TmcmcState, stages: &[TmcmcStage]) -> Result<RunResult, SamplerError> {
+    fn finish(
+        &self,
+        post: &Posterior,
+        st: &TmcmcState,
+        stages: &[TmcmcStage],
+        _: &[SampleSet],
+    ) -> Result<RunResult, SamplerError> {
         if st.q < 1.0 {
             return Err(SamplerError::Failed(format!(
                 "TMCMC reached max_stages = {} at q = {:.4e} < 1: the samples are not from the posterior; \
@@ -879,29 +977,13 @@ impl Sampler for Tmcmc {
                 self.options.max_stages, st.q
             )));
         }
-        let ev = evidence_of(st);
-        let lineages = stages.last().map_or(st.samples.len(), |s| s.eve_lineages);
-        let warnings = self.warnings(st, stages);
-        let diagnostics = serde_json::json!({
-            "warnings": warnings,
-            "stages": st.stage,
-            "log_evidence": ev.value,
-            "std_error": ev.std_error,
-            "std_error_iid": st.var_iid.sqrt(),
-            "std_error_parent": st.var_parent.sqrt(),
-            "std_error_method": "Eve-lineage cluster variance of the linearised per-stage weights (docs/evidence.md)",
-            "eve_lineages": lineages,
-            "prior_stage": { "evaluations": st.init_counts.evaluations, "failures": st.init_counts.failures },
-            "acceptance_mean": if stages.is_empty() { 0.0 } else {
-                stages.iter().map(|s| s.acceptance).sum::<f64>() / stages.len() as f64 },
-        });
         Ok(RunResult {
             sampler: self.name().into(),
             names: post.names().to_vec(),
             posterior: self.snapshot(st),
-            log_evidence: Some(ev),
-            steps: stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect(),
-            diagnostics,
+            log_evidence: Some(evidence_of(st)),
+            steps: stages.iter().cloned().map(Into::into).collect(),
+            diagnostics: RunDiagnostics::Tmcmc(self.diagnostics(st, stages)),
             counts: post.counts(),
             cost: None,
         })

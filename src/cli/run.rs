@@ -10,8 +10,8 @@ use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIM
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
-use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing};
-use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, bridge_sampling};
+use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, STEP_LOG_FILE};
+use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -48,9 +48,25 @@ pub struct Args {
     pub quiet: bool,
 }
 
+/// Where `pisces run` evaluates the likelihood: this process's threads (the default), or
+/// also the other ranks of an MPI job (`--features mpi`).
+#[derive(Default)]
+pub struct Backend<'a> {
+    #[cfg(feature = "mpi")]
+    pub mpi: Option<&'a super::mpi::Session>,
+    #[cfg(not(feature = "mpi"))]
+    pub _none: std::marker::PhantomData<&'a ()>,
+}
+
 /// Everything checked before the run directory is touched.
 struct Prepared {
     problem: pisces_core::Problem,
+    /// The configuration after overrides and the context the problem was built in (which
+    /// recorded the files it read): what MPI workers need to build it again.
+    #[cfg_attr(not(feature = "mpi"), allow(dead_code))]
+    config: LoadedConfig,
+    #[cfg_attr(not(feature = "mpi"), allow(dead_code))]
+    context: pisces_core::BuildContext,
     sampler: SamplerConfig,
     evidence: EvidenceConfig,
     out: PathBuf,
@@ -90,7 +106,8 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let mut evidence: EvidenceConfig = cfg.section("evidence")?.unwrap_or_default();
     evidence.bridge |= args.bridge;
 
-    let problem = cfg.build_problem()?;
+    let context = cfg.context();
+    let problem = cfg.build_problem_in(&context)?;
     check_memory(&file, &sampler, problem.posterior.dim())?;
 
     let out = match &args.out {
@@ -121,7 +138,18 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let data_fingerprint = problem.data_file.as_ref().map(|_| output::sha256_hex(&data_bytes));
     let inputs = input_files(&cfg, &problem);
     check_out_dir(&out, args, &sampler, &checkpoint, &inputs)?;
-    Ok(Prepared { problem, sampler, evidence, out, config_text, checkpoint, data_fingerprint, inputs })
+    Ok(Prepared {
+        problem,
+        config: cfg,
+        context,
+        sampler,
+        evidence,
+        out,
+        config_text,
+        checkpoint,
+        data_fingerprint,
+        inputs,
+    })
 }
 
 /// What a run reads: the configuration file, the data file, and every string in the
@@ -152,8 +180,7 @@ fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
             continue;
         };
         let written = if parent == dir {
-            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, LOCK].contains(&name)
-                || name == format!("{CHECKPOINT_FILE}.tmp")
+            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, STEP_LOG_FILE, LOCK].contains(&name)
                 || (name.starts_with('.') && name.ends_with(".tmp"))
         } else {
             parent == stages && (name.starts_with("stage_") || name.starts_with('.') || name == CHECKSUMS)
@@ -369,7 +396,8 @@ fn check_out_dir(
 fn clear_out_dir(out: &Path) -> anyhow::Result<()> {
     let mut files = output::result_files(out);
     files.push(out.join(CHECKPOINT_FILE));
-    files.push(out.join(format!("{CHECKPOINT_FILE}.tmp")));
+    files.push(output::temp_path(&out.join(CHECKPOINT_FILE)));
+    files.push(out.join(STEP_LOG_FILE));
     for f in files {
         if f.exists() {
             std::fs::remove_file(&f).with_context(|| format!("cannot remove {}", f.display()))?;
@@ -411,7 +439,11 @@ struct Timing {
     /// Wall-clock seconds of all invocations together (the cost of the run).
     total_seconds: f64,
     invocations: Vec<Invocation>,
+    /// Threads of this process (rank 0 under MPI).
     threads: usize,
+    /// MPI ranks (1 without MPI) and the threads of each other rank.
+    ranks: usize,
+    worker_threads: Vec<usize>,
     started_unix_seconds: f64,
     resume_option: bool,
     /// This invocation's steps.
@@ -423,8 +455,15 @@ struct Timing {
 impl Timing {
     const NOTE: &'static str = "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
 
-    /// The record after `current`, carrying the earlier invocations of a resumed run.
-    fn new(previous: &[Invocation], current: Invocation, resume: bool, steps: Vec<StepTime>) -> Timing {
+    /// The record after `current`, carrying the earlier invocations of a resumed run;
+    /// `(ranks, worker_threads)` of an MPI job ((1, []) without MPI).
+    fn new(
+        previous: &[Invocation],
+        current: Invocation,
+        resume: bool,
+        steps: Vec<StepTime>,
+        (ranks, worker_threads): (usize, &[usize]),
+    ) -> Timing {
         let mut invocations = previous.to_vec();
         invocations.push(current.clone());
         Timing {
@@ -432,6 +471,8 @@ impl Timing {
             total_seconds: invocations.iter().map(|i| i.seconds).sum(),
             invocations,
             threads: current.threads,
+            ranks,
+            worker_threads: worker_threads.to_vec(),
             started_unix_seconds: current.started_unix_seconds,
             resume_option: resume,
             steps,
@@ -465,12 +506,33 @@ fn previous_invocations(out: &Path) -> Vec<Invocation> {
 }
 
 /// Run the subcommand.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     let started = Instant::now();
     let started_unix =
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
-    let p = prepare(&args)?;
+    #[allow(unused_mut)]
+    let mut p = prepare(&args)?;
     let out = &p.out;
+    #[allow(unused_mut)]
+    let (mut ranks, mut worker_threads) = (1, vec![]);
+    #[cfg(feature = "mpi")]
+    if let Some(s) = backend.mpi {
+        worker_threads = s
+            .attach(&p.config.file, &p.config.table, &p.context, &mut p.problem)
+            .context("cannot start the MPI workers")?;
+        ranks = s.size();
+        if ranks > 1 {
+            super::mpi::explain_termination(&format!(
+                "pisces: terminated while running {dir}: an MPI rank died, or the job was cancelled or ran out of time. \
+                 Every finished step is in {dir}/{CHECKPOINT_FILE}; continue with `pisces run {config} --out {dir} --resume` \
+                 (under any number of ranks, or none).\n",
+                dir = out.display(),
+                config = args.config.display()
+            ));
+        }
+    }
+    #[cfg(not(feature = "mpi"))]
+    let _ = backend;
 
     // Validation passed: from here on the run directory is written, under its lock.
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -508,7 +570,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let names = p.problem.posterior.names().to_vec();
     let mut step_times = Vec::new();
     let mut last = Instant::now();
-    let mut observer = |step: usize, set: &SampleSet, diag: &serde_json::Value| -> Result<(), SamplerError> {
+    let mut observer = |step: usize, set: &SampleSet, diag: &StepRecord| -> Result<(), SamplerError> {
         progress.step_done(diag);
         let path = output::stage_file(out, step);
         let text = output::samples_csv(&names, set);
@@ -522,7 +584,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })?;
         step_times.push(StepTime { step: step + 1, seconds: last.elapsed().as_secs_f64() });
         last = Instant::now();
-        let timing = Timing::new(&previous, invocation(step_times.len()), args.resume, step_times.clone());
+        let timing = Timing::new(
+            &previous,
+            invocation(step_times.len()),
+            args.resume,
+            step_times.clone(),
+            (ranks, &worker_threads),
+        );
         output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
             .map_err(|source| SamplerError::Io { path: timing_path.display().to_string(), source })?;
         Ok(())
@@ -569,7 +637,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ));
     }
     let steps_run = step_times.len();
-    let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times);
+    let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times, (ranks, &worker_threads));
     timing.bridge_seconds = bridge_seconds;
     timing.first_failure = p.problem.posterior.first_failure();
     output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())

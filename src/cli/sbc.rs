@@ -502,7 +502,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stem = out.join(HISTOGRAMS);
     let title = format!("SBC rank histograms: {} on {}", p.manifest.sampler, file_name(&args.config));
     if calibration.replicates > 0 {
-        crate::plot::ranks::write_ranks(&stem, &calibration, &title)?;
+        let noise = p.simulator.noise_params().to_vec();
+        crate::plot::ranks::write_ranks(&stem, &calibration, &title, &|n| super::plot::param_label(n, &noise))?;
     }
     write_timing(out, &reporter.previous, reporter.invocation(run_count)).map_err(|e| anyhow::anyhow!(e))?;
     super::print_out(&table(&file, &args.config, out))?;

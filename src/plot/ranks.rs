@@ -5,7 +5,7 @@
 //! too narrow, ∩ too wide, a slope a biased posterior.
 
 use super::Picture;
-use super::corner::{DrawResult, pretty_name};
+use super::corner::DrawResult;
 use crate::sbc::Calibration;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -20,14 +20,21 @@ const BAR: RGBColor = RGBColor(49, 104, 142);
 pub struct RankHistograms<'a> {
     pub calibration: &'a Calibration,
     pub title: String,
+    pub label: &'a dyn Fn(&str) -> String,
 }
 
 /// Write `stem.png` and `stem.svg`; returns their paths.
-pub fn write_ranks(stem: &Path, calibration: &Calibration, title: &str) -> anyhow::Result<Vec<PathBuf>> {
+/// `label` gives each parameter's caption (e.g. σ/β for a relative noise level).
+pub fn write_ranks(
+    stem: &Path,
+    calibration: &Calibration,
+    title: &str,
+    label: &dyn Fn(&str) -> String,
+) -> anyhow::Result<Vec<PathBuf>> {
     if calibration.parameters.is_empty() {
         return Err(anyhow::anyhow!("rank histograms: no parameters"));
     }
-    super::write_png_svg(stem, &RankHistograms { calibration, title: title.to_string() })
+    super::write_png_svg(stem, &RankHistograms { calibration, title: title.to_string(), label })
 }
 
 impl Picture for RankHistograms<'_> {
@@ -56,8 +63,8 @@ impl Picture for RankHistograms<'_> {
         let panels = body.split_evenly((n.div_ceil(COLUMNS), cols));
         for (area, p) in panels.iter().zip(&c.parameters) {
             let caption = match p.p_value {
-                Some(pv) => format!("{}   (p = {})", pretty_name(&p.name), fmt_p(pv)),
-                None => pretty_name(&p.name),
+                Some(pv) => format!("{}   (p = {})", (self.label)(&p.name), fmt_p(pv)),
+                None => (self.label)(&p.name),
             };
             let top = p.histogram.iter().copied().max().unwrap_or(0).max(c.band_99[1]) as f64 * 1.15 + 1.0;
             let width = (c.draws + 1) as f64;

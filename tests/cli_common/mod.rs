@@ -1,6 +1,7 @@
 //! Shared helpers of the end-to-end tests of the `pisces` binary (`tests/cli_*.rs`).
 #![allow(dead_code)]
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -92,10 +93,30 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
+/// Compile a C plug-in (relative to the repository root) into `dir/lib{name}.so`.
+pub fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
+    let out = dir.join(format!("lib{name}.so"));
+    let mut c = Command::new("cc");
+    c.args(["-O2", "-shared", "-fPIC", "-I"]).arg(root().join("include")).arg(root().join(src));
+    for d in defines {
+        c.arg(format!("-D{d}"));
+    }
+    let o = c.arg("-o").arg(&out).arg("-lm").output().expect("the system C compiler `cc` runs");
+    assert!(o.status.success(), "cc failed: {}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+/// `tests/data/line.toml` with its `[model]` table replaced by `model`.
+pub fn line_with(model: &str) -> String {
+    let text = std::fs::read_to_string(data("line.toml")).unwrap();
+    let start = text.find("[model]").unwrap();
+    let end = text.find("[noise]").unwrap();
+    format!("{}{model}\n{}", &text[..start], &text[end..])
+}
+
 /// A linear-Gaussian problem with a large design matrix (so that each TMCMC stage takes
 /// a noticeable time), written into `dir` as `slow.toml` + `design.csv` + `data.json`.
 pub fn write_slow_problem(dir: &Path, rows: usize) {
-    use std::fmt::Write as _;
     let theta = [0.7, -0.4, 0.2];
     let mut design = String::from("t1,t2,t3\n");
     let mut values = Vec::with_capacity(rows);

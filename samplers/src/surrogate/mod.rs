@@ -38,14 +38,14 @@
 pub mod gp;
 
 use crate::diagnostics::weight_stats;
-use crate::sampler::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::target::Target;
-use crate::tmcmc::{Tmcmc, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of, next_exponent_offset};
+use crate::tmcmc::{Tmcmc, TmcmcDiagnostics, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of, next_exponent_offset};
 use gp::{Hyper, Kernel, Kriging};
+use pisces_core::batch::par_map;
 use pisces_core::rng::stream;
 use pisces_core::{EvalCounts, Posterior, Stream};
 use rand::RngExt;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -193,12 +193,16 @@ pub struct SurrogateStage {
     /// "tempering" (q increased), "reweight" (q unchanged, emulator refined) or "correction".
     pub kind: String,
     /// Exponent after the step.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub q: f64,
     /// ln S of the stage (ln mean w for a correction).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub ln_s: f64,
     /// Running log-evidence.
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub log_evidence: f64,
     /// Acceptance rate of the stage's moves (0 for a correction).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub acceptance: f64,
     /// Exact runs made during the step, and over the run so far.
     pub exact_runs: u64,
@@ -211,7 +215,9 @@ pub struct SurrogateStage {
     pub emulator_calls: u64,
     /// The `quantile` of q'·(ln L error bound) over the stage's samples, before and after
     /// the step's refinement (0 for a correction).
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub error_bound_before: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
     pub error_bound: f64,
     /// The TMCMC stage's own record (tempering and reweight steps).
     pub tmcmc: Option<TmcmcStage>,
@@ -221,6 +227,67 @@ pub struct SurrogateStage {
     /// Whether the correction was accepted (false: the emulator is refined and the last
     /// stage repeated).
     pub correction_accepted: Option<bool>,
+}
+
+/// What a finished surrogate run reports beside its samples and evidence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SurrogateDiagnostics {
+    /// Why the result is degenerate or unreliable.
+    pub warnings: Vec<String>,
+    /// TMCMC stages (tempering and re-weighting), and those that increased q.
+    pub stages: usize,
+    pub tempering_stages: usize,
+    /// The corrected log-evidence and its standard error.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// The emulator's own log-evidence (before the correction) and its standard error.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub emulator_log_evidence: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub emulator_std_error: f64,
+    /// The accepted exact correction (`null` with `correct = false`).
+    pub correction: Option<CorrectionSummary>,
+    /// Refinements after a poor correction.
+    pub refinements: usize,
+    /// Exact model runs and failed ones.
+    pub exact_runs: u64,
+    pub exact_failures: u64,
+    /// Training-set size at the end.
+    pub training_runs: usize,
+    /// What plain TMCMC with the same N and tempering stages would have run.
+    pub plain_tmcmc_runs: u64,
+    /// Emulator predictions made.
+    pub emulator_calls: u64,
+    /// Each step's error bound (`SurrogateStage::error_bound`).
+    #[serde(deserialize_with = "null_as_nan::numbers")]
+    pub error_bound_per_step: Vec<f64>,
+    /// The fitted correlation lengths (normalised inputs).
+    #[serde(deserialize_with = "null_as_nan::numbers")]
+    pub kernel_lengths: Vec<f64>,
+    /// The diagnostics of the TMCMC run on the emulator.
+    pub tmcmc: TmcmcDiagnostics,
+}
+
+/// The exact correction of a finished surrogate run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionSummary {
+    /// Final-stage samples the model ran at, and the distinct runs among them.
+    pub samples: usize,
+    pub model_runs: usize,
+    /// Effective sample size of the correction weights, and as a fraction of `samples`.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub ess: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub ess_fraction: f64,
+    /// ln mean w, the correction of ln Z, and its standard error.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub ln_mean_w: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub std_error: f64,
+    /// Distinct samples in the corrected posterior.
+    pub distinct_in_posterior: usize,
 }
 
 /// Exact-run cost beside what plain TMCMC would have needed (for the summary and the CLI).
@@ -311,9 +378,14 @@ impl Target for Emulated<'_> {
     fn ln_prior(&self, theta: &[f64]) -> f64 {
         self.post.ln_prior(theta)
     }
-    fn ln_likelihood(&self, theta: &[f64]) -> f64 {
-        self.calls.fetch_add(1, Ordering::Relaxed);
-        self.emu.ln_likelihood(self.post, theta)
+    /// Emulator predictions, in this process (they run no model).
+    fn ln_likelihood_batch(&self, thetas: &[Vec<f64>], done: &(dyn Fn() + Sync)) -> Vec<f64> {
+        self.calls.fetch_add(thetas.len() as u64, Ordering::Relaxed);
+        par_map(thetas.len(), |i| {
+            let v = self.emu.ln_likelihood(self.post, &thetas[i]);
+            done();
+            v
+        })
     }
     fn sample_prior(&self, rng: &mut Stream) -> Vec<f64> {
         self.post.sample_prior(rng)
@@ -390,7 +462,7 @@ impl SurrogateTmcmc {
 
     /// Emulated ln L and error bound at every sample (parallel, in order).
     fn predict_all(&self, post: &Posterior, emu: &Emulator, samples: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
-        samples.par_iter().map(|s| emu.ln_likelihood_and_error(post, s)).unzip()
+        par_map(samples.len(), |i| emu.ln_likelihood_and_error(post, &samples[i])).into_iter().unzip()
     }
 
     /// Greedy batch: the model parameters with the largest error bound above the tolerance,
@@ -425,7 +497,7 @@ impl SurrogateTmcmc {
         let mut cands: Vec<(usize, f64)> = best.into_values().collect();
         cands.sort_by_key(|c| c.0);
         let normed: Vec<Vec<f64>> = cands.iter().map(|&(i, _)| emu.norm(&st.tmcmc.samples[i][..n_model])).collect();
-        let uv: Vec<(f64, Vec<f64>)> = normed.par_iter().map(|x| emu.gp.unit_variance(x)).collect();
+        let uv: Vec<(f64, Vec<f64>)> = par_map(normed.len(), |i| emu.gp.unit_variance(&normed[i]));
         let mut var: Vec<f64> = uv.iter().map(|u| u.0).collect();
         let mut vs: Vec<Vec<f64>> = uv.into_iter().map(|u| u.1).collect();
         let mut score: Vec<f64> = cands.iter().map(|c| c.1).collect();
@@ -532,15 +604,9 @@ impl SurrogateTmcmc {
     }
 }
 
-/// Exact model runs at these model parameters, in parallel, in order (`None`: failed).
+/// Exact model runs at these model parameters, one batch, in order (`None`: failed).
 fn exact_runs(post: &Posterior, xs: &[Vec<f64>], progress: &dyn Progress) -> Vec<Option<Vec<f64>>> {
-    xs.par_iter()
-        .map(|m| {
-            let o = post.model_outputs(m);
-            progress.advance(1);
-            o
-        })
-        .collect()
+    post.model_outputs_batch(xs, &|| progress.advance(1))
 }
 
 fn normalise(m: &[f64], center: &[f64], scale: &[f64]) -> Vec<f64> {
@@ -857,7 +923,7 @@ impl Sampler for SurrogateTmcmc {
         st.done || st.tmcmc.stage >= self.tmcmc.options.max_stages
     }
 
-    fn snapshot(&self, st: &SurrogateState) -> SampleSet {
+    fn step_samples(&self, st: &SurrogateState) -> SampleSet {
         self.tmcmc.snapshot(&st.tmcmc)
     }
 
@@ -866,6 +932,7 @@ impl Sampler for SurrogateTmcmc {
         post: &Posterior,
         st: &SurrogateState,
         stages: &[SurrogateStage],
+        _: &[SampleSet],
     ) -> Result<RunResult, SamplerError> {
         if !st.done {
             return Err(SamplerError::Failed(format!(
@@ -874,16 +941,16 @@ impl Sampler for SurrogateTmcmc {
             )));
         }
         let tmcmc_stages: Vec<TmcmcStage> = stages.iter().filter_map(|s| s.tmcmc.clone()).collect();
-        let mut base = self.tmcmc.finish(post, &st.tmcmc, &tmcmc_stages)?;
+        let mut base = self.tmcmc.finish(post, &st.tmcmc, &tmcmc_stages, &[])?;
         let emu_ev = evidence_of(&st.tmcmc);
         let mut warnings = self.tmcmc.warnings(&st.tmcmc, &tmcmc_stages);
-        let (posterior, log_evidence, correction_json) = match &st.correction {
+        let (posterior, log_evidence, correction) = match &st.correction {
             None => {
                 warnings.push(
                     "surrogate.correct = false: posterior and evidence are the emulator's, without the exact correction"
                         .into(),
                 );
-                (base.posterior.clone(), emu_ev, serde_json::Value::Null)
+                (base.posterior.clone(), emu_ev, None)
             }
             Some(c) => {
                 let n = st.tmcmc.samples.len();
@@ -912,16 +979,16 @@ impl Sampler for SurrogateTmcmc {
                     value: emu_ev.value + c.ln_mean_w,
                     std_error: (emu_ev.std_error.powi(2) + c.std_error.powi(2)).sqrt(),
                 };
-                let json = serde_json::json!({
-                    "samples": m,
-                    "model_runs": c.runs,
-                    "ess": c.ess,
-                    "ess_fraction": c.ess / m as f64,
-                    "ln_mean_w": c.ln_mean_w,
-                    "std_error": c.std_error,
-                    "distinct_in_posterior": counts.iter().filter(|k| **k > 0).count(),
-                });
-                (set, ev, json)
+                let summary = CorrectionSummary {
+                    samples: m,
+                    model_runs: c.runs,
+                    ess: c.ess,
+                    ess_fraction: c.ess / m as f64,
+                    ln_mean_w: c.ln_mean_w,
+                    std_error: c.std_error,
+                    distinct_in_posterior: counts.iter().filter(|k| **k > 0).count(),
+                };
+                (set, ev, Some(summary))
             }
         };
         let exact = post.counts();
@@ -930,30 +997,29 @@ impl Sampler for SurrogateTmcmc {
             plain_tmcmc_runs: st.plain_equivalent,
             emulator_calls: st.emulator_calls,
         };
-        let bounds: Vec<f64> = stages.iter().map(|s| s.error_bound).collect();
-        base.diagnostics = serde_json::json!({
-            "warnings": warnings,
-            "stages": st.tmcmc.stage,
-            "tempering_stages": st.tempering_stages,
-            "log_evidence": log_evidence.value,
-            "std_error": log_evidence.std_error,
-            "emulator_log_evidence": emu_ev.value,
-            "emulator_std_error": emu_ev.std_error,
-            "correction": correction_json,
-            "refinements": st.refinements,
-            "exact_runs": exact.evaluations,
-            "exact_failures": exact.failures,
-            "training_runs": st.train_x.len(),
-            "plain_tmcmc_runs": st.plain_equivalent,
-            "emulator_calls": st.emulator_calls,
-            "error_bound_per_step": bounds,
-            "kernel_lengths": st.hyper.iter().map(|h| h.exp()).collect::<Vec<f64>>(),
-            "tmcmc": base.diagnostics,
-        });
+        base.diagnostics = RunDiagnostics::Surrogate(Box::new(SurrogateDiagnostics {
+            warnings,
+            stages: st.tmcmc.stage,
+            tempering_stages: st.tempering_stages,
+            log_evidence: log_evidence.value,
+            std_error: log_evidence.std_error,
+            emulator_log_evidence: emu_ev.value,
+            emulator_std_error: emu_ev.std_error,
+            correction,
+            refinements: st.refinements,
+            exact_runs: exact.evaluations,
+            exact_failures: exact.failures,
+            training_runs: st.train_x.len(),
+            plain_tmcmc_runs: st.plain_equivalent,
+            emulator_calls: st.emulator_calls,
+            error_bound_per_step: stages.iter().map(|s| s.error_bound).collect(),
+            kernel_lengths: st.hyper.iter().map(|h| h.exp()).collect(),
+            tmcmc: self.tmcmc.diagnostics(&st.tmcmc, &tmcmc_stages),
+        }));
         base.sampler = self.name().into();
         base.posterior = posterior;
         base.log_evidence = Some(log_evidence);
-        base.steps = stages.iter().map(|s| serde_json::to_value(s).unwrap_or(serde_json::Value::Null)).collect();
+        base.steps = stages.iter().cloned().map(Into::into).collect();
         base.counts = exact;
         base.cost = Some(cost);
         Ok(base)
