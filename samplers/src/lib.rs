@@ -21,6 +21,7 @@ pub mod evidence;
 pub mod linalg;
 pub mod metropolis;
 mod mh;
+mod mixture;
 pub mod sampler;
 pub mod surrogate;
 pub mod target;

@@ -52,6 +52,7 @@
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, weighted_mean_cov};
 use crate::mh;
+use crate::mixture::Mixture;
 use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
 use crate::target::Target;
@@ -121,6 +122,16 @@ pub struct TmcmcOptions {
     /// `--set sampler.independent_inflation=1.21`.
     #[serde(skip_serializing_if = "is_legacy_inflation")]
     pub independent_inflation: f64,
+    /// Adaptive kernel: a stage whose first sweep accepts fewer than this fraction of its
+    /// independent proposals is far from Gaussian (a funnel, where a noise level sets the
+    /// spread of the other parameters); it starts over with its exponent chosen for
+    /// 0.7·`target_cov` and proposals that mix the fitted Gaussian with Gaussians fitted to
+    /// the samples re-weighted to exponents ahead (docs/evidence.md, "Funnels"). 0: off,
+    /// the behaviour before this option existed; not written into a run's effective
+    /// configuration when 0, so that run directories made before keep their fingerprint:
+    /// resume those with `--set sampler.lookahead_acceptance=0`.
+    #[serde(skip_serializing_if = "is_legacy_lookahead")]
+    pub lookahead_acceptance: f64,
     /// Run the stages on an emulator of the model, refined by exact runs, with an exact
     /// correction at the end (`[sampler.surrogate]`; unset: plain TMCMC).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -144,6 +155,7 @@ impl Default for TmcmcOptions {
             max_steps: 20,
             independent_fraction: 0.9,
             independent_inflation: 1.0,
+            lookahead_acceptance: 0.8,
             surrogate: None,
         }
     }
@@ -201,6 +213,12 @@ impl TmcmcOptions {
             return Err(SamplerError::options(
                 "independent_inflation",
                 format!("must be in (0, 100], got {}", self.independent_inflation),
+            ));
+        }
+        if !(self.lookahead_acceptance >= 0.0 && self.lookahead_acceptance < 1.0) {
+            return Err(SamplerError::options(
+                "lookahead_acceptance",
+                format!("must be in [0, 1) (0: off), got {}", self.lookahead_acceptance),
             ));
         }
         if self.kernel == Kernel::Adaptive && (self.burn_in > 0 || self.max_chain_length.is_some() || self.adapt_scale)
@@ -317,22 +335,89 @@ impl Tmcmc {
         let d = post.dim();
         let before = post.counts();
         let next_stage = st.stage + 1;
-        let q_next = next_exponent_offset(&st.ln_likelihood, offset, st.q, o.target_cov)?;
-        let dq = q_next - st.q;
-        let ln_w: Vec<f64> = st
-            .ln_likelihood
-            .iter()
-            .enumerate()
-            .map(|(k, &l)| match offset {
-                _ if l == f64::NEG_INFINITY => l,
-                Some(off) => off[k] + dq * l,
-                None => dq * l,
-            })
-            .collect();
-        let ws = weight_stats(&ln_w);
+        // The adaptive kernel's first sweep may show a stage far from Gaussian (its
+        // independent proposals accepted less than `lookahead_acceptance`): then the stage
+        // starts over with gentler tempering and look-ahead proposal components.
+        let mut lookahead = false;
+        let (q_next, ws, rel, chains, distinct, outs, mix, jitter, b) = loop {
+            let target_cov = if lookahead { o.target_cov * LOOKAHEAD_COV } else { o.target_cov };
+            let q_next = next_exponent_offset(&st.ln_likelihood, offset, st.q, target_cov)?;
+            let dq = q_next - st.q;
+            let ln_w: Vec<f64> = st
+                .ln_likelihood
+                .iter()
+                .enumerate()
+                .map(|(k, &l)| match offset {
+                    _ if l == f64::NEG_INFINITY => l,
+                    Some(off) => off[k] + dq * l,
+                    None => dq * l,
+                })
+                .collect();
+            let ws = weight_stats(&ln_w);
+            // Normalised weights w/w̄.
+            let rel: Vec<f64> = ln_w.iter().map(|&l| (l - ws.ln_mean).exp()).collect();
+
+            // Proposal covariance from the weighted samples Σ.
+            let (mean, cov_w) = weighted_mean_cov(&st.samples, &rel);
+            let b = st.scale;
+            let scale = st.samples.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
+            let scaled = |f: f64| -> Vec<f64> { cov_w.iter().map(|v| v * f).collect() };
+
+            // Resampling and chain starts.
+            let mut rng = stream(o.seed, next_stage as u64, STAGE_STREAM);
+            let counts = multinomial_counts(&rel, n, &mut rng);
+            let distinct = counts.iter().filter(|c| **c > 0).count();
+            let max_len = match o.kernel {
+                Kernel::Paper => o.max_chain_length.unwrap_or(usize::MAX),
+                Kernel::Adaptive => 1,
+            };
+            let mut chains: Vec<(usize, usize)> = Vec::with_capacity(distinct);
+            for (k, &c) in counts.iter().enumerate() {
+                let mut left = c;
+                while left > 0 {
+                    let len = left.min(max_len);
+                    chains.push((k, len));
+                    left -= len;
+                }
+            }
+            let gentle = if lookahead { ", look-ahead proposals" } else { "" };
+            progress.begin(&format!("stage {next_stage}, q = {q_next:.4e}{gentle}"), n as u64);
+            match o.kernel {
+                Kernel::Paper => {
+                    let chol = Cholesky::new_regularised(&scaled(b * b), d, scale);
+                    let outs = run_chains(post, &chol, q_next, &st, &chains, o, next_stage as u64, progress);
+                    let mix =
+                        Mixing { steps: 1 + o.burn_in, correlation: f64::NAN, acc_ind: f64::NAN, acc_rw: f64::NAN };
+                    break (q_next, ws, rel, chains, distinct, outs, mix, chol.jitter, b);
+                }
+                Kernel::Adaptive => {
+                    let ind = Cholesky::new_regularised(&scaled(o.independent_inflation), d, scale);
+                    let rw = Cholesky::new_regularised(&scaled(b * b * 2.38 * 2.38 / d as f64), d, scale);
+                    let jitter = ind.jitter.max(rw.jitter);
+                    let mut proposal = Mixture::single(mean, ind);
+                    if lookahead {
+                        proposal.add_lookahead(&st.samples, &ln_w, &st.ln_likelihood, dq, o.independent_inflation, scale);
+                    }
+                    let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
+                    let give_up_below = (!lookahead && o.lookahead_acceptance > 0.0).then_some(o.lookahead_acceptance);
+                    let stage = next_stage as u64;
+                    match mutate_adaptive(post, o, (&proposal, &rw), q_next, &st, &starts, stage, give_up_below, progress)
+                    {
+                        Some((outs, mix)) => break (q_next, ws, rel, chains, distinct, outs, mix, jitter, b),
+                        None => {
+                            progress.end(&format!(
+                                "stage {next_stage}: independent proposals accepted below {}: starting over with \
+                                 gentler tempering and look-ahead proposals",
+                                o.lookahead_acceptance
+                            ));
+                            lookahead = true;
+                        }
+                    }
+                }
+            }
+        };
         let ln_s = ws.ln_mean;
-        // Normalised weights w/w̄ and the evidence-error terms.
-        let rel: Vec<f64> = ln_w.iter().map(|&l| (l - ln_s).exp()).collect();
+        // The evidence-error terms.
         let mut parent_sum = vec![0.0; st.influence.len().max(n)];
         for i in 0..n {
             let di = (rel[i] - 1.0) / n as f64;
@@ -341,47 +426,6 @@ impl Tmcmc {
             parent_sum[st.parent[i] as usize] += di;
         }
         st.var_parent += parent_sum.iter().map(|v| v * v).sum::<f64>();
-
-        // Proposal covariance from the weighted samples Σ.
-        let (mean, cov_w) = weighted_mean_cov(&st.samples, &rel);
-        let b = st.scale;
-        let scale = st.samples.iter().flatten().fold(0.0f64, |a, v| a.max(v.abs()));
-        let scaled = |f: f64| -> Vec<f64> { cov_w.iter().map(|v| v * f).collect() };
-
-        // Resampling and chain starts.
-        let mut rng = stream(o.seed, next_stage as u64, STAGE_STREAM);
-        let counts = multinomial_counts(&rel, n, &mut rng);
-        let distinct = counts.iter().filter(|c| **c > 0).count();
-        let max_len = match o.kernel {
-            Kernel::Paper => o.max_chain_length.unwrap_or(usize::MAX),
-            Kernel::Adaptive => 1,
-        };
-        let mut chains: Vec<(usize, usize)> = Vec::with_capacity(distinct);
-        for (k, &c) in counts.iter().enumerate() {
-            let mut left = c;
-            while left > 0 {
-                let len = left.min(max_len);
-                chains.push((k, len));
-                left -= len;
-            }
-        }
-        progress.begin(&format!("stage {next_stage}, q = {q_next:.4e}"), n as u64);
-        let (outs, mix, jitter) = match o.kernel {
-            Kernel::Paper => {
-                let chol = Cholesky::new_regularised(&scaled(b * b), d, scale);
-                let outs = run_chains(post, &chol, q_next, &st, &chains, o, next_stage as u64, progress);
-                let mix = Mixing { steps: 1 + o.burn_in, correlation: f64::NAN, acc_ind: f64::NAN, acc_rw: f64::NAN };
-                (outs, mix, chol.jitter)
-            }
-            Kernel::Adaptive => {
-                let ind = Cholesky::new_regularised(&scaled(o.independent_inflation), d, scale);
-                let rw = Cholesky::new_regularised(&scaled(b * b * 2.38 * 2.38 / d as f64), d, scale);
-                let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
-                let (outs, mix) =
-                    mutate_adaptive(post, o, (&mean, &ind, &rw), q_next, &st, &starts, next_stage as u64, progress);
-                (outs, mix, ind.jitter.max(rw.jitter))
-            }
-        };
 
         let mut samples = Vec::with_capacity(n);
         let mut ln_likelihood = Vec::with_capacity(n);
@@ -716,6 +760,15 @@ fn is_legacy_inflation(f: &f64) -> bool {
 }
 /// Adaptive kernel: acceptance rate the random-walk scale is steered to between stages.
 const WALK_ACCEPTANCE: f64 = 0.3;
+/// Adaptive kernel, a stage started over with look-ahead proposals: its exponent is chosen
+/// for this fraction of `target_cov` (gentler stages give the mutation more sweeps per
+/// unit of tempering).
+const LOOKAHEAD_COV: f64 = 0.7;
+
+/// `lookahead_acceptance` before it was an option: no look-ahead.
+fn is_legacy_lookahead(a: &f64) -> bool {
+    *a == 0.0
+}
 
 /// How a stage's mutation went.
 struct Mixing {
@@ -727,20 +780,23 @@ struct Mixing {
 
 /// The adaptive kernel: every resampled copy c (starting at `starts[c]`) is its own chain
 /// with stream (seed, stage, c). Sweeps of one Metropolis step per chain, each step an
-/// independent proposal from N(mean, `ind`) with probability `independent_fraction`, else a
-/// random-walk step with covariance `rw`, until every parameter's correlation between the
-/// chains' starts and current states is at most `decorrelation` (or `max_steps`).
+/// independent proposal from the mixture `ind` with probability `independent_fraction`,
+/// else a random-walk step with covariance `rw`, until every parameter's correlation
+/// between the chains' starts and current states is at most `decorrelation` (or
+/// `max_steps`). `None` if `give_up_below` is given and the first sweep's independent
+/// proposals were accepted less often than that.
 #[allow(clippy::too_many_arguments)]
 fn mutate_adaptive<T: Target>(
     post: &T,
     o: &TmcmcOptions,
-    (mean, ind, rw): (&[f64], &Cholesky, &Cholesky),
+    (ind, rw): (&Mixture, &Cholesky),
     q: f64,
     st: &TmcmcState,
     starts: &[usize],
     stage: u64,
+    give_up_below: Option<f64>,
     progress: &dyn Progress,
-) -> (Vec<ChainOut>, Mixing) {
+) -> Option<(Vec<ChainOut>, Mixing)> {
     struct Chain {
         x: Vec<f64>,
         ll: f64,
@@ -769,7 +825,7 @@ fn mutate_adaptive<T: Target>(
             slot: 0,
         })
         .collect();
-    let d = mean.len();
+    let d = post.dim();
     let n = chains.len();
     let x0: Vec<Vec<f64>> = chains.iter().map(|c| c.x.clone()).collect();
     let mut steps = 0;
@@ -779,8 +835,8 @@ fn mutate_adaptive<T: Target>(
             let pick: f64 = c.rng.random();
             let independent = pick < o.independent_fraction;
             let (y, ln_q) = if independent {
-                let y = ind.sample(mean, &mut c.rng);
-                let ln_q = ind.mvn_ln_pdf(mean, &c.x) - ind.mvn_ln_pdf(mean, &y);
+                let (y, _) = ind.sample(&mut c.rng);
+                let ln_q = ind.ln_pdf(&c.x) - ind.ln_pdf(&y);
                 (y, ln_q)
             } else {
                 (rw.sample(&c.x, &mut c.rng), 0.0)
@@ -800,6 +856,14 @@ fn mutate_adaptive<T: Target>(
             }
         }
         steps += 1;
+        if let Some(min) = give_up_below
+            && steps == 1
+        {
+            let (p, a) = chains.iter().fold((0u64, 0u64), |(p, a), c| (p + c.counts[0], a + c.counts[1]));
+            if p > 0 && (a as f64) < min * p as f64 {
+                return None;
+            }
+        }
         // Largest |correlation| between start and current value over the parameters.
         corr = 0.0f64;
         for j in 0..d {
@@ -842,7 +906,7 @@ fn mutate_adaptive<T: Target>(
             outside: c.counts[4],
         })
         .collect();
-    (outs, mix)
+    Some((outs, mix))
 }
 
 struct ChainOut {
