@@ -14,6 +14,12 @@
 //!    `max_chain_length`) targeting f_{j+1} ∝ prior × L^{q_{j+1}}; every chain state is a
 //!    sample of stage j+1. Proposals outside the prior support are rejected unevaluated.
 //!
+//! The default (`kernel = "adaptive"`) instead mutates every resampled copy on its own,
+//! with independent proposals from a Gaussian fitted to the weighted samples (plus, on a
+//! stage whose first sweep accepts few of them, look-ahead components and a gentler
+//! exponent: a funnel's neck; see [`TmcmcOptions::lookahead_acceptance`]) and random-walk
+//! steps, for as many sweeps as it takes to decorrelate.
+//!
 //! The run stops when q = 1: the samples of that stage are the posterior. Reaching
 //! `max_stages` first is an error (`finish` fails; the observer has seen every stage).
 //!
