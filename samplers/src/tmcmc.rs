@@ -409,11 +409,11 @@ impl Tmcmc {
                     let stage = next_stage as u64;
                     match mutate_adaptive(post, o, (&proposal, &rw), q_next, &st, &starts, stage, give_up_below, progress)
                     {
-                        Some((outs, mix)) => break (q_next, ws, rel, chains, distinct, outs, mix, jitter, b),
-                        None => {
+                        Ok((outs, mix)) => break (q_next, ws, rel, chains, distinct, outs, mix, jitter, b),
+                        Err(acc) => {
                             progress.end(&format!(
-                                "stage {next_stage}: independent proposals accepted below {}: starting over with \
-                                 gentler tempering and look-ahead proposals",
+                                "stage {next_stage}: {acc:.2} of the independent proposals accepted (< {}): \
+                                 starting over with gentler tempering and look-ahead proposals",
                                 o.lookahead_acceptance
                             ));
                             lookahead = true;
@@ -789,8 +789,8 @@ struct Mixing {
 /// independent proposal from the mixture `ind` with probability `independent_fraction`,
 /// else a random-walk step with covariance `rw`, until every parameter's correlation
 /// between the chains' starts and current states is at most `decorrelation` (or
-/// `max_steps`). `None` if `give_up_below` is given and the first sweep's independent
-/// proposals were accepted less often than that.
+/// `max_steps`). `Err(acceptance)` if `give_up_below` is given and the first sweep's
+/// independent proposals were accepted less often than that.
 #[allow(clippy::too_many_arguments)]
 fn mutate_adaptive<T: Target>(
     post: &T,
@@ -802,7 +802,7 @@ fn mutate_adaptive<T: Target>(
     stage: u64,
     give_up_below: Option<f64>,
     progress: &dyn Progress,
-) -> Option<(Vec<ChainOut>, Mixing)> {
+) -> Result<(Vec<ChainOut>, Mixing), f64> {
     struct Chain {
         x: Vec<f64>,
         ll: f64,
@@ -867,7 +867,7 @@ fn mutate_adaptive<T: Target>(
         {
             let (p, a) = chains.iter().fold((0u64, 0u64), |(p, a), c| (p + c.counts[0], a + c.counts[1]));
             if p > 0 && (a as f64) < min * p as f64 {
-                return None;
+                return Err(a as f64 / p as f64);
             }
         }
         // Largest |correlation| between start and current value over the parameters.
@@ -912,7 +912,7 @@ fn mutate_adaptive<T: Target>(
             outside: c.counts[4],
         })
         .collect();
-    Some((outs, mix))
+    Ok((outs, mix))
 }
 
 struct ChainOut {
