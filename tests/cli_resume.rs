@@ -45,7 +45,7 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     let t0 = Instant::now();
     assert_ok(&run_in(d, &["run", cfg, "--out", "ref", "-q"]));
     let reference_time = t0.elapsed();
-    let ref_stages = std::fs::read_dir(d.join("ref/stages")).unwrap().count();
+    let ref_stages = stage_files(&d.join("ref"));
     assert!(ref_stages >= 4, "the problem is too easy for this test: {ref_stages} stages");
 
     let mut child = pisces()
@@ -70,7 +70,7 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     assert!(!status.success());
     assert!(!d.join("cut/summary.json").exists(), "the killed run wrote a summary");
     assert!(!d.join("cut/samples.csv").exists(), "the killed run wrote samples.csv");
-    let cut_stages = std::fs::read_dir(d.join("cut/stages")).unwrap().count();
+    let cut_stages = stage_files(&d.join("cut"));
     assert!(cut_stages < ref_stages, "killed after {cut_stages} of {ref_stages} stages");
 
     let o = run_in(d, &["run", cfg, "--out", "cut", "--resume"]);
@@ -79,16 +79,27 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     assert_same_results(&d.join("ref"), &d.join("cut"));
 
     // timing.json keeps the killed invocation's time (written after every step) beside the
-    // resumed one's, and adds them up; their steps make up the whole run.
+    // resumed one's, and adds them up; their steps make up the whole run (and at most one
+    // more, below).
     let t: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("cut/timing.json")).unwrap()).unwrap();
     let inv = t["invocations"].as_array().unwrap();
     assert_eq!(inv.len(), 2, "{t}");
     let steps: u64 = inv.iter().map(|i| i["steps_run"].as_u64().unwrap()).sum();
     assert!(inv[0]["steps_run"].as_u64().unwrap() >= 1, "{t}");
-    assert_eq!(steps as usize, ref_stages, "{t}");
+    // The killed invocation may have recorded a step whose checkpoint it did not live to
+    // write (timing.json is written just before the checkpoint); the resumed run redoes it.
+    assert!(steps as usize == ref_stages || steps as usize == ref_stages + 1, "{ref_stages} stages: {t}");
     let total: f64 = inv.iter().map(|i| i["seconds"].as_f64().unwrap()).sum();
     assert!((t["total_seconds"].as_f64().unwrap() - total).abs() < 1e-9, "{t}");
     assert!(inv[0]["seconds"].as_f64().unwrap() > 0.0, "{t}");
+}
+
+/// The number of stage files (`stages/stage_*.csv`; the directory also holds their checksums).
+fn stage_files(run: &Path) -> usize {
+    std::fs::read_dir(run.join("stages"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("stage_"))
+        .count()
 }
 
 fn line_run(d: &Path) {
