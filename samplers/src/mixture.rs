@@ -91,11 +91,13 @@ impl Mixture {
         } else {
             let u: f64 = rng.random();
             let mut c = 0.0;
-            self.weights.iter().position(|w| {
-                c += w;
-                u < c
-            })
-            .unwrap_or(self.len() - 1)
+            self.weights
+                .iter()
+                .position(|w| {
+                    c += w;
+                    u < c
+                })
+                .unwrap_or(self.len() - 1)
         };
         (self.chols[k].sample(&self.means[k], rng), k)
     }

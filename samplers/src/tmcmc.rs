@@ -402,13 +402,29 @@ impl Tmcmc {
                     let jitter = ind.jitter.max(rw.jitter);
                     let mut proposal = Mixture::single(mean, ind);
                     if lookahead {
-                        proposal.add_lookahead(&st.samples, &ln_w, &st.ln_likelihood, dq, o.independent_inflation, scale);
+                        proposal.add_lookahead(
+                            &st.samples,
+                            &ln_w,
+                            &st.ln_likelihood,
+                            dq,
+                            o.independent_inflation,
+                            scale,
+                        );
                     }
                     let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
                     let give_up_below = (!lookahead && o.lookahead_acceptance > 0.0).then_some(o.lookahead_acceptance);
                     let stage = next_stage as u64;
-                    match mutate_adaptive(post, o, (&proposal, &rw), q_next, &st, &starts, stage, give_up_below, progress)
-                    {
+                    match mutate_adaptive(
+                        post,
+                        o,
+                        (&proposal, &rw),
+                        q_next,
+                        &st,
+                        &starts,
+                        stage,
+                        give_up_below,
+                        progress,
+                    ) {
                         Ok((outs, mix)) => break (q_next, ws, rel, chains, distinct, outs, mix, jitter, b),
                         Err(acc) => {
                             progress.end(&format!(

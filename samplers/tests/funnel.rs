@@ -68,7 +68,8 @@ impl pisces_core::Prior for LogPrior {
     fn sample(&self, rng: &mut pisces_core::Stream) -> Vec<f64> {
         use rand::RngExt;
         use rand_distr::{Distribution, StandardNormal};
-        let mut v: Vec<f64> = (0..4).map(|_| PRIOR_SD * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)).collect();
+        let mut v: Vec<f64> =
+            (0..4).map(|_| PRIOR_SD * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng)).collect();
         let u: f64 = rng.random();
         v.push((S_MAX * (1.0 - u)).ln());
         v
@@ -84,11 +85,8 @@ impl Likelihood for Cubic {
     }
     fn ln_likelihood(&self, t: &[f64]) -> Result<f64, ModelError> {
         let sigma = if self.log { t[4].exp() } else { t[4] } * BETA;
-        let ss: f64 = tau()
-            .iter()
-            .zip(Y)
-            .map(|(&x, y)| (y - (t[0] + x * (t[1] + x * (t[2] + x * t[3])))).powi(2))
-            .sum();
+        let ss: f64 =
+            tau().iter().zip(Y).map(|(&x, y)| (y - (t[0] + x * (t[1] + x * (t[2] + x * t[3])))).powi(2)).sum();
         let n = Y.len() as f64;
         Ok(-0.5 * ss / (sigma * sigma) - n * sigma.ln() - 0.5 * n * (2.0 * std::f64::consts::PI).ln())
     }
@@ -144,7 +142,8 @@ impl Exact {
                 let sig = (i as f64 + 0.5) * h * BETA;
                 let var = sig * sig;
                 // L^b = (2π var)^{n(1−b)/2} b^{−n/2} N(y; Xc, var/b I).
-                0.5 * n * (1.0 - b) * (2.0 * std::f64::consts::PI * var).ln() - 0.5 * n * b.ln() + ln_marginal(var / b)
+                0.5 * n * (1.0 - b) * (2.0 * std::f64::consts::PI * var).ln() - 0.5 * n * b.ln()
+                    + ln_marginal(var / b)
                     + (h / S_MAX).ln()
             })
             .collect();
@@ -243,7 +242,9 @@ fn funnel_table() {
         exact.s_quantile(0.5),
         exact.s_quantile(0.95)
     );
-    println!("| kernel | parameter | mean error | sd of error | worst error | mean reported s.e. | s median | s q95 | evaluations |");
+    println!(
+        "| kernel | parameter | mean error | sd of error | worst error | mean reported s.e. | s median | s q95 | evaluations |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|");
     let paper = |seed| TmcmcOptions { kernel: pisces_samplers::tmcmc::Kernel::Paper, ..old_default(seed) };
     let target_cov = |seed| TmcmcOptions { target_cov: 0.5, ..old_default(seed) };
