@@ -7,19 +7,6 @@ use cli_common::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Compile a C plug-in (relative to the repository root) into `dir/lib{name}.so`.
-fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
-    let out = dir.join(format!("lib{name}.so"));
-    let mut c = Command::new("cc");
-    c.args(["-O2", "-shared", "-fPIC", "-I"]).arg(root().join("include")).arg(root().join(src));
-    for d in defines {
-        c.arg(format!("-D{d}"));
-    }
-    let o = c.arg("-o").arg(&out).arg("-lm").output().expect("the system C compiler `cc` runs");
-    assert!(o.status.success(), "cc failed: {}", String::from_utf8_lossy(&o.stderr));
-    out
-}
-
 /// Posterior mean of `name` in a run directory's summary.json.
 fn mean(run: &Path, name: &str) -> f64 {
     let s = read_json(&run.join("summary.json"));

@@ -1,14 +1,13 @@
-//! Every sampler on analytic targets, through the one shared harness (tests/harness).
+//! Every sampler on analytic targets, through the one shared harness (the `pisces-harness`
+//! crate, harness/).
 //!
 //! Problems are the configurations in examples/toy (the same files `pisces run` takes);
 //! the exact answers come from `pisces_models::toy::analytic` of the same tables.
 //! Seeds are fixed, so every number printed here is reproducible; tolerances and their
-//! Monte Carlo derivation are described in tests/harness/mod.rs and at each test.
+//! Monte Carlo derivation are described in the harness crate (harness/src/lib.rs) and at each test.
 //! `cargo test --release --test samplers -- --nocapture` prints the reports.
 
-mod harness;
-
-use harness::{Check, EssMethod, Reference, Setup, Tolerances, check, evidence_check};
+use pisces_harness::{Check, EssMethod, Reference, Report, Setup, Tolerances, check, evidence_check, mc_se};
 use pisces_models as _;
 use pisces_samplers::evidence::bridge_sampling;
 
@@ -61,8 +60,7 @@ fn metropolis_linear_gaussian_2d_and_6d() {
 /// of the exact ln Z (the same budget as TMCMC's own estimate at N = 2000).
 #[test]
 fn bridge_sampling_linear_gaussian() {
-    let mut report =
-        harness::Report { label: "bridge sampling".into(), sampler: "bridge".into(), samples: 0, checks: vec![] };
+    let mut report = Report::new("bridge sampling", "bridge");
     for name in ["linear_gaussian_2d", "linear_gaussian_6d"] {
         for (label, overrides) in [("tmcmc", vec![]), ("metropolis", vec![METROPOLIS])] {
             let s = Setup::example(name, &overrides);
@@ -229,8 +227,8 @@ fn tmcmc_mean_standard_errors_are_calibrated() {
 #[test]
 fn inflation_se_scales_as_stated() {
     let x: Vec<f64> = (0..1000).map(|i| ((i * 7919) % 1000) as f64 / 1000.0).collect();
-    let a = harness::mc_se(&x, EssMethod::Inflation(1.0));
-    let b = harness::mc_se(&x, EssMethod::Inflation(4.0));
+    let a = mc_se(&x, EssMethod::Inflation(1.0));
+    let b = mc_se(&x, EssMethod::Inflation(4.0));
     assert!((b / a - 2.0).abs() < 1e-12);
 }
 
@@ -242,8 +240,7 @@ fn inflation_se_scales_as_stated() {
 #[test]
 fn model_comparison_picks_the_true_polynomial_degree() {
     use pisces_samplers::{Candidate, compare};
-    let mut report =
-        harness::Report { label: "polynomial classes".into(), sampler: "tmcmc".into(), samples: 0, checks: vec![] };
+    let mut report = Report::new("polynomial classes", "tmcmc");
     let mut estimated = Vec::new();
     let mut exact = Vec::new();
     for k in 1..=3 {

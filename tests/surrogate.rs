@@ -1,5 +1,5 @@
 //! Surrogate-accelerated TMCMC (`[sampler.surrogate]`) on analytic targets, through the
-//! shared harness (tests/harness): moments within the harness's Monte Carlo tolerances
+//! shared harness (the `pisces-harness` crate): moments within the harness's Monte Carlo tolerances
 //! (4 batch-means standard errors), ln Z within 0.15 of the exact value, and at most 10 %
 //! of the model evaluations of a plain TMCMC run with the same N (the paper's kernel, the
 //! cheapest plain setting). Also: bit-identical output for 1 and 2 threads, byte-identical
@@ -8,9 +8,7 @@
 //!
 //! `cargo test --release --test surrogate -- --nocapture` prints the reports and ratios.
 
-mod harness;
-
-use harness::{Reference, Setup, Tolerances, check};
+use pisces_harness::{Reference, Setup, Tolerances, check};
 use pisces_core::{
     DataLikelihood, Dataset, DatasetMeta, ForwardModel, ModelError, NoiseConfig, OutputLayout, Posterior, ProductPrior,
     Sigma, Univariate,

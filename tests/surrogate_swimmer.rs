@@ -11,9 +11,7 @@
 //!
 //! `cargo test --release --test surrogate_swimmer -- --nocapture` prints the reports.
 
-mod harness;
-
-use harness::{Reference, Tolerances, check};
+use pisces_harness::{Reference, Tolerances, check};
 use pisces_core::config::read_table;
 use pisces_core::{BuildContext, Dataset, Posterior, ProblemConfig};
 use pisces_models as _;

@@ -7,10 +7,7 @@
 //! (1: the adaptive kernel instead of the paper's) from the
 //! environment (it is a plain program, not library code).
 
-#[path = "../tests/common/mod.rs"]
-mod common;
-
-use common::{LinearGaussian, moments};
+use pisces_harness::{LinearGaussian, moments};
 use pisces_samplers::driver::{self, no_observer};
 use pisces_samplers::tmcmc::Kernel;
 use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};

@@ -1,9 +1,7 @@
 //! The driver: checkpoint round trip, resume identity, corrupt and foreign checkpoints,
 //! thread-count independence.
 
-mod common;
-
-use common::LinearGaussian;
+use pisces_harness::LinearGaussian;
 use pisces_core::Posterior;
 use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer};
 use pisces_samplers::{

@@ -7,9 +7,7 @@
 //!
 //! `kernel_meets_its_targets` (CI) runs the adaptive kernel on the concentrated 4-D
 //! problem with 20 seeds and asserts the targets with Monte Carlo slack (stated there).
-mod common;
-
-use common::{LinearGaussian, moments};
+use pisces_harness::{LinearGaussian, moments};
 use pisces_samplers::driver::{self, no_observer};
 use pisces_samplers::tmcmc::Kernel;
 use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};

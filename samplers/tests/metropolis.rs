@@ -1,8 +1,6 @@
 //! Metropolis mechanics (thinning); accuracy is checked by the shared harness in
 //! tests/samplers.rs.
-mod common;
-
-use common::LinearGaussian;
+use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::{self, no_observer};
 use pisces_samplers::{Metropolis, MetropolisOptions, Silent};
 

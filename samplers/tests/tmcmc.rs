@@ -2,9 +2,7 @@
 //! evidence accuracy on analytic targets is checked by the shared harness in
 //! tests/samplers.rs. The coverage measurements of docs/evidence.md are the example
 //! `explore_tmcmc` (`cargo run --release -p pisces-samplers --example explore_tmcmc`).
-mod common;
-
-use common::LinearGaussian;
+use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::{self, no_observer};
 use pisces_samplers::tmcmc::Kernel;
 use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};

@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 pub enum Estimate {
     /// `tmcmc` if every run has it, else `bridge` if every run has that.
     Auto,
-    /// TMCMC's own estimate (product of the stages' mean weights).
+    /// TMCMC's own estimate (product of the stages' mean weights; for the surrogate
+    /// sampler, its exact-corrected estimate `tmcmc_surrogate`).
     Tmcmc,
     /// Bridge sampling from the posterior samples (`pisces run --bridge`).
     Bridge,
@@ -131,39 +132,45 @@ fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
     Ok(raw.into_iter().map(|p| p / total).collect())
 }
 
-fn method(args: &Args, summaries: &[(PathBuf, Summary)]) -> anyhow::Result<&'static str> {
-    let all = |m: &str| summaries.iter().all(|(_, s)| s.log_evidence.contains_key(m));
+/// The summary key of a run's estimate of `family`: TMCMC's own is `tmcmc`, or
+/// `tmcmc_surrogate` for the surrogate sampler (exact-corrected, docs/surrogate.md).
+fn key(s: &Summary, family: &str) -> Option<&'static str> {
+    let keys: &[&'static str] = if family == "tmcmc" { &["tmcmc", "tmcmc_surrogate"] } else { &["bridge"] };
+    keys.iter().copied().find(|k| s.log_evidence.contains_key(*k))
+}
+
+/// The summary key of every run's estimate, and the method's name for the output (the
+/// distinct keys, joined by " and ").
+fn method(args: &Args, summaries: &[(PathBuf, Summary)]) -> anyhow::Result<(Vec<&'static str>, String)> {
+    let keys = |m: &str| summaries.iter().map(|(_, s)| key(s, m)).collect::<Option<Vec<_>>>();
     let missing = |m: &str| {
         summaries
             .iter()
-            .filter(|(_, s)| !s.log_evidence.contains_key(m))
+            .filter(|(_, s)| key(s, m).is_none())
             .map(|(d, _)| d.display().to_string())
             .collect::<Vec<_>>()
             .join(", ")
     };
-    match args.evidence {
+    let found = match args.evidence {
         Estimate::Tmcmc | Estimate::Bridge => {
             let m = if args.evidence == Estimate::Tmcmc { "tmcmc" } else { "bridge" };
-            if all(m) {
-                Ok(m)
-            } else {
-                Err(bad_input(format!("--evidence {m}: no `{m}` log-evidence in the summary.json of {}", missing(m))))
-            }
+            keys(m).ok_or_else(|| {
+                bad_input(format!("--evidence {m}: no `{m}` log-evidence in the summary.json of {}", missing(m)))
+            })?
         }
-        Estimate::Auto => {
-            for m in ["tmcmc", "bridge"] {
-                if all(m) {
-                    return Ok(m);
-                }
-            }
-            Err(bad_input(format!(
+        Estimate::Auto => keys("tmcmc").or_else(|| keys("bridge")).ok_or_else(|| {
+            bad_input(format!(
                 "no log-evidence estimate common to every run (tmcmc missing in {}; bridge missing in {}); \
                  run TMCMC, or `pisces run --bridge`",
                 missing("tmcmc"),
                 missing("bridge")
-            )))
-        }
-    }
+            ))
+        })?,
+    };
+    let mut distinct: Vec<&str> = found.clone();
+    distinct.sort();
+    distinct.dedup();
+    Ok((found, distinct.join(" and ")))
 }
 
 /// Bayes factors compare models of the same data: refuse runs whose data differ.
@@ -203,14 +210,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let summaries: Vec<(PathBuf, Summary)> =
         args.runs.iter().map(|d| read_summary(d).map(|s| (d.clone(), s))).collect::<anyhow::Result<_>>()?;
     check_same_data(&summaries)?;
-    let method = method(&args, &summaries)?;
+    let (keys, method) = method(&args, &summaries)?;
     let candidates: Vec<Candidate> = summaries
         .iter()
         .zip(&names)
         .zip(&priors)
-        .map(|(((_, s), name), &p)| Candidate {
+        .zip(&keys)
+        .map(|((((_, s), name), &p), &key)| Candidate {
             name: name.clone(),
-            log_evidence: LogEvidence::from(s.log_evidence[method]),
+            log_evidence: LogEvidence::from(s.log_evidence[key]),
             prior_probability: p,
         })
         .collect();

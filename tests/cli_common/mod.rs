@@ -91,3 +91,16 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap()
 }
+
+/// Compile a C plug-in (relative to the repository root) into `dir/lib{name}.so`.
+pub fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
+    let out = dir.join(format!("lib{name}.so"));
+    let mut c = Command::new("cc");
+    c.args(["-O2", "-shared", "-fPIC", "-I"]).arg(root().join("include")).arg(root().join(src));
+    for d in defines {
+        c.arg(format!("-D{d}"));
+    }
+    let o = c.arg("-o").arg(&out).arg("-lm").output().expect("the system C compiler `cc` runs");
+    assert!(o.status.success(), "cc failed: {}", String::from_utf8_lossy(&o.stderr));
+    out
+}

@@ -1,10 +1,12 @@
-//! Test support: a linear-Gaussian problem with analytic evidence and posterior.
-#![allow(dead_code)]
+//! A linear-Gaussian problem built in code, of any dimension, with its exact answers.
 
+use crate::Reference;
 use pisces_core::{Likelihood, ModelError, Posterior, ProductPrior, Univariate};
+use pisces_models::toy::linear_gaussian::{GaussianPosterior, analytic_posterior};
+use pisces_samplers::SampleSet;
 use rand_distr::{Distribution, StandardNormal};
 
-/// y = A θ + ε, ε ~ N(0, σ² I); prior θ_k ~ N(μ_k, s_k²).
+/// y = A θ + ε, ε ~ N(0, σ² I); prior θ_k ~ N(μ_k, s_k²); parameters `t0, t1, …`.
 #[derive(Debug, Clone)]
 pub struct LinearGaussian {
     pub a: Vec<Vec<f64>>,
@@ -41,37 +43,9 @@ impl Likelihood for LinearGaussian {
     }
 }
 
-/// Solve a symmetric positive-definite system by Cholesky; returns (solution columns, ln det).
-fn spd_solve(a: &[Vec<f64>], b: &[Vec<f64>]) -> (Vec<Vec<f64>>, f64) {
-    let n = a.len();
-    let mut l = vec![vec![0.0; n]; n];
-    for i in 0..n {
-        for j in 0..=i {
-            let s = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
-            l[i][j] = if i == j { s.sqrt() } else { s / l[j][j] };
-        }
-    }
-    let ln_det = 2.0 * (0..n).map(|i| l[i][i].ln()).sum::<f64>();
-    let sol = b
-        .iter()
-        .map(|col| {
-            let mut z = vec![0.0; n];
-            for i in 0..n {
-                z[i] = (col[i] - (0..i).map(|k| l[i][k] * z[k]).sum::<f64>()) / l[i][i];
-            }
-            let mut x = vec![0.0; n];
-            for i in (0..n).rev() {
-                x[i] = (z[i] - (i + 1..n).map(|k| l[k][i] * x[k]).sum::<f64>()) / l[i][i];
-            }
-            x
-        })
-        .collect();
-    (sol, ln_det)
-}
-
 impl LinearGaussian {
     /// A problem in `d` dimensions with `m` observations, a correlated design, data drawn
-    /// from θ* = prior mean + prior sd (seeded).
+    /// from θ* = prior mean + 0.7 prior sd (seeded).
     pub fn new(d: usize, m: usize, sigma: f64, seed: u64) -> Self {
         let mut rng = pisces_core::rng::stream(seed, 1234, 0);
         let a: Vec<Vec<f64>> = (0..m)
@@ -99,6 +73,7 @@ impl LinearGaussian {
         self.prior_mean.len()
     }
 
+    /// The posterior: normal priors times this likelihood.
     pub fn posterior(&self) -> Posterior {
         let prior = ProductPrior::new(
             self.prior_mean
@@ -108,60 +83,42 @@ impl LinearGaussian {
                 .map(|(k, (m, s))| (format!("t{k}"), Univariate::Normal { mean: *m, sd: *s }))
                 .collect(),
         )
-        .unwrap();
-        Posterior::new(Box::new(prior), Box::new(self.clone())).unwrap()
+        .expect("normal priors with sd > 0");
+        Posterior::new(Box::new(prior), Box::new(self.clone())).expect("prior and likelihood name the same parameters")
     }
 
-    /// Analytic ln Z: y ~ N(A μ, σ² I + A S Aᵀ).
+    /// The exact posterior and evidence (`pisces_models::toy::linear_gaussian::analytic_posterior`).
+    fn exact(&self) -> GaussianPosterior {
+        let sigma = vec![self.sigma; self.y.len()];
+        analytic_posterior(&self.a, &sigma, &self.y, &self.prior_mean, &self.prior_sd)
+            .unwrap_or_else(|e| panic!("linear-Gaussian problem: {e}"))
+    }
+
+    /// Exact ln Z: y ~ N(A μ, σ² I + A S Aᵀ).
     pub fn ln_evidence(&self) -> f64 {
-        let m = self.y.len();
-        let d = self.dim();
-        let cov: Vec<Vec<f64>> = (0..m)
-            .map(|i| {
-                (0..m)
-                    .map(|j| {
-                        let s: f64 = (0..d).map(|k| self.a[i][k] * self.a[j][k] * self.prior_sd[k].powi(2)).sum();
-                        s + if i == j { self.sigma * self.sigma } else { 0.0 }
-                    })
-                    .collect()
-            })
-            .collect();
-        let r: Vec<f64> =
-            (0..m).map(|i| self.y[i] - (0..d).map(|k| self.a[i][k] * self.prior_mean[k]).sum::<f64>()).collect();
-        let (sol, ln_det) = spd_solve(&cov, std::slice::from_ref(&r));
-        let quad: f64 = sol[0].iter().zip(&r).map(|(a, b)| a * b).sum();
-        -0.5 * (quad + ln_det + m as f64 * (2.0 * std::f64::consts::PI).ln())
+        self.exact().log_evidence
     }
 
-    /// Analytic posterior mean and covariance (rows).
+    /// Exact posterior mean and covariance (rows).
     pub fn posterior_moments(&self) -> (Vec<f64>, Vec<Vec<f64>>) {
-        let d = self.dim();
-        let s2 = self.sigma * self.sigma;
-        let prec: Vec<Vec<f64>> = (0..d)
-            .map(|i| {
-                (0..d)
-                    .map(|j| {
-                        let s: f64 = self.a.iter().map(|row| row[i] * row[j]).sum::<f64>() / s2;
-                        s + if i == j { 1.0 / self.prior_sd[i].powi(2) } else { 0.0 }
-                    })
-                    .collect()
-            })
-            .collect();
-        let b: Vec<f64> = (0..d)
-            .map(|i| {
-                self.prior_mean[i] / self.prior_sd[i].powi(2)
-                    + self.a.iter().zip(&self.y).map(|(row, y)| row[i] * y).sum::<f64>() / s2
-            })
-            .collect();
-        let eye: Vec<Vec<f64>> = (0..d).map(|i| (0..d).map(|j| if i == j { 1.0 } else { 0.0 }).collect()).collect();
-        let mut cols = vec![b];
-        cols.extend(eye);
-        let (sol, _) = spd_solve(&prec, &cols);
-        (sol[0].clone(), sol[1..].to_vec())
+        let e = self.exact();
+        (e.mean, e.cov)
+    }
+
+    /// The exact answer as a harness [`Reference`].
+    pub fn reference(&self) -> Reference {
+        let e = self.exact();
+        Reference {
+            names: self.param_names(),
+            mean: e.mean,
+            cov: e.cov,
+            log_evidence: Some(e.log_evidence),
+            modes: None,
+        }
     }
 }
 
-/// Sample mean and covariance (rows).
+/// Sample mean and covariance (rows, divisor n − 1).
 pub fn moments(samples: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
     let n = samples.len() as f64;
     let d = samples[0].len();
@@ -176,10 +133,12 @@ pub fn moments(samples: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
     (mean, cov)
 }
 
-/// Exact posterior draws of a linear-Gaussian problem, as a SampleSet (evaluates ln L).
-pub fn exact_posterior(p: &LinearGaussian, post: &Posterior, n: usize, seed: u64) -> pisces_samplers::SampleSet {
+/// `n` exact, independent posterior draws of a linear-Gaussian problem (seeded), with
+/// their ln L and ln π from `post`.
+pub fn exact_posterior(p: &LinearGaussian, post: &Posterior, n: usize, seed: u64) -> SampleSet {
     let (m, c) = p.posterior_moments();
     let d = m.len();
+    // Cholesky factor of the posterior covariance (positive definite).
     let mut l = vec![vec![0.0; d]; d];
     for i in 0..d {
         for j in 0..=i {
@@ -196,5 +155,5 @@ pub fn exact_posterior(p: &LinearGaussian, post: &Posterior, n: usize, seed: u64
         .collect();
     let ln_likelihood = samples.iter().map(|s| post.ln_likelihood(s)).collect();
     let ln_prior = samples.iter().map(|s| post.ln_prior(s)).collect();
-    pisces_samplers::SampleSet { samples, ln_likelihood, ln_prior }
+    SampleSet { samples, ln_likelihood, ln_prior }
 }

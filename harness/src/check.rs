@@ -1,145 +1,9 @@
-//! The shared sampler harness: every sampler is validated the same way, on problems whose
-//! answer is known exactly.
-//!
-//! 1. [`Setup::example`] / [`Setup::from_toml`]: a run configuration (a problem plus a
-//!    `[sampler]` table, the format `pisces run` reads) becomes a built
-//!    [`Posterior`], a [`SamplerConfig`] and the exact [`Reference`]
-//!    (`pisces_models::toy::analytic` of the same problem tables). `--set`-style overrides
-//!    (`"sampler.samples=500"`) are applied first.
-//! 2. [`Setup::run`] runs the sampler through `SamplerConfig::run` (the driver).
-//! 3. [`check`] compares the run with a reference and returns a [`Report`]: one [`Check`]
-//!    per posterior mean, covariance entry, log-evidence and mode weight, each with its
-//!    observed error, its Monte Carlo standard error and its tolerance.
-//!
-//! # Tolerances
-//!
-//! Moments: for a statistic g (θᵢ for a mean, (θᵢ − θ̄ᵢ)(θⱼ − θ̄ⱼ) for a covariance entry)
-//! the Monte Carlo standard error of its sample average is se = sqrt(Var̂(g) / ESS_g) and
-//! the tolerance is `k_sigma`·se (k = 4 by default: under a correct sampler and an exact
-//! se, |error| > 4 se has probability 6e-5 per check). ESS_g comes from [`EssMethod`]:
-//!
-//! - Metropolis: Stan's multi-chain ESS of g over the split chains (the run's samples are
-//!   its chains, concatenated in order; `diagnostics.chains` gives their number);
-//! - TMCMC: batch means over the sample order. TMCMC emits each stage's chains in the
-//!   order of their starting sample, so by induction every genealogical subtree (every
-//!   stage-0 "Eve" lineage in particular) is a contiguous block of the final samples. The
-//!   correlation between samples (chain states, resampling duplicates, shared ancestors)
-//!   is therefore between neighbours in this order, and batch means over large contiguous
-//!   batches capture it. We take the larger se of 20 and 40 batches. The batch-means se is
-//!   itself uncertain (19 degrees of freedom: ±16 % relative), which k = 4 absorbs;
-//!   `tmcmc_mean_standard_errors_are_calibrated` in tests/samplers.rs measures the
-//!   coverage of this se over 20 seeds;
-//! - `Inflation(f)`: ESS = N / f, a stated inflation factor.
-//!
-//! Log-evidence: an absolute tolerance (0.15 at N = 2000 for TMCMC by default); the
-//! observed error is also given in units of the reported standard error.
-//! Mode weights: the fraction of samples in each bin of [`ModeWeights`] against the exact
-//! mass, absolute tolerance 0.05 (the binomial se at N = 2000 is ≤ 0.011, so 0.05 allows a
-//! variance inflation up to ~20 for the mode-weight estimate, which TMCMC's weights set
-//! early in the run, on few lineages).
+//! Comparing a run with an exact reference: Monte-Carlo-error tolerances (crate docs).
 
-#![allow(dead_code)]
-
-use pisces_core::config::apply_overrides;
-use pisces_core::{BuildContext, Posterior, ProblemConfig};
-use pisces_models::toy::{self, Analytic, ModeWeights};
+use crate::Reference;
 use pisces_samplers::diagnostics::{ess, split_chains};
-use pisces_samplers::{LogEvidence, RunResult, SamplerConfig, Silent};
+use pisces_samplers::{LogEvidence, RunResult};
 use std::fmt;
-use std::path::{Path, PathBuf};
-
-/// The directory of the toy example configurations.
-pub fn examples_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join("toy")
-}
-
-/// The exact answer a run is compared with.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Reference {
-    pub names: Vec<String>,
-    pub mean: Vec<f64>,
-    pub cov: Vec<Vec<f64>>,
-    pub log_evidence: Option<f64>,
-    pub modes: Option<ModeWeights>,
-}
-
-impl From<Analytic> for Reference {
-    fn from(a: Analytic) -> Self {
-        Reference { names: a.names, mean: a.mean, cov: a.cov, log_evidence: Some(a.log_evidence), modes: a.modes }
-    }
-}
-
-/// A problem ready to sample: the posterior, the sampler, the exact reference.
-#[derive(Debug)]
-pub struct Setup {
-    pub label: String,
-    /// The configuration after overrides (problem and `[sampler]`).
-    pub table: toml::Table,
-    pub ctx: BuildContext,
-    pub posterior: Posterior,
-    pub sampler: SamplerConfig,
-    pub reference: Reference,
-}
-
-impl Setup {
-    /// A configuration given as TOML text; relative paths resolve against `base_dir`.
-    pub fn from_toml(label: &str, text: &str, base_dir: &Path, overrides: &[&str]) -> Setup {
-        let mut table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{label}: not valid TOML: {e}"));
-        let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-        apply_overrides(&mut table, &sets).unwrap_or_else(|e| panic!("{label}: overrides: {e}"));
-        let ctx = BuildContext { base_dir: base_dir.to_path_buf() };
-        let mut problem_table = table.clone();
-        let sampler_value = problem_table.remove("sampler").unwrap_or_else(|| panic!("{label}: no [sampler] table"));
-        let sampler: SamplerConfig = sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
-        sampler.validate().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
-        let problem: ProblemConfig = toml::Value::Table(problem_table.clone())
-            .try_into()
-            .unwrap_or_else(|e| panic!("{label}: problem tables: {e}"));
-        let posterior =
-            problem.build(&ctx).unwrap_or_else(|e| panic!("{label}: building the posterior: {e}")).posterior;
-        let reference: Reference =
-            toy::analytic(&problem_table, &ctx).unwrap_or_else(|e| panic!("{label}: analytic reference: {e}")).into();
-        assert_eq!(reference.names, posterior.names(), "{label}: reference and posterior parameters differ");
-        Setup { label: label.to_string(), table, ctx, posterior, sampler, reference }
-    }
-
-    /// `examples/toy/NAME.toml` with overrides.
-    pub fn example(name: &str, overrides: &[&str]) -> Setup {
-        let path = examples_dir().join(format!("{name}.toml"));
-        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let label = if overrides.is_empty() { name.to_string() } else { format!("{name} [{}]", overrides.join(", ")) };
-        Setup::from_toml(&label, &text, &examples_dir(), overrides)
-    }
-
-    /// The exact reference of this configuration with further overrides (e.g. the
-    /// posterior for another σ, as a wrong reference for a negative control).
-    pub fn reference_with(&self, overrides: &[&str]) -> Reference {
-        let mut t = self.table.clone();
-        t.remove("sampler");
-        let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-        apply_overrides(&mut t, &sets).unwrap();
-        toy::analytic(&t, &self.ctx).unwrap().into()
-    }
-
-    /// Run the sampler (through the driver; no checkpoint, silent).
-    pub fn run(&self) -> RunResult {
-        self.run_with(&self.sampler)
-    }
-
-    /// Run another sampler configuration on this posterior.
-    pub fn run_with(&self, sampler: &SamplerConfig) -> RunResult {
-        let mut observer = |_: usize, _: &pisces_samplers::SampleSet, _: &serde_json::Value| Ok(());
-        sampler
-            .run(&self.posterior, None, &Silent, &mut observer)
-            .unwrap_or_else(|e| panic!("{}: {} failed: {e}", self.label, sampler.name()))
-    }
-
-    /// Run and check against the reference with the default tolerances for the sampler.
-    pub fn run_and_check(&self) -> Report {
-        let result = self.run();
-        check(&self.label, &result, &self.reference, &Tolerances::for_sampler(&result))
-    }
-}
 
 /// How the effective sample size of a statistic is estimated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,16 +31,31 @@ pub struct Tolerances {
 }
 
 impl Tolerances {
-    /// The defaults for a run: Stan ESS over Metropolis chains, batch means for TMCMC.
-    pub fn for_sampler(result: &RunResult) -> Tolerances {
-        let ess = match result.sampler.as_str() {
-            "metropolis" => {
-                EssMethod::Chains(result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize)
-            }
-            _ => EssMethod::BatchMeans(20, 40),
-        };
+    /// The defaults with this ESS method: 4 se on moments, 0.15 on ln Z, 0.05 on mode
+    /// weights and on |R̂ − 1|.
+    pub fn new(ess: EssMethod) -> Tolerances {
         Tolerances { k_sigma: 4.0, ess, log_evidence: 0.15, mode_weight: 0.05, rhat: 0.05 }
     }
+
+    /// The defaults for a run: Stan ESS over Metropolis chains, batch means (20 and 40
+    /// batches) for TMCMC and any other sampler.
+    pub fn for_sampler(result: &RunResult) -> Tolerances {
+        Tolerances::new(match metropolis_chains(result) {
+            Some(chains) => EssMethod::Chains(chains),
+            None => EssMethod::BatchMeans(20, 40),
+        })
+    }
+}
+
+/// The number of chains a Metropolis run's samples are made of (`None` for other samplers).
+fn metropolis_chains(result: &RunResult) -> Option<usize> {
+    (result.sampler == "metropolis")
+        .then(|| result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize)
+}
+
+/// The run's largest split R-hat, for samplers that report one.
+fn max_rhat(result: &RunResult) -> Option<f64> {
+    result.diagnostics.get("max_rhat").and_then(|v| v.as_f64())
 }
 
 /// One comparison of an estimate with the exact value.
@@ -216,9 +95,15 @@ pub struct Report {
 }
 
 impl Report {
+    /// An empty report, to which checks are pushed (e.g. [`evidence_check`]s of several runs).
+    pub fn new(label: &str, sampler: &str) -> Report {
+        Report { label: label.to_string(), sampler: sampler.to_string(), samples: 0, checks: Vec::new() }
+    }
+    /// Every check passed (and there is at least one).
     pub fn passed(&self) -> bool {
         !self.checks.is_empty() && self.checks.iter().all(Check::passed)
     }
+    /// The checks that failed.
     pub fn failures(&self) -> Vec<&Check> {
         self.checks.iter().filter(|c| !c.passed()).collect()
     }
@@ -351,7 +236,7 @@ pub fn check(label: &str, result: &RunResult, reference: &Reference, tol: &Toler
     }
     // A sampler that reports split R-hat must also say it converged: a moment check with an
     // ESS-based se alone passes an unconverged run, whose se is huge.
-    if let Some(rhat) = result.diagnostics.get("max_rhat").and_then(|v| v.as_f64()) {
+    if let Some(rhat) = max_rhat(result) {
         checks.push(Check {
             name: "max split R-hat".into(),
             estimate: rhat,

@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Model classes compared by evidence, end to end (docs/plugins.md, "Model classes compared
+# by evidence"). From any directory:
+#   bash examples/compare/run.sh [OUT]        (default: runs/compare under the repository root)
+# The committed results/compare/ was made with `bash examples/compare/run.sh results/compare`.
+# Resumable: rerun to continue; a finished run is only re-summarised.
+#
+# 1. The swimmer: data from the Brinkman swimmer (α = 1, K_C = 8, 2 % noise), then three
+#    model classes, each with the surrogate sampler (N = 500, 200 exact correction runs):
+#    Stokes fluid, Brinkman with α inferred (the true class), Brinkman with the
+#    strain-stiffening flagellum.
+# 2. A plug-in against an in-tree model: the C oscillator plug-in and the in-tree cubic on
+#    the oscillator's data, and (negative control) on data made from the cubic.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/../.."
+out=${1:-runs/compare}
+mkdir -p "$out" target/plugins
+cargo build --release --quiet
+cc -O2 -shared -fPIC -I include examples/plugins/oscillator.c -o target/plugins/liboscillator.so -lm
+pisces=./target/release/pisces
+ex=examples/compare
+
+# The data sets are committed; remaking them must give the same bytes.
+"$pisces" synth "$ex/brinkman.toml" --noise 0.02 --seed 11 --out "$out/swimmer.json" -q
+cmp "$out/swimmer.json" "$ex/data/swimmer.json"
+"$pisces" synth "$ex/oscillator_polynomial.toml" --noise 0.02 --seed 4 --out "$out/cubic.json" -q
+cmp "$out/cubic.json" "$ex/data/cubic.json"
+
+for class in stokes brinkman stiffening; do
+  "$pisces" run "$ex/$class.toml" --out "$out/$class" --resume
+done
+"$pisces" compare "$out/stokes" "$out/brinkman" "$out/stiffening" --json "$out/swimmer_compare.json" \
+  | tee "$out/swimmer_compare.txt"
+
+for class in plugin polynomial; do
+  "$pisces" run "$ex/oscillator_$class.toml" --out "$out/oscillator_$class" --resume -q
+  "$pisces" run "$ex/oscillator_$class.toml" --out "$out/cubic_$class" --resume -q --set 'data.file="data/cubic.json"'
+done
+"$pisces" compare "$out/oscillator_plugin" "$out/oscillator_polynomial" --names plugin,cubic \
+  --json "$out/oscillator_compare.json" | tee "$out/oscillator_compare.txt"
+"$pisces" compare "$out/cubic_plugin" "$out/cubic_polynomial" --names plugin,cubic \
+  --json "$out/cubic_compare.json" | tee "$out/cubic_compare.txt"
