@@ -4,7 +4,7 @@
 
 mod cli_common;
 use cli_common::*;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 /// Posterior mean of `name` in a run directory's summary.json.

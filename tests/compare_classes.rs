@@ -26,9 +26,7 @@ fn comparison(file: &Path) -> (String, Vec<(String, f64)>) {
         .as_array()
         .unwrap()
         .iter()
-        .map(|r| {
-            (r["name"].as_str().unwrap().to_string(), r["log_bayes_factor"].as_f64().unwrap())
-        })
+        .map(|r| (r["name"].as_str().unwrap().to_string(), r["log_bayes_factor"].as_f64().unwrap()))
         .collect();
     (j["comparison"]["best"].as_str().unwrap().to_string(), rows)
 }
@@ -51,14 +49,8 @@ fn assert_wins(d: &Path, runs: &[&str], winner: &str, file: &str) {
 }
 
 /// The reduced size of the swimmer runs.
-const REDUCED: [&str; 6] = [
-    "--set",
-    "model.T=1",
-    "--set",
-    "sampler.samples=300",
-    "--set",
-    "sampler.surrogate.correction_samples=100",
-];
+const REDUCED: [&str; 6] =
+    ["--set", "model.T=1", "--set", "sampler.samples=300", "--set", "sampler.surrogate.correction_samples=100"];
 
 /// `pisces synth` from `examples/compare/CLASS.toml` (reduced) into `d/DATA`.
 fn synth(d: &Path, class: &str, data: &str) {

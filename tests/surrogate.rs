@@ -8,11 +8,11 @@
 //!
 //! `cargo test --release --test surrogate -- --nocapture` prints the reports and ratios.
 
-use pisces_harness::{Reference, Setup, Tolerances, check};
 use pisces_core::{
     DataLikelihood, Dataset, DatasetMeta, ForwardModel, ModelError, NoiseConfig, OutputLayout, Posterior, ProductPrior,
     Sigma, Univariate,
 };
+use pisces_harness::{Reference, Setup, Tolerances, check};
 use pisces_models as _;
 use pisces_samplers::driver::Checkpointing;
 use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, Silent};

@@ -11,9 +11,9 @@
 //!
 //! `cargo test --release --test surrogate_swimmer -- --nocapture` prints the reports.
 
-use pisces_harness::{Reference, Tolerances, check};
 use pisces_core::config::read_table;
 use pisces_core::{BuildContext, Dataset, Posterior, ProblemConfig};
+use pisces_harness::{Reference, Tolerances, check};
 use pisces_models as _;
 use pisces_samplers::{SampleSet, SamplerConfig, Silent};
 use rayon::prelude::*;

@@ -106,4 +106,3 @@ impl Setup {
         crate::check(&self.label, &result, &self.reference, &crate::Tolerances::for_sampler(&result))
     }
 }
-

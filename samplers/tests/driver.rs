@@ -1,8 +1,8 @@
 //! The driver: checkpoint round trip, resume identity, corrupt and foreign checkpoints,
 //! thread-count independence.
 
-use pisces_harness::LinearGaussian;
 use pisces_core::Posterior;
+use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer};
 use pisces_samplers::{
     Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent, Tmcmc,

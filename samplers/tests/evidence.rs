@@ -1,5 +1,5 @@
-use pisces_harness::{LinearGaussian, exact_posterior};
 use pisces_core::{Likelihood, ModelError, Posterior, ProductPrior, Univariate};
+use pisces_harness::{LinearGaussian, exact_posterior};
 use pisces_samplers::evidence::{bridge_sampling, bridge_sampling_detailed};
 use rand::RngExt;
 

@@ -95,8 +95,9 @@ pub struct Summary {
     /// Per-parameter statistics, in parameter order.
     pub parameters: Vec<ParamSummary>,
     pub correlation: Correlation,
-    /// Log-evidence estimates by method: `tmcmc` (the sampler's own), `bridge` (bridge
-    /// sampling from the posterior samples, when asked for). Empty when there is none.
+    /// Log-evidence estimates by method: the sampler's own under its name (`tmcmc`, or
+    /// `tmcmc_surrogate` for the surrogate sampler), `bridge` (bridge sampling from the
+    /// posterior samples, when asked for). Empty when there is none.
     pub log_evidence: BTreeMap<String, EvidenceEntry>,
     /// Likelihood evaluations and failed evaluations over the whole run.
     pub evaluations: EvalCounts,
