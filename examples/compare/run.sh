@@ -10,7 +10,8 @@
 #    Stokes fluid, Brinkman with α inferred (the true class), Brinkman with the
 #    strain-stiffening flagellum.
 # 2. A plug-in against an in-tree model: the C oscillator plug-in and the in-tree cubic on
-#    the oscillator's data, and (negative control) on data made from the cubic.
+#    the oscillator's data, and (negative control) on data made from the cubic; the
+#    cubic's exact evidence from examples/compare/exact_cubic.py (python3).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 out=${1:-runs/compare}
@@ -32,11 +33,18 @@ done
 "$pisces" compare "$out/stokes" "$out/brinkman" "$out/stiffening" --json "$out/swimmer_compare.json" \
   | tee "$out/swimmer_compare.txt"
 
+# Plain TMCMC, with bridge sampling as a second estimate (cheap here), both compared.
 for class in plugin polynomial; do
-  "$pisces" run "$ex/oscillator_$class.toml" --out "$out/oscillator_$class" --resume -q
-  "$pisces" run "$ex/oscillator_$class.toml" --out "$out/cubic_$class" --resume -q --set 'data.file="data/cubic.json"'
+  "$pisces" run "$ex/oscillator_$class.toml" --out "$out/oscillator_$class" --resume -q --bridge
+  "$pisces" run "$ex/oscillator_$class.toml" --out "$out/cubic_$class" --resume -q --bridge \
+    --set 'data.file="data/cubic.json"'
 done
-"$pisces" compare "$out/oscillator_plugin" "$out/oscillator_polynomial" --names plugin,cubic \
-  --json "$out/oscillator_compare.json" | tee "$out/oscillator_compare.txt"
-"$pisces" compare "$out/cubic_plugin" "$out/cubic_polynomial" --names plugin,cubic \
-  --json "$out/cubic_compare.json" | tee "$out/cubic_compare.txt"
+for data in oscillator cubic; do
+  for evidence in tmcmc bridge; do
+    "$pisces" compare "$out/${data}_plugin" "$out/${data}_polynomial" --names plugin,cubic --evidence $evidence \
+      --json "$out/${data}_compare_$evidence.json" | tee "$out/${data}_compare_$evidence.txt"
+  done
+done
+# The cubic class's exact ln Z on both data sets (closed form in the coefficients,
+# quadrature in s), against which both estimates can be read.
+python3 "$ex/exact_cubic.py" | tee "$out/cubic_exact.txt"
