@@ -95,14 +95,6 @@ fn expect_bad(dir: &Path, name: &str, text: &str, needles: &[&str]) {
     }
 }
 
-/// `tests/data/line.toml` with its `[model]` table replaced by `model`.
-fn line_with(model: &str) -> String {
-    let text = std::fs::read_to_string(data("line.toml")).unwrap();
-    let start = text.find("[model]").unwrap();
-    let end = text.find("[noise]").unwrap();
-    format!("{}{model}\n{}", &text[..start], &text[end..])
-}
-
 #[test]
 fn broken_plugins_are_config_errors() {
     let dir = tempdir();

@@ -2,6 +2,7 @@
 
 use crate::Reference;
 use pisces_samplers::diagnostics::{ess, split_chains};
+use pisces_samplers::linalg::{mean, mean_var};
 use pisces_samplers::{LogEvidence, RunResult};
 use std::fmt;
 
@@ -49,13 +50,12 @@ impl Tolerances {
 
 /// The number of chains a Metropolis run's samples are made of (`None` for other samplers).
 fn metropolis_chains(result: &RunResult) -> Option<usize> {
-    (result.sampler == "metropolis")
-        .then(|| result.diagnostics["chains"].as_u64().expect("metropolis reports `chains`") as usize)
+    result.diagnostics.chains()
 }
 
 /// The run's largest split R-hat, for samplers that report one.
 fn max_rhat(result: &RunResult) -> Option<f64> {
-    result.diagnostics.get("max_rhat").and_then(|v| v.as_f64())
+    result.diagnostics.max_rhat()
 }
 
 /// One comparison of an estimate with the exact value.
@@ -160,27 +160,18 @@ impl fmt::Display for Report {
     }
 }
 
-fn mean(x: &[f64]) -> f64 {
-    x.iter().sum::<f64>() / x.len() as f64
-}
-
-fn variance(x: &[f64]) -> f64 {
-    let m = mean(x);
-    x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (x.len() as f64 - 1.0)
-}
-
 /// Standard error of the batch means estimate with `b` batches (the tail of
 /// N mod b samples is dropped from the batching, not from the mean).
 fn batch_means_se(x: &[f64], b: usize) -> f64 {
     let size = x.len() / b;
     let means: Vec<f64> = (0..b).map(|i| mean(&x[i * size..(i + 1) * size])).collect();
-    (variance(&means) / b as f64).sqrt()
+    (mean_var(&means).1 / b as f64).sqrt()
 }
 
 /// Monte Carlo standard error of the sample average of the series `g`.
 pub fn mc_se(g: &[f64], method: EssMethod) -> f64 {
     let n = g.len();
-    let iid = (variance(g) / n as f64).sqrt();
+    let iid = (mean_var(g).1 / n as f64).sqrt();
     match method {
         EssMethod::Inflation(f) => iid * f.sqrt(),
         // Never claim more precision than independent draws would give.
@@ -189,7 +180,7 @@ pub fn mc_se(g: &[f64], method: EssMethod) -> f64 {
             let len = n / c;
             let chains: Vec<&[f64]> = (0..c).map(|i| &g[i * len..(i + 1) * len]).collect();
             let e = ess(&split_chains(&chains));
-            if e.is_finite() && e > 0.0 { (variance(g) / e.min(n as f64)).sqrt() } else { f64::INFINITY }
+            if e.is_finite() && e > 0.0 { (mean_var(g).1 / e.min(n as f64)).sqrt() } else { f64::INFINITY }
         }
     }
 }

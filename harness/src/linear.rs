@@ -75,7 +75,12 @@ impl LinearGaussian {
 
     /// The posterior: normal priors times this likelihood.
     pub fn posterior(&self) -> Posterior {
-        let prior = ProductPrior::new(
+        Posterior::new(Box::new(self.prior()), Box::new(self.clone())).expect("prior and likelihood name the same parameters")
+    }
+
+    /// The prior θ_k ~ N(μ_k, s_k²).
+    pub fn prior(&self) -> ProductPrior {
+        ProductPrior::new(
             self.prior_mean
                 .iter()
                 .zip(&self.prior_sd)
@@ -83,8 +88,7 @@ impl LinearGaussian {
                 .map(|(k, (m, s))| (format!("t{k}"), Univariate::Normal { mean: *m, sd: *s }))
                 .collect(),
         )
-        .expect("normal priors with sd > 0");
-        Posterior::new(Box::new(prior), Box::new(self.clone())).expect("prior and likelihood name the same parameters")
+        .expect("normal priors with sd > 0")
     }
 
     /// The exact posterior and evidence (`pisces_models::toy::linear_gaussian::analytic_posterior`).
@@ -120,17 +124,9 @@ impl LinearGaussian {
 
 /// Sample mean and covariance (rows, divisor n − 1).
 pub fn moments(samples: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
-    let n = samples.len() as f64;
-    let d = samples[0].len();
-    let mean: Vec<f64> = (0..d).map(|k| samples.iter().map(|s| s[k]).sum::<f64>() / n).collect();
-    let cov = (0..d)
-        .map(|i| {
-            (0..d)
-                .map(|j| samples.iter().map(|s| (s[i] - mean[i]) * (s[j] - mean[j])).sum::<f64>() / (n - 1.0))
-                .collect()
-        })
-        .collect();
-    (mean, cov)
+    let (mean, cov) = pisces_samplers::linalg::mean_cov(samples);
+    let d = mean.len();
+    (mean, cov.chunks(d).map(<[f64]>::to_vec).collect())
 }
 
 /// `n` exact, independent posterior draws of a linear-Gaussian problem (seeded), with
@@ -138,21 +134,10 @@ pub fn moments(samples: &[Vec<f64>]) -> (Vec<f64>, Vec<Vec<f64>>) {
 pub fn exact_posterior(p: &LinearGaussian, post: &Posterior, n: usize, seed: u64) -> SampleSet {
     let (m, c) = p.posterior_moments();
     let d = m.len();
-    // Cholesky factor of the posterior covariance (positive definite).
-    let mut l = vec![vec![0.0; d]; d];
-    for i in 0..d {
-        for j in 0..=i {
-            let s = c[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
-            l[i][j] = if i == j { s.sqrt() } else { s / l[j][j] };
-        }
-    }
+    let chol = pisces_samplers::linalg::Cholesky::new_regularised(&c.concat(), d, 1.0);
+    assert_eq!(chol.jitter, 0.0, "the exact posterior covariance is positive definite");
     let mut rng = pisces_core::rng::stream(seed, 77, 0);
-    let samples: Vec<Vec<f64>> = (0..n)
-        .map(|_| {
-            let z: Vec<f64> = (0..d).map(|_| StandardNormal.sample(&mut rng)).collect();
-            (0..d).map(|i| m[i] + (0..=i).map(|k| l[i][k] * z[k]).sum::<f64>()).collect()
-        })
-        .collect();
+    let samples: Vec<Vec<f64>> = (0..n).map(|_| chol.sample(&m, &mut rng)).collect();
     let ln_likelihood = samples.iter().map(|s| post.ln_likelihood(s)).collect();
     let ln_prior = samples.iter().map(|s| post.ln_prior(s)).collect();
     SampleSet { samples, ln_likelihood, ln_prior }

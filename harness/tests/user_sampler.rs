@@ -8,7 +8,7 @@
 
 use pisces_core::Posterior;
 use pisces_harness::{Setup, Tolerances, check};
-use pisces_samplers::{LogEvidence, Progress, RunResult, SampleSet, Sampler, SamplerError};
+use pisces_samplers::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
@@ -30,10 +30,23 @@ struct State {
     done: Option<(SampleSet, LogEvidence)>,
 }
 
+/// The step's diagnostics: the weights' effective sample size.
+#[derive(Clone, Serialize, Deserialize)]
+struct Ess {
+    ess: f64,
+}
+
+/// A sampler of one's own records its diagnostics as `StepRecord::Other` (written to
+/// `summary.json` as they serialise).
+impl From<Ess> for StepRecord {
+    fn from(e: Ess) -> Self {
+        StepRecord::Other(serde_json::json!({ "ess": e.ess }))
+    }
+}
+
 impl Sampler for PriorImportance {
     type State = State;
-    /// The weights' effective sample size.
-    type Diagnostics = f64;
+    type Diagnostics = Ess;
 
     fn name(&self) -> &'static str {
         "prior_importance"
@@ -43,10 +56,10 @@ impl Sampler for PriorImportance {
         Ok(State { done: None })
     }
 
-    fn step(&self, post: &Posterior, _: State, _: &dyn Progress) -> Result<(State, f64), SamplerError> {
+    fn step(&self, post: &Posterior, _: State, _: &dyn Progress) -> Result<(State, Ess), SamplerError> {
         let mut rng = pisces_core::rng::stream(self.seed, 0, 0);
         let thetas: Vec<Vec<f64>> = (0..self.draws).map(|_| post.sample_prior(&mut rng)).collect();
-        let ln_l = pisces_core::batch::ln_likelihoods(post, &thetas);
+        let ln_l = post.ln_likelihood_batch(&thetas, &|| {});
         let top = ln_l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         if !top.is_finite() {
             return Err(SamplerError::Failed("no prior draw has a finite likelihood".into()));
@@ -74,26 +87,26 @@ impl Sampler for PriorImportance {
             ln_likelihood: picked.iter().map(|&i| ln_l[i]).collect(),
             ln_prior: picked.iter().map(|&i| post.ln_prior(&thetas[i])).collect(),
         };
-        Ok((State { done: Some((set, log_evidence)) }, sum * sum / sum2))
+        Ok((State { done: Some((set, log_evidence)) }, Ess { ess: sum * sum / sum2 }))
     }
 
     fn is_finished(&self, state: &State) -> bool {
         state.done.is_some()
     }
 
-    fn snapshot(&self, state: &State) -> SampleSet {
+    fn step_samples(&self, state: &State) -> SampleSet {
         state.done.as_ref().map(|(s, _)| s.clone()).unwrap_or_default()
     }
 
-    fn finish(&self, post: &Posterior, state: &State, ess: &[f64]) -> Result<RunResult, SamplerError> {
+    fn finish(&self, post: &Posterior, state: &State, ess: &[Ess], _: &[SampleSet]) -> Result<RunResult, SamplerError> {
         let (set, log_evidence) = state.done.clone().ok_or_else(|| SamplerError::Failed("not run".into()))?;
         Ok(RunResult {
             sampler: self.name().into(),
             names: post.names().to_vec(),
             posterior: set,
             log_evidence: Some(log_evidence),
-            steps: ess.iter().map(|e| serde_json::json!({ "ess": e })).collect(),
-            diagnostics: serde_json::json!({ "ess": ess.last() }),
+            steps: ess.iter().cloned().map(StepRecord::from).collect(),
+            diagnostics: RunDiagnostics::Other(serde_json::json!({ "ess": ess.last().map(|e| e.ess) })),
             counts: post.counts(),
             cost: None,
         })

@@ -11,15 +11,19 @@
 //! target acceptance α*. At the end of burn-in the proposal is fixed.
 //!
 //! Each step runs `block` iterations of every chain (the unit of checkpointing); chain c
-//! in block b draws from `stream(seed, b, c)`, so results do not depend on threads.
+//! in block b draws from `stream(seed, b, c)`, so results do not depend on threads. The
+//! state holds only the draws kept in the last block: the driver collects every block's
+//! ([`Sampler::accumulates`]), so a checkpoint does not grow with the run.
 
-use crate::diagnostics::param_diagnostics;
+use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
 use crate::linalg::{Cholesky, mean_cov};
-use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError};
+use crate::mh;
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
+use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
+use pisces_core::batch::par_map_mut;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
 use rand::RngExt;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Weight of the fixed "safe" component N(x, (0.1²/d)·C₀) of the proposal mixture
@@ -109,7 +113,7 @@ impl Metropolis {
     }
 }
 
-/// One chain: position, adaptation statistics, and kept draws.
+/// One chain: position, adaptation statistics, and the draws kept in the last block.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ChainState {
     pub x: Vec<f64>,
@@ -130,7 +134,7 @@ pub struct ChainState {
     /// Accepted and proposed moves after burn-in.
     pub accepted: u64,
     pub proposed: u64,
-    /// Kept (thinned) draws after burn-in.
+    /// The (thinned) draws kept during the last block.
     pub draws: Vec<Vec<f64>>,
     pub draws_ln_l: Vec<f64>,
     pub draws_ln_p: Vec<f64>,
@@ -149,7 +153,7 @@ pub struct MetropolisState {
 }
 
 /// What one block reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MetropolisBlock {
     /// Block index (0, 1, …).
     pub block: usize,
@@ -158,13 +162,34 @@ pub struct MetropolisBlock {
     /// Whether the block lay (partly) in burn-in.
     pub burn_in: bool,
     /// Acceptance rate of each chain in this block.
+    #[serde(deserialize_with = "null_as_nan::numbers")]
     pub acceptance: Vec<f64>,
     /// λ·2.38²/d of each chain at the end of the block.
+    #[serde(deserialize_with = "null_as_nan::numbers")]
     pub scale: Vec<f64>,
     /// Likelihood evaluations during the block.
     pub evaluations: u64,
     /// Failed evaluations during the block.
     pub failures: u64,
+}
+
+/// What a finished Metropolis run reports beside its draws.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetropolisDiagnostics {
+    /// Independent chains.
+    pub chains: usize,
+    /// Draws kept per chain.
+    pub draws_per_chain: usize,
+    /// Acceptance rate of each chain after burn-in.
+    #[serde(deserialize_with = "null_as_nan::numbers")]
+    pub acceptance: Vec<f64>,
+    /// Mean, sd, split R-hat and ESS of each parameter.
+    pub parameters: Vec<ParamDiagnostics>,
+    /// The largest split R-hat and the smallest ESS over the parameters.
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub max_rhat: f64,
+    #[serde(deserialize_with = "null_as_nan::number")]
+    pub min_ess: f64,
 }
 
 /// The proposal covariance λ·(2.38²/d)·C; C is taken from the history once it holds
@@ -212,74 +237,100 @@ struct BlockOut {
     proposed: u64,
 }
 
+/// One chain during a block: its state and stream, and how the iteration's move went.
+struct Walker<'a> {
+    ch: &'a mut ChainState,
+    rng: Stream,
+    out: BlockOut,
+    use_safe: bool,
+    decision: Option<mh::Decision>,
+}
+
+impl mh::Chain for Walker<'_> {
+    fn point(&mut self) -> (&mut Vec<f64>, &mut f64, &mut f64) {
+        (&mut self.ch.x, &mut self.ch.ln_l, &mut self.ch.ln_p)
+    }
+}
+
+/// `iters` iterations of every chain from iteration `start_iter`, chain c on stream
+/// (seed, `block`, c). The chains advance in lockstep, so that each iteration's
+/// evaluations form one batch.
 #[allow(clippy::too_many_arguments)]
 fn run_block(
     o: &MetropolisOptions,
     post: &Posterior,
     safe: &Cholesky,
-    ch: &mut ChainState,
+    chains: &mut [ChainState],
     start_iter: usize,
     iters: usize,
-    rng: &mut Stream,
+    block: u64,
     progress: &dyn Progress,
-) -> BlockOut {
+) -> Vec<BlockOut> {
     let d = post.dim();
-    let mut out = BlockOut { accepted: 0, proposed: 0 };
-    let target = |ll: f64, lp: f64| if ll == f64::NEG_INFINITY { f64::NEG_INFINITY } else { lp + ll };
+    let mut walkers: Vec<Walker> = chains
+        .iter_mut()
+        .enumerate()
+        .map(|(c, ch)| Walker {
+            ch,
+            rng: stream(o.seed, block, c as u64),
+            out: BlockOut { accepted: 0, proposed: 0 },
+            use_safe: false,
+            decision: None,
+        })
+        .collect();
     for it in start_iter..start_iter + iters {
         let adapting = it < o.burn_in;
-        let use_safe = rng.random::<f64>() < SAFE_WEIGHT;
-        let y = if use_safe {
-            safe.sample(&ch.x, rng)
-        } else {
-            Cholesky { dim: d, l: ch.chol.clone(), jitter: 0.0 }.sample(&ch.x, rng)
-        };
-        let u: f64 = rng.random();
-        let mut alpha = 0.0;
-        let mut moved = false;
-        if post.in_support(&y) {
-            let lpy = post.ln_prior(&y);
-            if lpy > f64::NEG_INFINITY {
-                let lly = post.ln_likelihood(&y);
-                let log_alpha = target(lly, lpy) - target(ch.ln_l, ch.ln_p);
-                alpha = if log_alpha >= 0.0 { 1.0 } else { log_alpha.exp() };
-                if u.ln() < log_alpha {
-                    ch.x = y;
-                    ch.ln_l = lly;
-                    ch.ln_p = lpy;
-                    out.accepted += 1;
-                    moved = true;
+        let decisions = mh::step(post, 1.0, &mut walkers, |_, w| {
+            w.use_safe = w.rng.random::<f64>() < SAFE_WEIGHT;
+            let y = if w.use_safe {
+                safe.sample(&w.ch.x, &mut w.rng)
+            } else {
+                Cholesky { dim: d, l: w.ch.chol.clone(), jitter: 0.0 }.sample(&w.ch.x, &mut w.rng)
+            };
+            let u = w.rng.random();
+            let ln_prior = mh::ln_prior_inside(post, &y)?;
+            Some(mh::Move { y, ln_prior, ln_q: 0.0, u })
+        });
+        for (w, dec) in walkers.iter_mut().zip(decisions) {
+            w.decision = dec;
+        }
+        // Count and adapt (α = 0 for a move rejected without evaluation).
+        par_map_mut(&mut walkers, |_, w| {
+            let (ch, out) = (&mut *w.ch, &mut w.out);
+            let (alpha, moved) = match w.decision.take() {
+                Some(m) => (if m.log_alpha >= 0.0 { 1.0 } else { m.log_alpha.exp() }, m.accepted),
+                None => (0.0, false),
+            };
+            out.accepted += u64::from(moved);
+            out.proposed += 1;
+            if adapting {
+                if it > 0 && (it == o.burn_in / 4 || it == o.burn_in / 2) {
+                    reset_history(ch);
+                }
+                push_history(ch, d);
+                let t = (it + 1) as f64;
+                if !w.use_safe {
+                    ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
+                }
+                ch.ln_scale = ch.ln_scale.clamp(-30.0, 30.0);
+                let cov = proposal_cov(ch, d);
+                ch.chol = factor(&cov, d, &ch.x);
+            } else {
+                ch.accepted += u64::from(moved);
+                ch.proposed += 1;
+                let k = it - o.burn_in;
+                if (k + 1).is_multiple_of(o.thin) {
+                    ch.draws.push(ch.x.clone());
+                    ch.draws_ln_l.push(ch.ln_l);
+                    ch.draws_ln_p.push(ch.ln_p);
                 }
             }
-        }
-        out.proposed += 1;
-        if adapting {
-            if it > 0 && (it == o.burn_in / 4 || it == o.burn_in / 2) {
-                reset_history(ch);
-            }
-            push_history(ch, d);
-            let t = (it + 1) as f64;
-            if !use_safe {
-                ch.ln_scale += t.powf(-0.6) * (alpha - o.target_acceptance);
-            }
-            ch.ln_scale = ch.ln_scale.clamp(-30.0, 30.0);
-            let cov = proposal_cov(ch, d);
-            ch.chol = factor(&cov, d, &ch.x);
-        } else {
-            ch.accepted += u64::from(moved);
-            ch.proposed += 1;
-            let k = it - o.burn_in;
-            if (k + 1).is_multiple_of(o.thin) {
-                ch.draws.push(ch.x.clone());
-                ch.draws_ln_l.push(ch.ln_l);
-                ch.draws_ln_p.push(ch.ln_p);
-            }
-        }
+        });
         if (it + 1) % 100 == 0 {
-            progress.advance(100);
+            progress.advance(100 * walkers.len() as u64);
         }
     }
-    out
+    walkers.into_iter().map(|w| w.out).collect()
 }
 
 impl Sampler for Metropolis {
@@ -299,33 +350,41 @@ impl Sampler for Metropolis {
         let draws: Vec<Vec<f64>> = (0..m).map(|_| post.sample_prior(&mut rng)).collect();
         let (_, prior_cov) = mean_cov(&draws);
         progress.begin("metropolis: starting points", o.chains as u64);
-        type Start = Result<(Vec<f64>, f64, f64), SamplerError>;
-        let starts: Vec<Start> = (0..o.chains)
-            .into_par_iter()
-            .map(|c| {
-                let mut rng = stream(o.seed, INIT_STAGE, c as u64);
-                for _ in 0..100 {
-                    let x = post.sample_prior(&mut rng);
-                    let lp = post.ln_prior(&x);
-                    if lp == f64::NEG_INFINITY {
-                        continue;
-                    }
-                    let ll = post.ln_likelihood(&x);
-                    if ll > f64::NEG_INFINITY {
-                        progress.advance(1);
-                        return Ok((x, ll, lp));
-                    }
+        // Up to 100 prior draws per chain (its own stream) until one has a positive
+        // likelihood; each round's evaluations are one batch.
+        let mut rngs: Vec<Stream> = (0..o.chains).map(|c| stream(o.seed, INIT_STAGE, c as u64)).collect();
+        let mut starts: Vec<Option<(Vec<f64>, f64, f64)>> = vec![None; o.chains];
+        for _ in 0..100 {
+            if starts.iter().all(Option::is_some) {
+                break;
+            }
+            let draws: Vec<Option<(Vec<f64>, f64)>> = par_map_mut(&mut rngs, |c, rng| {
+                if starts[c].is_some() {
+                    return None;
                 }
-                Err(SamplerError::Failed(format!(
-                    "chain {c}: 100 prior draws all had zero likelihood (failed evaluations?); first failure: {}",
-                    post.first_failure().unwrap_or_else(|| "none".into())
-                )))
-            })
-            .collect();
+                let x = post.sample_prior(rng);
+                let lp = post.ln_prior(&x);
+                (lp > f64::NEG_INFINITY).then_some((x, lp))
+            });
+            let (points, lps): (Vec<_>, Vec<_>) = draws.into_iter().map(Option::unzip).unzip();
+            for ((start, e), lp) in starts.iter_mut().zip(ln_likelihood_where(post, points, &|| {})).zip(lps) {
+                if let (Some((x, ll)), Some(lp)) = (e, lp)
+                    && ll > f64::NEG_INFINITY
+                {
+                    progress.advance(1);
+                    *start = Some((x, ll, lp));
+                }
+            }
+        }
         progress.end("metropolis: chains started");
         let mut chains = Vec::with_capacity(o.chains);
-        for s in starts {
-            let (x, ln_l, ln_p) = s?;
+        for (c, s) in starts.into_iter().enumerate() {
+            let (x, ln_l, ln_p) = s.ok_or_else(|| {
+                SamplerError::Failed(format!(
+                    "chain {c}: 100 prior draws all had zero likelihood (failed evaluations?); first failure: {}",
+                    post.first_failure().unwrap_or_else(|| "none".into())
+                ))
+            })?;
             let ln_scale = (0.1f64).ln() * 2.0;
             let mut ch = ChainState {
                 x,
@@ -368,16 +427,13 @@ impl Sampler for Metropolis {
             (iters * o.chains) as u64,
         );
         let block = st.block as u64;
+        for ch in &mut st.chains {
+            ch.draws.clear();
+            ch.draws_ln_l.clear();
+            ch.draws_ln_p.clear();
+        }
         let safe = Cholesky { dim: post.dim(), l: st.safe_chol.clone(), jitter: 0.0 };
-        let outs: Vec<BlockOut> = st
-            .chains
-            .par_iter_mut()
-            .enumerate()
-            .map(|(c, ch)| {
-                let mut rng = stream(o.seed, block, c as u64);
-                run_block(o, post, &safe, ch, start, iters, &mut rng, progress)
-            })
-            .collect();
+        let outs = run_block(o, post, &safe, &mut st.chains, start, iters, block, progress);
         let spent = post.counts() - before;
         st.iteration += iters;
         let diag = MetropolisBlock {
@@ -404,7 +460,8 @@ impl Sampler for Metropolis {
         st.iteration >= self.options.burn_in + self.options.iterations
     }
 
-    fn snapshot(&self, st: &MetropolisState) -> SampleSet {
+    /// The draws kept during the last block, chain after chain.
+    fn step_samples(&self, st: &MetropolisState) -> SampleSet {
         let mut s = SampleSet::default();
         for ch in &st.chains {
             s.samples.extend(ch.draws.iter().cloned());
@@ -414,50 +471,49 @@ impl Sampler for Metropolis {
         s
     }
 
-    /// The draws kept during the last block only, so that stage files hold each draw once.
-    fn step_samples(&self, st: &MetropolisState) -> SampleSet {
-        let o = &self.options;
-        let kept = |iter: usize| iter.saturating_sub(o.burn_in) / o.thin;
-        let block_start = if st.iteration.is_multiple_of(o.block) {
-            st.iteration.saturating_sub(o.block)
-        } else {
-            st.iteration - st.iteration % o.block
-        };
-        let (from, to) = (kept(block_start), kept(st.iteration));
-        let mut s = SampleSet::default();
-        for ch in &st.chains {
-            let (from, to) = (from.min(ch.draws.len()), to.min(ch.draws.len()));
-            s.samples.extend(ch.draws[from..to].iter().cloned());
-            s.ln_likelihood.extend(&ch.draws_ln_l[from..to]);
-            s.ln_prior.extend(&ch.draws_ln_p[from..to]);
-        }
-        s
+    fn accumulates(&self) -> bool {
+        true
     }
 
+    /// `draws`: every block's [`step_samples`](Sampler::step_samples); the posterior is
+    /// every chain's draws, chain after chain.
     fn finish(
         &self,
         post: &Posterior,
         st: &MetropolisState,
         blocks: &[MetropolisBlock],
+        draws: &[SampleSet],
     ) -> Result<RunResult, SamplerError> {
-        let chains: Vec<Vec<Vec<f64>>> = st.chains.iter().map(|c| c.draws.clone()).collect();
+        let n_chains = st.chains.len();
+        let mut chains: Vec<Vec<Vec<f64>>> = vec![Vec::new(); n_chains];
+        let mut posterior = SampleSet::default();
+        for (c, chain) in chains.iter_mut().enumerate() {
+            for set in draws {
+                // Each block kept the same number of draws in every chain.
+                let k = set.samples.len() / n_chains;
+                let r = c * k..(c + 1) * k;
+                chain.extend(set.samples[r.clone()].iter().cloned());
+                posterior.ln_likelihood.extend(&set.ln_likelihood[r.clone()]);
+                posterior.ln_prior.extend(&set.ln_prior[r]);
+            }
+            posterior.samples.extend(chain.iter().cloned());
+        }
         let params = param_diagnostics(post.names(), &chains);
-        let acceptance: Vec<f64> = st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect();
-        let diagnostics = serde_json::json!({
-            "chains": st.chains.len(),
-            "draws_per_chain": st.chains.first().map_or(0, |c| c.draws.len()),
-            "acceptance": acceptance,
-            "parameters": params,
-            "max_rhat": params.iter().map(|p| p.rhat).fold(f64::NAN, f64::max),
-            "min_ess": params.iter().map(|p| p.ess).fold(f64::NAN, f64::min),
-        });
+        let diagnostics = MetropolisDiagnostics {
+            chains: n_chains,
+            draws_per_chain: chains.first().map_or(0, |c| c.len()),
+            acceptance: st.chains.iter().map(|c| c.accepted as f64 / c.proposed.max(1) as f64).collect(),
+            max_rhat: params.iter().map(|p| p.rhat).fold(f64::NAN, f64::max),
+            min_ess: params.iter().map(|p| p.ess).fold(f64::NAN, f64::min),
+            parameters: params,
+        };
         Ok(RunResult {
             sampler: self.name().into(),
             names: post.names().to_vec(),
-            posterior: self.snapshot(st),
+            posterior,
             log_evidence: None,
-            steps: blocks.iter().map(|b| serde_json::to_value(b).unwrap_or(serde_json::Value::Null)).collect(),
-            diagnostics,
+            steps: blocks.iter().cloned().map(Into::into).collect(),
+            diagnostics: RunDiagnostics::Metropolis(diagnostics),
             counts: post.counts(),
             cost: None,
         })

@@ -7,10 +7,13 @@
 mod app;
 pub mod compare;
 pub mod config;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 pub mod output;
 pub mod plot;
 pub mod progress;
 pub mod run;
+pub mod sbc;
 pub mod simulate;
 pub mod summary;
 pub mod synth;
