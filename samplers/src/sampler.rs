@@ -77,16 +77,20 @@ pub enum StepRecord {
     Surrogate(SurrogateStage),
     Tmcmc(TmcmcStage),
     Metropolis(MetropolisBlock),
+    /// A sampler written outside Pisces: its own record, written to `summary.json` as it
+    /// serialises; Pisces reads nothing from it (no progress numbers, no stage plots).
+    Other(serde_json::Value),
 }
 
 impl StepRecord {
     /// The step's number as its sampler counts it: the TMCMC stage (from 1), the Metropolis
     /// block (from 0).
-    pub fn index(&self) -> usize {
+    pub fn index(&self) -> Option<usize> {
         match self {
-            StepRecord::Surrogate(s) => s.stage,
-            StepRecord::Tmcmc(s) => s.stage,
-            StepRecord::Metropolis(b) => b.block,
+            StepRecord::Surrogate(s) => Some(s.stage),
+            StepRecord::Tmcmc(s) => Some(s.stage),
+            StepRecord::Metropolis(b) => Some(b.block),
+            StepRecord::Other(_) => None,
         }
     }
     /// The tempering exponent after the step (TMCMC).
@@ -94,7 +98,7 @@ impl StepRecord {
         match self {
             StepRecord::Surrogate(s) => Some(s.q),
             StepRecord::Tmcmc(s) => Some(s.q),
-            StepRecord::Metropolis(_) => None,
+            StepRecord::Metropolis(_) | StepRecord::Other(_) => None,
         }
     }
     /// The acceptance rate of the step's moves (Metropolis: the mean over the chains with a
@@ -107,6 +111,7 @@ impl StepRecord {
                 let finite: Vec<f64> = b.acceptance.iter().copied().filter(|a| a.is_finite()).collect();
                 (!finite.is_empty()).then(|| crate::linalg::mean(&finite))
             }
+            StepRecord::Other(_) => None,
         }
     }
     /// ln S of the step, the log-increment of the evidence (TMCMC).
@@ -114,7 +119,7 @@ impl StepRecord {
         match self {
             StepRecord::Surrogate(s) => Some(s.ln_s),
             StepRecord::Tmcmc(s) => Some(s.ln_s),
-            StepRecord::Metropolis(_) => None,
+            StepRecord::Metropolis(_) | StepRecord::Other(_) => None,
         }
     }
 }
@@ -142,6 +147,8 @@ pub enum RunDiagnostics {
     Surrogate(Box<SurrogateDiagnostics>),
     Tmcmc(TmcmcDiagnostics),
     Metropolis(MetropolisDiagnostics),
+    /// A sampler written outside Pisces (see [`StepRecord::Other`]).
+    Other(serde_json::Value),
 }
 
 impl RunDiagnostics {
@@ -151,7 +158,7 @@ impl RunDiagnostics {
         match self {
             RunDiagnostics::Surrogate(s) => &s.warnings,
             RunDiagnostics::Tmcmc(t) => &t.warnings,
-            RunDiagnostics::Metropolis(_) => &[],
+            RunDiagnostics::Metropolis(_) | RunDiagnostics::Other(_) => &[],
         }
     }
     /// The number of independent chains (Metropolis).

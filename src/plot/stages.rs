@@ -38,7 +38,7 @@ pub struct StagePlot {
 /// (Metropolis: the mean over chains) and ln S, against the step's number.
 pub fn from_steps(steps: &[StepRecord]) -> Vec<Series> {
     let pick = |value: fn(&StepRecord) -> Option<f64>| -> Vec<(f64, f64)> {
-        steps.iter().filter_map(|s| value(s).filter(|v| v.is_finite()).map(|v| (s.index() as f64, v))).collect()
+        steps.iter().filter_map(|s| Some((s.index()? as f64, value(s).filter(|v| v.is_finite())?))).collect()
     };
     vec![
         Series {
