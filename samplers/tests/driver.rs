@@ -1,10 +1,8 @@
 //! The driver: checkpoint round trip, resume identity, corrupt and foreign checkpoints,
 //! thread-count independence.
 
-mod common;
-
-use common::LinearGaussian;
 use pisces_core::Posterior;
+use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer, step_log_path};
 use pisces_samplers::{
     Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent,
@@ -344,7 +342,7 @@ fn observer_sees_every_step_and_can_stop_the_run() {
     let mut steps = vec![];
     let r = driver::run(&s, &problem.posterior(), None, &Silent, &mut |i, set: &SampleSet, d: &StepRecord| {
         assert_eq!(set.samples.len(), 400);
-        assert_eq!(d.index(), i + 1);
+        assert_eq!(d.index(), Some(i + 1));
         steps.push(i);
         Ok(())
     })
