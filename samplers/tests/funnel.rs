@@ -4,7 +4,6 @@
 //! ∝ s: a funnel whose neck (s ≈ 0.023, c's posterior sd ~1500× below the prior's) the
 //! tempered populations must reach. For fixed s the model is linear-Gaussian, so ln Z(β) of
 //! every tempered stage and the s marginal are closed form in c and quadrature in s.
-mod common;
 
 use pisces_core::{Likelihood, ModelError, Posterior, ProductPrior, Univariate};
 use pisces_samplers::driver::{self, no_observer};
