@@ -27,6 +27,9 @@ cmp "$out/swimmer.json" "$ex/data/swimmer.json"
 "$pisces" synth "$ex/oscillator_polynomial.toml" --noise 0.02 --seed 4 --out "$out/cubic.json" -q
 cmp "$out/cubic.json" "$ex/data/cubic.json"
 
+# results/compare/{stokes,brinkman,stiffening} were made before the look-ahead kernel
+# (docs/evidence.md, "Funnels"); to continue or re-summarise them there, add
+# `--set sampler.lookahead_acceptance=0` to these three runs.
 for class in stokes brinkman stiffening; do
   "$pisces" run "$ex/$class.toml" --out "$out/$class" --resume
 done
