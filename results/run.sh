@@ -11,12 +11,13 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 R=examples/paper/run_all.sh
-# Made before the adaptive kernel's independent proposals lost their 1.21 widening (see
-# docs/evidence.md); resuming or re-summarising them needs the old value.
-OLD=(--set sampler.independent_inflation=1.21)
+# Made before the adaptive kernel's independent proposals lost their 1.21 widening and
+# before its look-ahead proposals (docs/evidence.md, "Funnels"); resuming or
+# re-summarising them needs the old values.
+OLD=(--set sampler.independent_inflation=1.21 --set sampler.lookahead_acceptance=0)
 bash $R --surrogate --out results/adaptive --only e1_01,e1_10,e1_20,e2_01,e2_10,e2_20 "${OLD[@]}"
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_01 "${OLD[@]}"
-# From here on the current defaults.
+# From here on the current defaults (look-ahead kernel).
 bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20,e2_01,e2_10,e2_20
 bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
