@@ -8,6 +8,8 @@
 #   results/adaptive/<exp>      surrogate sampler, the default adaptive kernel
 #   results/paper_kernel/<exp>  surrogate sampler, the paper's kernel (kernel = "paper")
 #   results/plain/e1_01         cross-check: plain TMCMC (no surrogate), default kernel, N = 500
+#   results/lookahead_check/e2_01  E2 1 % again with the look-ahead kernel (the adaptive E1/E2
+#                                  runs were made before it)
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 R=examples/paper/run_all.sh
@@ -15,9 +17,13 @@ R=examples/paper/run_all.sh
 # before its look-ahead proposals (docs/evidence.md, "Funnels"); resuming or
 # re-summarising them needs the old values.
 OLD=(--set sampler.independent_inflation=1.21 --set sampler.lookahead_acceptance=0)
-bash $R --surrogate --out results/adaptive --only e1_01,e1_10,e1_20,e2_01,e2_10,e2_20 "${OLD[@]}"
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_01 "${OLD[@]}"
-# From here on the current defaults (look-ahead kernel).
+# Finished (their checkpoints are format 1, which the current binary no longer reads, so
+# they are not re-summarised; their results are committed):
+#   bash $R --surrogate --out results/adaptive --only e1_01,e1_10,e1_20,e2_01,e2_10,e2_20 "${OLD[@]}"
+#   bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_01 "${OLD[@]}"
+# From here on the current defaults (look-ahead kernel). First E2 1 % again, to measure
+# what the look-ahead proposals change at full scale (reduced E2: ln Z +1.5).
+bash $R --surrogate --out results/lookahead_check --only e2_01
 bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20,e2_01,e2_10,e2_20
 bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
@@ -26,4 +32,4 @@ bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10
 bash $R --out results/plain --only e1_01 --samples 500 --kernel adaptive
 # Both tables in one.
 "${PISCES:-target/release/pisces}" plot --table --markdown --reference examples/paper/paper_results.toml \
-  results/adaptive/e* results/paper_kernel/e* results/plain/e* > results/table.md
+  results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* > results/table.md
