@@ -62,7 +62,20 @@ fn compare_picks_the_right_polynomial_degree() {
         assert!(r[1].2 > 0.5 && r[1].2 > r[2].2 && r[2].2 > r[0].2, "{r:?}");
         assert!(r[0].2 < 1e-10, "degree 1 cannot fit a parabola: {r:?}");
         assert!(r.iter().all(|x| (x.1 - 1.0 / 3.0).abs() < 1e-12), "equal priors by default");
+        // TMCMC and bridge sampling agree on these runs: no warning.
+        assert!(!stderr(&o).contains("disagree"), "{}", stderr(&o));
     }
+
+    // A run whose two estimates disagree (TMCMC's moved 3 below bridge sampling's) is named.
+    std::fs::create_dir(d.join("doctored")).unwrap();
+    let mut s = read_json(&d.join("polynomial_3/summary.json"));
+    let bridge = s["log_evidence"]["bridge"]["value"].as_f64().unwrap();
+    s["log_evidence"]["tmcmc"]["value"] = serde_json::json!(bridge - 3.0);
+    std::fs::write(d.join("doctored/summary.json"), s.to_string()).unwrap();
+    let o = run_in(d, &["compare", runs[1], "doctored"]);
+    assert_ok(&o);
+    assert!(stderr(&o).contains("warning: doctored (doctored): the log-evidence estimates disagree"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("polynomial_2 ("), "{}", stderr(&o));
 
     // Prior probabilities, by position or by name.
     let o = run_in(d, &["compare", runs[0], runs[1], runs[2], "--prior-prob", "1,1,2", "--json", "p.json"]);

@@ -211,6 +211,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.runs.iter().map(|d| read_summary(d).map(|s| (d.clone(), s))).collect::<anyhow::Result<_>>()?;
     check_same_data(&summaries)?;
     let (keys, method) = method(&args, &summaries)?;
+    for ((dir, s), name) in summaries.iter().zip(&names) {
+        if let Some(w) = s.evidence_disagreement() {
+            super::eprint_line(&format!("warning: {name} ({}): {w}", dir.display()));
+        }
+    }
     let candidates: Vec<Candidate> = summaries
         .iter()
         .zip(&names)

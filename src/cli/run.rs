@@ -631,6 +631,9 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     for w in s.warnings() {
         progress.println(&format!("warning: {w}"));
     }
+    if let Some(w) = s.evidence_disagreement() {
+        progress.println(&format!("warning: {w}"));
+    }
 
     let samples_path = out.join(SAMPLES);
     output::write_atomic(&samples_path, output::samples_csv(&result.names, &result.posterior).as_bytes())

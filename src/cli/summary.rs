@@ -119,6 +119,35 @@ impl Summary {
     pub fn warnings(&self) -> &[String] {
         self.diagnostics.warnings()
     }
+
+    /// A warning when the sampler's own log-evidence and bridge sampling's disagree.
+    pub fn evidence_disagreement(&self) -> Option<String> {
+        evidence_disagreement(&self.log_evidence)
+    }
+}
+
+/// Two estimates of one ln Z disagreeing by more than 4 combined standard errors (and more
+/// than 0.1): at least one is wrong, typically TMCMC's when its particles lagged the tempered
+/// posteriors (bridge sampling uses only the final samples). `None` without both estimates.
+fn evidence_disagreement(log_evidence: &BTreeMap<String, EvidenceEntry>) -> Option<String> {
+    let bridge = log_evidence.get("bridge")?;
+    let (name, own) = log_evidence.iter().find(|(k, _)| k.as_str() != "bridge")?;
+    let diff = own.value - bridge.value;
+    let se = own.std_error.hypot(bridge.std_error);
+    if !diff.is_finite() || diff.abs() <= 0.1 || !(diff.abs() > 4.0 * se) {
+        return None;
+    }
+    Some(format!(
+        "the log-evidence estimates disagree: {name} {} ± {}, bridge {} ± {} (difference {}, {} combined standard \
+         errors); at least one is wrong — typically the sampler's, when its particles did not follow the tempered \
+         posteriors (docs/evidence.md, \"Funnels\"): check with more samples or another seed before comparing models",
+        fmt_g(own.value, 6),
+        fmt_g(own.std_error, 2),
+        fmt_g(bridge.value, 6),
+        fmt_g(bridge.std_error, 2),
+        fmt_g(diff, 3),
+        fmt_g(diff.abs() / se, 2),
+    ))
 }
 
 /// Quantile `p` of already sorted values, linear interpolation between order statistics
@@ -275,6 +304,9 @@ pub fn table(s: &Summary) -> String {
     for w in warnings {
         let _ = writeln!(out, "warning: {w}");
     }
+    if let Some(w) = s.evidence_disagreement() {
+        let _ = writeln!(out, "warning: {w}");
+    }
     out
 }
 
@@ -314,6 +346,28 @@ mod tests {
         assert_eq!(s, r#"{"value":-3.5,"std_error":null}"#);
         let back: EvidenceEntry = serde_json::from_str(&s).unwrap();
         assert!(back.std_error.is_nan());
+    }
+
+    #[test]
+    fn disagreeing_evidence_estimates_are_flagged() {
+        let e = |value, std_error| EvidenceEntry { value, std_error };
+        let map = |own: EvidenceEntry, bridge: Option<EvidenceEntry>| {
+            let mut m = BTreeMap::from([("tmcmc".to_string(), own)]);
+            if let Some(b) = bridge {
+                m.insert("bridge".to_string(), b);
+            }
+            m
+        };
+        // The cubic funnel before the look-ahead kernel: 50.17 ± 0.29 against 61.75 ± 0.03.
+        let w = evidence_disagreement(&map(e(50.17, 0.29), Some(e(61.75, 0.03)))).unwrap();
+        assert!(w.contains("tmcmc 50.17") && w.contains("bridge 61.75") && w.contains("Funnels"), "{w}");
+        // Agreement within 4 combined s.e., or within 0.1, or one estimate only: no warning.
+        assert!(evidence_disagreement(&map(e(61.99, 0.13), Some(e(62.06, 0.02)))).is_none());
+        assert!(evidence_disagreement(&map(e(1.00, 0.001), Some(e(1.08, 0.001)))).is_none());
+        assert!(evidence_disagreement(&map(e(1.0, 0.1), None)).is_none());
+        assert!(evidence_disagreement(&map(e(1.0, f64::NAN), Some(e(3.0, 0.1)))).is_none());
+        // 0.5 apart at 0.1 combined s.e.: flagged.
+        assert!(evidence_disagreement(&map(e(1.0, 0.06), Some(e(1.5, 0.08)))).is_some());
     }
 
     #[test]
