@@ -22,8 +22,8 @@ OLD=(--set sampler.independent_inflation=1.21 --set sampler.lookahead_acceptance
 #   bash $R --surrogate --out results/adaptive --only e1_01,e1_10,e1_20,e2_01,e2_10,e2_20 "${OLD[@]}"
 #   bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_01 "${OLD[@]}"
 # From here on the current defaults (look-ahead kernel). First E2 1 % again, to measure
-# what the look-ahead proposals change at full scale (reduced E2: ln Z +1.5).
-bash $R --surrogate --out results/lookahead_check --only e2_01
+# what the look-ahead proposals change at full scale (reduced E2: ln Z +1.5), and E1 1 %.
+bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01
 bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20,e2_01,e2_10,e2_20
 bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
