@@ -75,7 +75,8 @@ impl LinearGaussian {
 
     /// The posterior: normal priors times this likelihood.
     pub fn posterior(&self) -> Posterior {
-        Posterior::new(Box::new(self.prior()), Box::new(self.clone())).expect("prior and likelihood name the same parameters")
+        Posterior::new(Box::new(self.prior()), Box::new(self.clone()))
+            .expect("prior and likelihood name the same parameters")
     }
 
     /// The prior θ_k ~ N(μ_k, s_k²).

@@ -3,9 +3,9 @@
 //! backend that evaluates each batch in another order gives the same bits. A model that
 //! panics is a failed evaluation, as one that returns an error.
 
-use pisces_harness::LinearGaussian;
 use pisces_core::batch::{Evaluator, Outcome, Quantity, evaluate};
 use pisces_core::{Likelihood, ModelError, Posterior};
+use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::no_observer;
 use pisces_samplers::{
     MetropolisOptions, RunResult, SamplerConfig, Silent, SurrogateOptions, TmcmcOptions, bridge_sampling,
