@@ -118,13 +118,7 @@ fn snapshot(d: &Path) -> Vec<(String, Vec<u8>)> {
 /// Expect exit code 2 with every needle in the message, and `r` untouched.
 fn expect_refused(d: &Path, args: &[&str], needles: &[&str]) {
     let before = snapshot(&d.join("r"));
-    let o = run_in(d, args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    for n in needles {
-        assert!(err.contains(n), "{args:?}: no `{n}` in: {err}");
-    }
+    assert_refused(&run_in(d, args), args, needles);
     assert!(before == snapshot(&d.join("r")), "{args:?}: the run directory changed");
 }
 

@@ -125,13 +125,7 @@ fn expect_refused(d: &Path, args: &[&str], needles: &[&str], untouched: Option<&
         sbc_files(p).into_iter().map(|f| (f.clone(), std::fs::read(p.join(&f)).unwrap())).collect()
     };
     let before = untouched.map(snapshot);
-    let o = run_in(d, args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    for n in needles {
-        assert!(err.contains(n), "{args:?}: no `{n}` in: {err}");
-    }
+    assert_refused(&run_in(d, args), args, needles);
     if let (Some(p), Some(b)) = (untouched, before) {
         assert!(b == snapshot(p), "{args:?}: {} changed", p.display());
     }

@@ -31,6 +31,17 @@ pub fn assert_ok(o: &Output) {
 }
 
 /// The repository root.
+/// Expect exit code 2 (a configuration or input problem), no panic, and every needle in
+/// the message.
+pub fn assert_refused(o: &Output, args: &[&str], needles: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: no `{n}` in: {err}");
+    }
+}
+
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
