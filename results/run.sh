@@ -27,6 +27,8 @@ bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01
 bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20,e2_01,e2_10,e2_20
 bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
+# E1/E2 at 10 and 20 % again with the current default (the adaptive/ runs predate the look-ahead).
+bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10
 # The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run).
 bash $R --out results/plain --only e1_01 --samples 500 --kernel adaptive
