@@ -245,7 +245,6 @@ fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usiz
     let se = r.log_evidence.unwrap().std_error;
     let tol = Tolerances { log_evidence: (4.0 * se).max(0.15), ..Tolerances::for_sampler(&r) };
     let report = check(name, &r, &reference, &tol);
-    println!("{report}");
     let cost = r.cost.unwrap();
     let RunDiagnostics::Surrogate(d) = &r.diagnostics else { panic!("not a surrogate run") };
     let stages = d.tempering_stages as u64;
@@ -275,4 +274,90 @@ fn surrogate_reduced_e1_matches_quadrature() {
 #[test]
 fn surrogate_reduced_e2_matches_quadrature() {
     run_case("e2_reduced", &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120);
+}
+
+/// Committed full-scale runs of docs/results.md (c) (T = 20, Δt = 1e-4, N = 2000) against
+/// the same quadrature reference, built here from exact runs of their configuration (about
+/// 35 for one model parameter: minutes). `pass` must pass, `fail` must fail (the paper's
+/// kernel, whose ln Z is low: the negative control). A run's 2000 posterior samples are drawn
+/// from its exactly corrected final samples, so the moments' Monte Carlo errors are those of
+/// the distinct corrected samples: the harness's ESS is N / (N / distinct). Tolerances as in
+/// `run_case`: moments within 4 s.e., ln Z within 4 reported s.e. (at least 0.15).
+fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), pass: &[&str], fail: &[&str]) {
+    use pisces::cli::output::{read_samples_csv, sha256_hex};
+    use pisces::cli::summary::Summary;
+    use pisces_harness::{EssMethod, Report};
+    use pisces_samplers::RunResult;
+    let (post, _, beta, data) = load(name);
+    let cfg = pisces_core::config::read_table(&example(name)).unwrap();
+    let data_file = example(name).parent().unwrap().join(cfg["data"]["file"].as_str().unwrap());
+    let data_sha = sha256_hex(&std::fs::read(data_file).unwrap());
+    let t = std::time::Instant::now();
+    let reference = reference(&post, beta, &data, prior, nodes, 400);
+    println!("{name}: reference in {:.1} s", t.elapsed().as_secs_f64());
+    let report = |run: &str| -> Report {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(run);
+        let summary: Summary =
+            serde_json::from_reader(std::fs::File::open(dir.join("summary.json")).expect("a finished run")).unwrap();
+        match &summary.data_sha256 {
+            Some(sha) => assert_eq!(sha, &data_sha, "{run} was made on other data than {name}"),
+            // Runs from before summary.json recorded the data's hash: the same data file.
+            None => {
+                let own = pisces_core::config::read_table(&dir.join("config.toml")).unwrap();
+                assert_eq!(own["data"]["file"], cfg["data"]["file"], "{run} was made on other data than {name}");
+            }
+        }
+        let (names, posterior) = read_samples_csv(&dir.join("samples.csv")).unwrap();
+        let RunDiagnostics::Surrogate(d) = &summary.diagnostics else { panic!("{run}: not a surrogate run") };
+        let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
+        let own = summary.log_evidence["tmcmc_surrogate"];
+        let n = posterior.samples.len();
+        let r = RunResult {
+            sampler: summary.sampler.clone(),
+            names,
+            posterior,
+            log_evidence: Some(own.into()),
+            steps: summary.steps.clone(),
+            diagnostics: summary.diagnostics.clone(),
+            counts: summary.evaluations,
+            cost: summary.cost,
+        };
+        let tol = Tolerances {
+            log_evidence: (4.0 * own.std_error).max(0.15),
+            ..Tolerances::new(EssMethod::Inflation(n as f64 / distinct as f64))
+        };
+        check(run, &r, &reference, &tol)
+    };
+    let reports: Vec<(Report, bool)> =
+        pass.iter().map(|r| (report(r), true)).chain(fail.iter().map(|r| (report(r), false))).collect();
+    let mut wrong = Vec::new();
+    for (r, should_pass) in &reports {
+        println!("{r}");
+        if r.passed() != *should_pass {
+            wrong.push(format!("{} {}", r.label, if *should_pass { "failed" } else { "passed (a negative control)" }));
+        }
+    }
+    assert!(wrong.is_empty(), "{name}: {}", wrong.join("; "));
+}
+
+/// Full-scale E1 1 %: the current default kernel (`results/lookahead_check/e1_01`), the one
+/// before the look-ahead proposals (`results/adaptive/e1_01`) and the SMC-style setting pass;
+/// the paper's kernel (`results/paper_kernel/e1_01`, ln Z 1.5 low) fails.
+#[test]
+#[ignore = "exact runs at T = 20: about 2 min; docs/results.md (c)"]
+fn committed_e1_01_runs_match_quadrature() {
+    committed_runs_match(
+        "e1_01",
+        &[(0.0, 2.0)],
+        (17, 15),
+        &["results/lookahead_check/e1_01", "results/adaptive/e1_01", "results/smc_style/e1_01"],
+        &["results/paper_kernel/e1_01"],
+    );
+}
+
+/// Full-scale E3 1 % (`results/adaptive/e3_01`): two swimmers, α wide and low.
+#[test]
+#[ignore = "exact runs of two swimmers at T = 20: about 3 min; docs/results.md (c)"]
+fn committed_e3_01_runs_match_quadrature() {
+    committed_runs_match("e3_01", &[(0.0, 2.0)], (17, 15), &["results/adaptive/e3_01"], &[]);
 }
