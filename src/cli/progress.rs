@@ -1,11 +1,28 @@
 //! Progress display for `pisces run`: an indicatif bar per step when stderr is a terminal,
-//! one plain line per step otherwise (the sampler's summary of the step plus wall time).
+//! one plain line per step otherwise (the sampler's summary of the step plus wall time), and
+//! within a long step a line every [`LINE_EVERY`] (a log of a 40-minute exact correction is
+//! not silent for 40 minutes).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use pisces_samplers::{Progress, StepRecord};
 use std::io::IsTerminal;
 use std::sync::Mutex;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// Without a terminal, the interval between the lines of a step still running.
+pub const LINE_EVERY: Duration = Duration::from_secs(60);
+
+/// The line of a step still running: work done, elapsed time, and the time left at the
+/// rate so far.
+fn running_line(label: &str, pos: u64, total: u64, elapsed: Duration) -> String {
+    let secs = elapsed.as_secs_f64();
+    let eta = if pos > 0 && total >= pos {
+        format!(", about {:.0} s left", secs * (total - pos) as f64 / pos as f64)
+    } else {
+        String::new()
+    };
+    format!("{label}: {pos}/{total} after {secs:.0} s{eta}")
+}
 
 /// How progress is shown.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,6 +52,10 @@ struct Current {
     bar: Option<ProgressBar>,
     started: Instant,
     label: String,
+    total: u64,
+    pos: u64,
+    /// When the last line about this step was printed (lines mode).
+    last_line: Instant,
 }
 
 struct State {
@@ -48,11 +69,12 @@ struct State {
 pub struct StepProgress {
     mode: Mode,
     state: Mutex<State>,
+    line_every: Duration,
 }
 
 impl StepProgress {
     pub fn new(mode: Mode) -> Self {
-        StepProgress { mode, state: Mutex::new(State { current: None, pending: None }) }
+        StepProgress { mode, state: Mutex::new(State { current: None, pending: None }), line_every: LINE_EVERY }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
@@ -130,16 +152,22 @@ impl Progress for StepProgress {
             bar.set_prefix(label.to_string());
             bar
         });
-        st.current = Some(Current { bar, started: Instant::now(), label: label.to_string() });
+        let now = Instant::now();
+        st.current = Some(Current { bar, started: now, label: label.to_string(), total, pos: 0, last_line: now });
     }
 
     fn advance(&self, n: u64) {
-        if self.mode != Mode::Bar {
+        if self.mode == Mode::Quiet {
             return;
         }
-        let st = self.lock();
-        if let Some(bar) = st.current.as_ref().and_then(|c| c.bar.as_ref()) {
+        let mut st = self.lock();
+        let Some(c) = st.current.as_mut() else { return };
+        c.pos += n;
+        if let Some(bar) = &c.bar {
             bar.inc(n);
+        } else if c.pos < c.total && c.last_line.elapsed() >= self.line_every {
+            c.last_line = Instant::now();
+            super::eprint_line(&running_line(&c.label, c.pos, c.total, c.started.elapsed()));
         }
     }
 
@@ -167,5 +195,39 @@ impl Progress for StepProgress {
             // A message outside any step (e.g. "resumed from the checkpoint").
             None => super::eprint_line(&text),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn running_line_reports_work_and_time_left() {
+        assert_eq!(
+            running_line("correction", 100, 500, Duration::from_secs(600)),
+            "correction: 100/500 after 600 s, about 2400 s left"
+        );
+        assert_eq!(running_line("stage 2", 0, 10, Duration::from_secs(61)), "stage 2: 0/10 after 61 s");
+    }
+
+    #[test]
+    fn lines_mode_prints_within_a_step_only_after_the_interval() {
+        let since_begin = |p: &StepProgress| {
+            let st = p.lock();
+            let c = st.current.as_ref().unwrap();
+            (c.pos, c.last_line > c.started)
+        };
+        let p = StepProgress::new(Mode::Lines);
+        p.begin("correction", 500);
+        std::thread::sleep(Duration::from_millis(2));
+        p.advance(3);
+        p.advance(4);
+        assert_eq!(since_begin(&p), (7, false), "a line before LINE_EVERY");
+        let p = StepProgress { line_every: Duration::ZERO, ..StepProgress::new(Mode::Lines) };
+        p.begin("correction", 500);
+        std::thread::sleep(Duration::from_millis(2));
+        p.advance(3);
+        assert_eq!(since_begin(&p), (3, true), "no line after the interval");
     }
 }
