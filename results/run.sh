@@ -7,7 +7,7 @@
 #
 #   results/adaptive/<exp>      surrogate sampler, the default adaptive kernel
 #   results/paper_kernel/<exp>  surrogate sampler, the paper's kernel (kernel = "paper")
-#   results/plain/e1_01         cross-check: plain TMCMC (no surrogate), default kernel, N = 500
+#   results/plain/e1_01         cross-check: plain TMCMC (no surrogate), paper kernel, N = 500
 #   results/lookahead_check/e2_01  E2 1 % again with the look-ahead kernel (the adaptive E1/E2
 #                                  runs were made before it)
 set -euo pipefail
@@ -25,13 +25,15 @@ OLD=(--set sampler.independent_inflation=1.21 --set sampler.lookahead_acceptance
 # what the look-ahead proposals change at full scale (reduced E2: ln Z +1.5), and E1 1 %.
 bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01
 bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20,e2_01,e2_10,e2_20
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20
+# The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run),
+# the paper's kernel at N = 500 (4 500 runs; the default kernel would need about 55 000 here).
+bash $R --out results/plain --only e1_01 --samples 500 --kernel paper
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e2_01,e2_10,e2_20
 bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
 # E1/E2 at 10 and 20 % again with the current default (the adaptive/ runs predate the look-ahead).
 bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10
-# The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run).
-bash $R --out results/plain --only e1_01 --samples 500 --kernel adaptive
 # Both tables in one.
 "${PISCES:-target/release/pisces}" plot --table --markdown --reference examples/paper/paper_results.toml \
   results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* > results/table.md
