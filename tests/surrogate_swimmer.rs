@@ -23,15 +23,17 @@ fn example(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/surrogate").join(format!("{name}.toml"))
 }
 
-fn load(name: &str) -> (Posterior, SamplerConfig, f64, Vec<f64>) {
+/// The posterior, sampler, β, data values and data file of `examples/surrogate/NAME.toml`.
+fn load(name: &str) -> (Posterior, SamplerConfig, f64, Vec<f64>, PathBuf) {
     let path = example(name);
     let mut table = read_table(&path).unwrap();
     let sampler: SamplerConfig = table.remove("sampler").unwrap().try_into().unwrap();
     let problem: ProblemConfig = toml::Value::Table(table).try_into().unwrap();
     let ctx = BuildContext::for_file(&path);
     let built = problem.build(&ctx).unwrap();
-    let data = Dataset::read(built.data_file.as_ref().unwrap()).unwrap();
-    (built.posterior, sampler, data.meta.beta["all"], data.values)
+    let file = built.data_file.unwrap();
+    let data = Dataset::read(&file).unwrap();
+    (built.posterior, sampler, data.meta.beta["all"], data.values, file)
 }
 
 /// First-kind Chebyshev nodes on [lo, hi] and their barycentric weights.
@@ -234,7 +236,7 @@ fn reference(
 }
 
 fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usize) {
-    let (post, sampler, beta, data) = load(name);
+    let (post, sampler, beta, data, _) = load(name);
     let t = std::time::Instant::now();
     let reference = reference(&post, beta, &data, prior, nodes, cells);
     println!("{name}: reference in {:.1} s", t.elapsed().as_secs_f64());
@@ -288,10 +290,9 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
     use pisces::cli::summary::Summary;
     use pisces_harness::{EssMethod, Report};
     use pisces_samplers::RunResult;
-    let (post, _, beta, data) = load(name);
-    let cfg = pisces_core::config::read_table(&example(name)).unwrap();
-    let data_file = example(name).parent().unwrap().join(cfg["data"]["file"].as_str().unwrap());
-    let data_sha = sha256_hex(&std::fs::read(data_file).unwrap());
+    let (post, _, beta, data, data_file) = load(name);
+    let sha_of = |file: &Path| sha256_hex(&std::fs::read(file).unwrap());
+    let data_sha = sha_of(&data_file);
     let t = std::time::Instant::now();
     let reference = reference(&post, beta, &data, prior, nodes, 400);
     println!("{name}: reference in {:.1} s", t.elapsed().as_secs_f64());
@@ -299,14 +300,12 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(run);
         let summary: Summary =
             serde_json::from_reader(std::fs::File::open(dir.join("summary.json")).expect("a finished run")).unwrap();
-        match &summary.data_sha256 {
-            Some(sha) => assert_eq!(sha, &data_sha, "{run} was made on other data than {name}"),
-            // Runs from before summary.json recorded the data's hash: the same data file.
-            None => {
-                let own = pisces_core::config::read_table(&dir.join("config.toml")).unwrap();
-                assert_eq!(own["data"]["file"], cfg["data"]["file"], "{run} was made on other data than {name}");
-            }
-        }
+        // Runs from before summary.json recorded the data's hash: hash the file their config names.
+        let run_sha = summary.data_sha256.clone().unwrap_or_else(|| {
+            let own = pisces_core::config::read_table(&dir.join("config.toml")).unwrap();
+            sha_of(&example(name).parent().unwrap().join(own["data"]["file"].as_str().unwrap()))
+        });
+        assert_eq!(run_sha, data_sha, "{run} was made on other data than {name}");
         let (names, posterior) = read_samples_csv(&dir.join("samples.csv")).unwrap();
         let RunDiagnostics::Surrogate(d) = &summary.diagnostics else { panic!("{run}: not a surrogate run") };
         let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
@@ -344,7 +343,7 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
 /// before the look-ahead proposals (`results/adaptive/e1_01`) and the SMC-style setting pass;
 /// the paper's kernel (`results/paper_kernel/e1_01`, ln Z 1.5 low) fails.
 #[test]
-#[ignore = "exact runs at T = 20: about 2 min; docs/results.md (c)"]
+#[ignore = "exact runs at T = 20: about 3 min; docs/results.md (c)"]
 fn committed_e1_01_runs_match_quadrature() {
     committed_runs_match(
         "e1_01",
@@ -357,7 +356,7 @@ fn committed_e1_01_runs_match_quadrature() {
 
 /// Full-scale E3 1 % (`results/adaptive/e3_01`): two swimmers, α wide and low.
 #[test]
-#[ignore = "exact runs of two swimmers at T = 20: about 3 min; docs/results.md (c)"]
+#[ignore = "exact runs of two swimmers at T = 20: about 9 min; docs/results.md (c)"]
 fn committed_e3_01_runs_match_quadrature() {
     committed_runs_match("e3_01", &[(0.0, 2.0)], (17, 15), &["results/adaptive/e3_01"], &[]);
 }
