@@ -28,8 +28,9 @@ cmp "$out/swimmer.json" "$ex/data/swimmer.json"
 cmp "$out/cubic.json" "$ex/data/cubic.json"
 
 # results/compare/{stokes,brinkman,stiffening} were made before the look-ahead kernel
-# (docs/evidence.md, "Funnels"); to continue or re-summarise them there, add
-# `--set sampler.lookahead_acceptance=0` to these three runs.
+# (docs/evidence.md, "Funnels") and when `decorrelation` was 0.2 (0.25 since 2026-12-22); to
+# continue or re-summarise them there, add `--set sampler.lookahead_acceptance=0 --set
+# sampler.decorrelation=0.2` to these three runs (and the decorrelation one to the two below).
 for class in stokes brinkman stiffening; do
   "$pisces" run "$ex/$class.toml" --out "$out/$class" --resume
 done

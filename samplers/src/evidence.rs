@@ -10,7 +10,8 @@
 //!   it may spill over the prior's bounds, which costs efficiency (those draws carry
 //!   p = 0) but not validity, since q covers the posterior's support. For posteriors
 //!   piled against a bound the estimate is still consistent, only noisier.
-//! - The optimal-bridge iteration, with s₁ = n₁/(n₁+n₂), s₂ = n₂/(n₁+n₂),
+//! - The optimal-bridge iteration ([`optimal_bridge`], which TMCMC's adaptive kernel also
+//!   uses between consecutive stages), with s₁ = n₁/(n₁+n₂), s₂ = n₂/(n₁+n₂),
 //!   l = ln p̃ − ln q (p̃ = prior × likelihood):
 //!   Ẑ ← [ (1/n₂) Σ_j e^{l₂ⱼ} / (s₁ e^{l₂ⱼ} + s₂ Ẑ) ] / [ (1/n₁) Σ_i 1 / (s₁ e^{l₁ᵢ} + s₂ Ẑ) ],
 //!   in log space, until ln Ẑ changes by less than 1e-10.
@@ -65,6 +66,37 @@ fn log_sum_exp(v: impl Iterator<Item = f64> + Clone) -> f64 {
         return m;
     }
     m + v.map(|x| (x - m).exp()).sum::<f64>().ln()
+}
+
+/// The optimal bridge (Meng & Wong 1996) between unnormalised densities p̃₁ and p̃₂: ln(Z₁/Z₂)
+/// from l = ln p̃₁ − ln p̃₂ at n₁ draws from p₁ (`l1`) and n₂ draws from p₂ (`l2`; −∞ where
+/// p̃₁ = 0), with s₁ = n₁/(n₁+n₂), s₂ = n₂/(n₁+n₂):
+/// r ← [ (1/n₂) Σ_j e^{l₂ⱼ} / (s₁ e^{l₂ⱼ} + s₂ r) ] / [ (1/n₁) Σ_i 1 / (s₁ e^{l₁ᵢ} + s₂ r) ],
+/// in log space (shifted by the median of l₁) until ln r changes by less than 1e-10.
+/// Returns ln r and the iterations used; `None` if it diverged (no draw of p₂ has p̃₁ > 0).
+pub(crate) fn optimal_bridge(l1: &[f64], l2: &[f64]) -> Option<(f64, usize)> {
+    let (n1, n2) = (l1.len(), l2.len());
+    let mut sorted = l1.to_vec();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let c = sorted[n1 / 2];
+    let a1: Vec<f64> = l1.iter().map(|v| v - c).collect();
+    let a2: Vec<f64> = l2.iter().map(|v| v - c).collect();
+    let (ln_s1, ln_s2) = ((n1 as f64 / (n1 + n2) as f64).ln(), (n2 as f64 / (n1 + n2) as f64).ln());
+    let mut ln_r = 0.0;
+    for it in 1..=10_000 {
+        let num = log_sum_exp(a2.iter().map(|&a| a - log_add(ln_s1 + a, ln_s2 + ln_r))) - (n2 as f64).ln();
+        let den = log_sum_exp(a1.iter().map(|&a| -log_add(ln_s1 + a, ln_s2 + ln_r))) - (n1 as f64).ln();
+        let next = num - den;
+        if !next.is_finite() {
+            return None;
+        }
+        let done = (next - ln_r).abs() < 1e-10;
+        ln_r = next;
+        if done {
+            return Some((ln_r + c, it));
+        }
+    }
+    Some((ln_r + c, 10_000))
 }
 
 /// Bridge-sampling log-evidence from equally weighted posterior samples (with their
@@ -130,40 +162,18 @@ pub fn bridge_sampling_detailed(
         }
     }
 
-    // Fixed point in log space, shifted by the median of l₁.
-    let mut sorted = l1.clone();
-    sorted.sort_by(|a, b| a.total_cmp(b));
-    let c = sorted[n1 / 2];
-    let a1: Vec<f64> = l1.iter().map(|v| v - c).collect();
-    let a2: Vec<f64> = l2.iter().map(|v| v - c).collect();
-    let (ln_s1, ln_s2) = ((n1 as f64 / (n1 + n2) as f64).ln(), (n2 as f64 / (n1 + n2) as f64).ln());
-    let mut ln_r = 0.0;
-    let mut iterations = 0;
-    for it in 1..=10_000 {
-        iterations = it;
-        let num = log_sum_exp(a2.iter().map(|&a| a - log_add(ln_s1 + a, ln_s2 + ln_r))) - (n2 as f64).ln();
-        let den = log_sum_exp(a1.iter().map(|&a| -log_add(ln_s1 + a, ln_s2 + ln_r))) - (n1 as f64).ln();
-        let next = num - den;
-        if !next.is_finite() {
-            return Err(SamplerError::Failed(
-                "bridge sampling diverged: no proposal draw has positive posterior density".into(),
-            ));
-        }
-        let done = (next - ln_r).abs() < 1e-10;
-        ln_r = next;
-        if done {
-            break;
-        }
-    }
-    let ln_z = ln_r + c;
-
+    let Some((ln_z, iterations)) = optimal_bridge(&l1, &l2) else {
+        return Err(SamplerError::Failed(
+            "bridge sampling diverged: no proposal draw has positive posterior density".into(),
+        ));
+    };
     // Relative MSE (Frühwirth-Schnatter 2004).
-    let (s1, s2) = (ln_s1.exp(), ln_s2.exp());
-    let f1: Vec<f64> = a1.iter().map(|&a| 1.0 / (s1 * (a - ln_r).exp() + s2)).collect();
-    let f2: Vec<f64> = a2
+    let (s1, s2) = (n1 as f64 / (n1 + n2) as f64, n2 as f64 / (n1 + n2) as f64);
+    let f1: Vec<f64> = l1.iter().map(|&l| 1.0 / (s1 * (l - ln_z).exp() + s2)).collect();
+    let f2: Vec<f64> = l2
         .iter()
-        .map(|&a| {
-            let e = (a - ln_r).exp();
+        .map(|&l| {
+            let e = (l - ln_z).exp();
             e / (s1 * e + s2)
         })
         .collect();

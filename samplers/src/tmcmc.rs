@@ -6,7 +6,10 @@
 //! 1. choose q_{j+1} > q_j so that the plausibility weights w_k = L_k^{q_{j+1} − q_j}
 //!    have the target coefficient of variation (bisection on the increment; capped at
 //!    q = 1; a failed evaluation, ln L = −∞, has weight 0);
-//! 2. S_j = mean w (log-sum-exp); ln Z = Σ_j ln S_j;
+//! 2. S_j = mean w (log-sum-exp); ln Z = Σ_j ln S_j (with the adaptive kernel, S_j is
+//!    instead the optimal bridge between f_j and f_{j+1} once the stage's samples are
+//!    mutated: it uses the new samples as well as the old, for about 10 % less spread of
+//!    ln Z at no extra evaluation; docs/evidence.md);
 //! 3. proposal covariance b²·Σ_j, Σ_j the weighted sample covariance (jittered if it is
 //!    not positive definite);
 //! 4. resample N indices ∝ w (multinomial) giving counts n_k; from each distinct sample
@@ -51,12 +54,16 @@
 //! matters (through the weights of later stages) and the estimate is never negative.
 //! In the limit of chains that do not move it reduces to the importance-sampling variance
 //! of (1/N) Σ L_e over the prior draws; with perfectly mixing chains, to the sum of
-//! per-stage variances Σ_j CoV_j²/N. The naive per-stage sum (`std_error_iid`) and a
-//! per-stage clustering by parent (`std_error_parent`) are reported beside it in the
-//! run's diagnostics. See `docs/evidence.md` for the derivation and measured coverage.
+//! per-stage variances Σ_j CoV_j²/N. For a bridged stage the d's are the linearised
+//! terms of its estimating equation, mean_old a − mean_new b = 0 with
+//! a = 1/(s₁ + s₂ e^{c−ω}), b = 1/(s₁ e^{ω−c} + s₂), ω = Δq·ln L, c = ln Ŝ_j:
+//! d = (a_i − ā)/(N J) for the old samples and −(b_k − b̄)/(N J) for the new,
+//! J = mean a(1 − s₁a) + mean b(1 − s₂b); a new sample counts in its start's lineage.
+//! The naive per-stage sum (`std_error_iid`) and a per-stage clustering by parent
+//! (`std_error_parent`) are reported beside it in the run's diagnostics. See `docs/evidence.md` for the derivation and measured coverage.
 
 use crate::diagnostics::weight_stats;
-use crate::linalg::{Cholesky, weighted_mean_cov};
+use crate::linalg::{Cholesky, mean, weighted_mean_cov};
 use crate::mh;
 use crate::mixture::Mixture;
 use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
@@ -131,8 +138,9 @@ pub struct TmcmcOptions {
     /// Adaptive kernel: a stage whose first sweep accepts fewer than this fraction of its
     /// independent proposals is far from Gaussian (a funnel, where a noise level sets the
     /// spread of the other parameters); it starts over with its exponent chosen for
-    /// 0.7·`target_cov` and proposals that mix the fitted Gaussian with Gaussians fitted to
-    /// the samples re-weighted to exponents ahead (docs/evidence.md, "Funnels"). 0: off,
+    /// 0.7·`target_cov`, sweeps to 0.8·`decorrelation`, and proposals that mix the fitted
+    /// Gaussian with Gaussians fitted to the samples re-weighted to exponents ahead
+    /// (docs/evidence.md, "Funnels"). 0: off,
     /// the behaviour before this option existed; not written into a run's effective
     /// configuration when 0, so that run directories made before keep their fingerprint:
     /// resume those with `--set sampler.lookahead_acceptance=0`.
@@ -157,7 +165,7 @@ impl Default for TmcmcOptions {
             max_stages: 100,
             seed: 1,
             kernel: Kernel::Adaptive,
-            decorrelation: 0.2,
+            decorrelation: 0.25,
             max_steps: 20,
             independent_fraction: 0.9,
             independent_inflation: 1.0,
@@ -345,7 +353,7 @@ impl Tmcmc {
         // independent proposals accepted less than `lookahead_acceptance`): then the stage
         // starts over with gentler tempering and look-ahead proposal components.
         let mut lookahead = false;
-        let (q_next, ws, rel, chains, distinct, outs, mix, jitter, b) = loop {
+        let (q_next, ln_w, ws, rel, chains, distinct, outs, mix, jitter, b) = loop {
             let target_cov = if lookahead { o.target_cov * LOOKAHEAD_COV } else { o.target_cov };
             let q_next = next_exponent_offset(&st.ln_likelihood, offset, st.q, target_cov)?;
             let dq = q_next - st.q;
@@ -394,7 +402,7 @@ impl Tmcmc {
                     let outs = run_chains(post, &chol, q_next, &st, &chains, o, next_stage as u64, progress);
                     let mix =
                         Mixing { steps: 1 + o.burn_in, correlation: f64::NAN, acc_ind: f64::NAN, acc_rw: f64::NAN };
-                    break (q_next, ws, rel, chains, distinct, outs, mix, chol.jitter, b);
+                    break (q_next, ln_w, ws, rel, chains, distinct, outs, mix, chol.jitter, b);
                 }
                 Kernel::Adaptive => {
                     let ind = Cholesky::new_regularised(&scaled(o.independent_inflation), d, scale);
@@ -414,18 +422,20 @@ impl Tmcmc {
                     let starts: Vec<usize> = chains.iter().map(|c| c.0).collect();
                     let give_up_below = (!lookahead && o.lookahead_acceptance > 0.0).then_some(o.lookahead_acceptance);
                     let stage = next_stage as u64;
+                    let decorrelation =
+                        if lookahead { o.decorrelation * LOOKAHEAD_DECORRELATION } else { o.decorrelation };
                     match mutate_adaptive(
                         post,
                         o,
                         (&proposal, &rw),
-                        q_next,
+                        (q_next, decorrelation),
                         &st,
                         &starts,
                         stage,
                         give_up_below,
                         progress,
                     ) {
-                        Ok((outs, mix)) => break (q_next, ws, rel, chains, distinct, outs, mix, jitter, b),
+                        Ok((outs, mix)) => break (q_next, ln_w, ws, rel, chains, distinct, outs, mix, jitter, b),
                         Err(acc) => {
                             progress.end(&format!(
                                 "stage {next_stage}: {acc:.2} of the independent proposals accepted (< {}): \
@@ -438,17 +448,6 @@ impl Tmcmc {
                 }
             }
         };
-        let ln_s = ws.ln_mean;
-        // The evidence-error terms.
-        let mut parent_sum = vec![0.0; st.influence.len().max(n)];
-        for i in 0..n {
-            let di = (rel[i] - 1.0) / n as f64;
-            st.influence[st.eve[i] as usize] += di;
-            st.var_iid += di * di;
-            parent_sum[st.parent[i] as usize] += di;
-        }
-        st.var_parent += parent_sum.iter().map(|v| v * v).sum::<f64>();
-
         let mut samples = Vec::with_capacity(n);
         let mut ln_likelihood = Vec::with_capacity(n);
         let mut ln_prior = Vec::with_capacity(n);
@@ -467,6 +466,35 @@ impl Tmcmc {
             ln_likelihood.extend(out.ln_l);
             ln_prior.extend(out.ln_p);
         }
+        // ln S_j and its error terms d (module docs): the bridge between the stages with the
+        // adaptive kernel, the paper's importance weights with its kernel or after the
+        // likelihood changed (`offset`: the old likelihood of the new samples is unknown).
+        let bridge = (o.kernel == Kernel::Adaptive && offset.is_none())
+            .then(|| stage_bridge(&ln_w, &ln_likelihood, q_next - st.q))
+            .flatten();
+        let ln_s = bridge.as_ref().map_or(ws.ln_mean, |b| b.ln_s);
+        let mut parent_sum = vec![0.0; st.influence.len().max(n)];
+        let mut add = |e: u32, p: u32, di: f64| {
+            st.influence[e as usize] += di;
+            st.var_iid += di * di;
+            parent_sum[p as usize] += di;
+        };
+        match &bridge {
+            Some(b) => {
+                for i in 0..n {
+                    add(st.eve[i], st.parent[i], b.d_old[i]);
+                }
+                for k in 0..n {
+                    add(eve[k], st.parent[parent[k] as usize], b.d_new[k]);
+                }
+            }
+            None => {
+                for i in 0..n {
+                    add(st.eve[i], st.parent[i], (rel[i] - 1.0) / n as f64);
+                }
+            }
+        }
+        st.var_parent += parent_sum.iter().map(|v| v * v).sum::<f64>();
         let spent = post.counts() - before;
         let mut lineages = eve.clone();
         lineages.sort_unstable();
@@ -563,7 +591,7 @@ pub struct TmcmcStage {
     /// Exponent of this stage.
     #[serde(deserialize_with = "null_as_nan::number")]
     pub q: f64,
-    /// ln S of the weights from the previous stage to this one.
+    /// ln S_j = ln(Z_j/Z_{j−1}) estimated at this stage (mean weight, or the bridge: module docs).
     #[serde(deserialize_with = "null_as_nan::number")]
     pub ln_s: f64,
     /// Running log-evidence Σ ln S.
@@ -755,6 +783,40 @@ fn next_exponent_shifted(ln_l: &[f64], off: &[f64], q: f64, target_cov: f64) -> 
     Ok(q + bisect(&cov, lo, hi, target_cov)).map(|next| if next >= 1.0 { 1.0 } else { next })
 }
 
+/// A stage's bridged ln S_j with its linearised error terms (module docs) for the old and
+/// the mutated samples.
+struct StageBridge {
+    ln_s: f64,
+    d_old: Vec<f64>,
+    d_new: Vec<f64>,
+}
+
+/// One stage's ln S_j by the optimal bridge between f_j and f_{j+1} (Meng & Wong 1996;
+/// Bennett's acceptance ratio), from both sides: the old samples with their log-weights
+/// `w_old` = Δq·ln L (−∞ for a failed evaluation) and the mutated samples with `ln_l_new`,
+/// twice the draws of the one-sided weights mean.
+fn stage_bridge(w_old: &[f64], ln_l_new: &[f64], dq: f64) -> Option<StageBridge> {
+    let w_new: Vec<f64> = ln_l_new.iter().map(|l| dq * l).collect();
+    // p₁ = f_{j+1} (drawn: the new samples), p₂ = f_j (the old), l = ln p̃₁ − ln p̃₂ = Δq·ln L.
+    let (c, _) = crate::evidence::optimal_bridge(&w_new, w_old)?;
+    let (n1, n2) = (w_new.len() as f64, w_old.len() as f64);
+    let (s1, s2) = (n1 / (n1 + n2), n2 / (n1 + n2));
+    // The estimating equation mean_old a − mean_new b = 0 at ln r = c.
+    let a: Vec<f64> = w_old.iter().map(|&w| 1.0 / (s1 + s2 * (c - w).exp())).collect();
+    let b: Vec<f64> = w_new.iter().map(|&w| 1.0 / (s1 * (w - c).exp() + s2)).collect();
+    let (ma, mb) = (mean(&a), mean(&b));
+    let jac =
+        a.iter().map(|a| a * (1.0 - s1 * a)).sum::<f64>() / n2 + b.iter().map(|b| b * (1.0 - s2 * b)).sum::<f64>() / n1;
+    if jac.is_nan() || jac <= 0.0 {
+        return None;
+    }
+    Some(StageBridge {
+        ln_s: c,
+        d_old: a.iter().map(|a| (a - ma) / (n2 * jac)).collect(),
+        d_new: b.iter().map(|b| -(b - mb) / (n1 * jac)).collect(),
+    })
+}
+
 /// Multinomial resampling: `n` draws with probabilities ∝ `weights` (non-negative, at
 /// least one positive); returns the count of each index.
 pub fn multinomial_counts(weights: &[f64], n: usize, rng: &mut Stream) -> Vec<usize> {
@@ -786,6 +848,10 @@ const WALK_ACCEPTANCE: f64 = 0.3;
 /// for this fraction of `target_cov` (gentler stages give the mutation more sweeps per
 /// unit of tempering).
 const LOOKAHEAD_COV: f64 = 0.7;
+/// Adaptive kernel, a stage started over with look-ahead proposals: its sweeps continue to
+/// this fraction of `decorrelation` (0.2 at the default 0.25: on the funnel of
+/// docs/evidence.md, 0.25 there left ln Z 0.33 low in the ln s parametrisation, 0.2 0.10).
+const LOOKAHEAD_DECORRELATION: f64 = 0.8;
 
 /// `lookahead_acceptance` before it was an option: no look-ahead.
 fn is_legacy_lookahead(a: &f64) -> bool {
@@ -804,15 +870,15 @@ struct Mixing {
 /// with stream (seed, stage, c). Sweeps of one Metropolis step per chain, each step an
 /// independent proposal from the mixture `ind` with probability `independent_fraction`,
 /// else a random-walk step with covariance `rw`, until every parameter's correlation
-/// between the chains' starts and current states is at most `decorrelation` (or
-/// `max_steps`). `Err(acceptance)` if `give_up_below` is given and the first sweep's
+/// between the chains' starts and current states is at most `decorrelation` (the option's,
+/// or less on a look-ahead stage), at most `max_steps` sweeps. `Err(acceptance)` if `give_up_below` is given and the first sweep's
 /// independent proposals were accepted less often than that.
 #[allow(clippy::too_many_arguments)]
 fn mutate_adaptive<T: Target>(
     post: &T,
     o: &TmcmcOptions,
     (ind, rw): (&Mixture, &Cholesky),
-    q: f64,
+    (q, decorrelation): (f64, f64),
     st: &TmcmcState,
     starts: &[usize],
     stage: u64,
@@ -904,7 +970,7 @@ fn mutate_adaptive<T: Target>(
                 corr = corr.max((sxy / (sxx * syy).sqrt()).abs());
             }
         }
-        if corr <= o.decorrelation {
+        if corr <= decorrelation {
             break;
         }
     }
@@ -1088,6 +1154,41 @@ pub fn evidence_of(st: &TmcmcState) -> LogEvidence {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The stage bridge between f_A = N(0, 1) (normalised) and f̃_B = exp(−(x−μ)²/2), μ = 1.5
+    /// (equal widths, so both sides' error terms count alike): ln(Z_B/Z_A) = ln √(2π) exactly.
+    /// Over 400 replications of N = 500 per side, the mean estimate is within 4 standard
+    /// errors of the mean (sd/√400) of the truth, and the linearised error terms' √Σd²
+    /// matches the replications' sd within 15 % (the Monte Carlo error of a sample sd from
+    /// 400 draws is about 3.5 %). A one-sided weights mean on the same draws has a larger spread.
+    #[test]
+    fn stage_bridge_is_unbiased_with_the_right_error() {
+        use rand_distr::{Distribution, StandardNormal};
+        let mu: f64 = 1.5;
+        let truth = 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let omega = |x: f64| -(x - mu).powi(2) / 2.0 + x * x / 2.0 + truth;
+        let (reps, n) = (400, 500);
+        let (mut est, mut se, mut one_sided) = (vec![], vec![], vec![]);
+        for r in 0..reps {
+            let mut rng = stream(7, r, 0);
+            let z = |rng: &mut Stream| -> f64 { StandardNormal.sample(rng) };
+            let w_old: Vec<f64> = (0..n).map(|_| omega(z(&mut rng))).collect();
+            let w_new: Vec<f64> = (0..n).map(|_| omega(mu + z(&mut rng))).collect();
+            let b = stage_bridge(&w_old, &w_new, 1.0).unwrap();
+            est.push(b.ln_s);
+            se.push(b.d_old.iter().chain(&b.d_new).map(|d| d * d).sum::<f64>().sqrt());
+            one_sided.push(weight_stats(&w_old).ln_mean);
+        }
+        let mean_sd = |v: &[f64]| {
+            let (m, var) = crate::linalg::mean_var(v);
+            (m, var.sqrt())
+        };
+        let (m, sd) = mean_sd(&est);
+        let mean_se = se.iter().sum::<f64>() / reps as f64;
+        assert!((m - truth).abs() < 4.0 * sd / (reps as f64).sqrt(), "mean {m} vs {truth} (sd {sd})");
+        assert!((mean_se / sd - 1.0).abs() < 0.15, "linearised s.e. {mean_se} vs spread {sd}");
+        assert!(sd < mean_sd(&one_sided).1, "bridge sd {sd} not below the one-sided mean's");
+    }
 
     fn cov_at(ln_l: &[f64], dq: f64) -> f64 {
         let lw: Vec<f64> = ln_l.iter().map(|&l| if l == f64::NEG_INFINITY { l } else { dq * l }).collect();
