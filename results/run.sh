@@ -21,19 +21,24 @@ OLD=(--set sampler.independent_inflation=1.21 --set sampler.lookahead_acceptance
 # they are not re-summarised; their results are committed):
 #   bash $R --surrogate --out results/adaptive --only e1_01,e1_10,e1_20,e2_01,e2_10,e2_20 "${OLD[@]}"
 #   bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_01 "${OLD[@]}"
-# From here on the current defaults (look-ahead kernel). First E2 1 % again, to measure
+# From here on the look-ahead kernel. Every run below was started with `decorrelation = 0.2`,
+# the default until 2026-12-22 (0.25 since: docs/evidence.md); it is pinned so that they
+# resume and re-summarise with their fingerprint, and so that all of them share one setting.
+# With the surrogate the sweeps run on the emulator: the setting costs no exact runs.
+D=(--set sampler.decorrelation=0.2)
+# First E2 1 % again, to measure
 # what the look-ahead proposals change at full scale (reduced E2: ln Z +1.5), and E1 1 %.
-bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01
-bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20
+bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01 "${D[@]}"
+bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01 "${D[@]}"
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20 "${D[@]}"
 # The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run),
 # the paper's kernel at N = 500 (4 500 runs; the default kernel would need about 55 000 here).
-bash $R --out results/plain --only e1_01 --samples 500 --kernel paper
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e2_01,e2_10,e2_20
-bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10
+bash $R --out results/plain --only e1_01 --samples 500 --kernel paper "${D[@]}"
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e2_01,e2_10,e2_20 "${D[@]}"
+bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10 "${D[@]}"
 # E1/E2 at 10 and 20 % again with the current default (the adaptive/ runs predate the look-ahead).
-bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10
+bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20 "${D[@]}"
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10 "${D[@]}"
 # Both tables in one.
 "${PISCES:-target/release/pisces}" plot --table --markdown --reference examples/paper/paper_results.toml \
   results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* > results/table.md

@@ -360,3 +360,18 @@ fn committed_e1_01_runs_match_quadrature() {
 fn committed_e3_01_runs_match_quadrature() {
     committed_runs_match("e3_01", &[(0.0, 2.0)], (17, 15), &["results/adaptive/e3_01"], &[]);
 }
+
+/// Full-scale E2 1 % (α, K_C and s): the current default kernel (`results/lookahead_check/e2_01`)
+/// passes; the run made before the look-ahead proposals (`results/adaptive/e2_01`, whose ln Z
+/// is 1.95 below it with the same posterior) fails on ln Z.
+#[test]
+#[ignore = "290 exact runs at T = 20: about 18 min; docs/results.md (c)"]
+fn committed_e2_01_runs_match_quadrature() {
+    committed_runs_match(
+        "e2_01",
+        &[(0.0, 2.0), (0.0, 16.0)],
+        (13, 11),
+        &["results/lookahead_check/e2_01"],
+        &["results/adaptive/e2_01"],
+    );
+}
