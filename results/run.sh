@@ -31,11 +31,12 @@ D=(--set sampler.decorrelation=0.2)
 bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01 "${D[@]}"
 bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01 "${D[@]}"
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20 "${D[@]}"
+# The default kernel's last three of the twelve (moved ahead of the cross-check on 2026-12-22).
+bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10 "${D[@]}"
 # The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run),
 # the paper's kernel at N = 500 (4 500 runs; the default kernel would need about 55 000 here).
 bash $R --out results/plain --only e1_01 --samples 500 --kernel paper "${D[@]}"
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e2_01,e2_10,e2_20 "${D[@]}"
-bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10 "${D[@]}"
 # E1/E2 at 10 and 20 % again with the current default (the adaptive/ runs predate the look-ahead).
 bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20 "${D[@]}"
 bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10 "${D[@]}"
