@@ -60,7 +60,8 @@
 //! d = (a_i − ā)/(N J) for the old samples and −(b_k − b̄)/(N J) for the new,
 //! J = mean a(1 − s₁a) + mean b(1 − s₂b); a new sample counts in its start's lineage.
 //! The naive per-stage sum (`std_error_iid`) and a per-stage clustering by parent
-//! (`std_error_parent`) are reported beside it in the run's diagnostics. See `docs/evidence.md` for the derivation and measured coverage.
+//! (`std_error_parent`) are reported beside it in the run's diagnostics. See
+//! `docs/evidence.md` for the derivation and measured coverage.
 
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, mean, weighted_mean_cov};
@@ -805,8 +806,8 @@ fn stage_bridge(w_old: &[f64], ln_l_new: &[f64], dq: f64) -> Option<StageBridge>
     let a: Vec<f64> = w_old.iter().map(|&w| 1.0 / (s1 + s2 * (c - w).exp())).collect();
     let b: Vec<f64> = w_new.iter().map(|&w| 1.0 / (s1 * (w - c).exp() + s2)).collect();
     let (ma, mb) = (mean(&a), mean(&b));
-    let jac =
-        a.iter().map(|a| a * (1.0 - s1 * a)).sum::<f64>() / n2 + b.iter().map(|b| b * (1.0 - s2 * b)).sum::<f64>() / n1;
+    let jac = mean(&a.iter().map(|a| a * (1.0 - s1 * a)).collect::<Vec<_>>())
+        + mean(&b.iter().map(|b| b * (1.0 - s2 * b)).collect::<Vec<_>>());
     if jac.is_nan() || jac <= 0.0 {
         return None;
     }
@@ -871,8 +872,9 @@ struct Mixing {
 /// independent proposal from the mixture `ind` with probability `independent_fraction`,
 /// else a random-walk step with covariance `rw`, until every parameter's correlation
 /// between the chains' starts and current states is at most `decorrelation` (the option's,
-/// or less on a look-ahead stage), at most `max_steps` sweeps. `Err(acceptance)` if `give_up_below` is given and the first sweep's
-/// independent proposals were accepted less often than that.
+/// or less on a look-ahead stage), at most `max_steps` sweeps. `Err(acceptance)` if
+/// `give_up_below` is given and the first sweep's independent proposals were accepted less
+/// often than that.
 #[allow(clippy::too_many_arguments)]
 fn mutate_adaptive<T: Target>(
     post: &T,
@@ -1184,7 +1186,7 @@ mod tests {
             (m, var.sqrt())
         };
         let (m, sd) = mean_sd(&est);
-        let mean_se = se.iter().sum::<f64>() / reps as f64;
+        let mean_se = mean(&se);
         assert!((m - truth).abs() < 4.0 * sd / (reps as f64).sqrt(), "mean {m} vs {truth} (sd {sd})");
         assert!((mean_se / sd - 1.0).abs() < 0.15, "linearised s.e. {mean_se} vs spread {sd}");
         assert!(sd < mean_sd(&one_sided).1, "bridge sd {sd} not below the one-sided mean's");
