@@ -137,10 +137,13 @@ fn resume_refuses_changed_configuration_or_data() {
     std::fs::write(d.join("line.csv"), data.replace("0.43", "0.44")).unwrap();
     expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["different configuration or data"]);
     std::fs::write(d.join("line.csv"), data).unwrap();
-    // Unchanged: resuming a finished run rewrites the same files.
+    // Unchanged: resuming a finished run rewrites the same files, and leaves the record of
+    // what the run cost (timing.json: its invocations and steps) as it was.
     let before = snapshot(&d.join("r"));
+    let timing = std::fs::read(d.join("r/timing.json")).unwrap();
     assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "--resume", "-q"]));
     assert!(before == snapshot(&d.join("r")));
+    assert!(timing == std::fs::read(d.join("r/timing.json")).unwrap(), "a re-summarise rewrote timing.json");
 }
 
 #[test]

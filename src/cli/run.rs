@@ -435,7 +435,8 @@ struct Invocation {
     ranks: usize,
     #[serde(default)]
     worker_threads: Vec<usize>,
-    /// Sampler steps this invocation ran (0: a finished run re-summarised).
+    /// Sampler steps this invocation ran (0: a finished run re-summarised with bridge
+    /// sampling, which runs the model; without it a re-summarise is not recorded).
     steps_run: usize,
 }
 
@@ -645,15 +646,20 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         ));
     }
     let steps_run = step_times.len();
-    let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times);
-    timing.bridge_seconds = bridge_seconds;
-    timing.first_failure = p.problem.posterior.first_failure();
-    #[cfg(feature = "mpi")]
-    {
-        timing.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());
+    // A finished run re-summarised by `--resume` ran nothing: its record of what the run
+    // cost (and of its last working invocation's steps) stays as it was.
+    let resummarised = steps_run == 0 && bridge_seconds.is_none() && !previous.is_empty();
+    if !resummarised {
+        let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times);
+        timing.bridge_seconds = bridge_seconds;
+        timing.first_failure = p.problem.posterior.first_failure();
+        #[cfg(feature = "mpi")]
+        {
+            timing.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());
+        }
+        output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
+            .with_context(|| io_context(&timing_path))?;
     }
-    output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
-        .with_context(|| io_context(&timing_path))?;
     let summary_path = out.join(SUMMARY);
     output::write_atomic(&summary_path, output::json_text(&s).as_bytes()).with_context(|| io_context(&summary_path))?;
 
