@@ -34,8 +34,9 @@
 # interrupted run from its checkpoint (same result as an uninterrupted run), rewrites a
 # finished one's files unchanged, and refuses, with exit code 2, a run directory made
 # with other options or data. Kill the script at any time and start it again with the same
-# options. The table is written to DIR/table.txt and DIR/table.md and printed; it can be
-# printed again at any time with
+# options. The table of every finished experiment in DIR (those of earlier invocations
+# with other --only lists too) is written to DIR/table.txt and DIR/table.md and printed;
+# it can be printed again at any time with
 #
 #   pisces plot --table --reference examples/paper/paper_results.toml DIR/e*_*
 #
@@ -67,7 +68,7 @@ while [ $# -gt 0 ]; do
         --T) TFINAL=$2; shift 2 ;;
         --threads) THREADS=$2; shift 2 ;;
         --set) SETS+=(--set "$2"); shift 2 ;;
-        -h|--help) sed -n '2,41p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,43p' "$0"; exit 0 ;;
         *) echo "run_all.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
     esac
 done
@@ -129,8 +130,9 @@ for name in $LIST; do
     "$PISCES" plot "$dir" > /dev/null
 done
 
+# The table: every finished experiment in DIR, not only this invocation's.
 dirs=()
-for name in $LIST; do dirs+=("$OUT/$name"); done
+for name in $ALL; do [ -f "$OUT/$name/summary.json" ] && dirs+=("$OUT/$name"); done
 "$PISCES" plot --table --reference "$HERE/paper_results.toml" "${dirs[@]}" | tee "$OUT/table.txt"
 "$PISCES" plot --table --markdown --reference "$HERE/paper_results.toml" "${dirs[@]}" > "$OUT/table.md"
 log "table: $OUT/table.txt, $OUT/table.md; pictures: $OUT/<experiment>/plots/"
