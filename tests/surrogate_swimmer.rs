@@ -283,7 +283,8 @@ fn surrogate_reduced_e2_matches_quadrature() {
 /// 35 for one model parameter: minutes). `pass` must pass, `fail` must fail (the paper's
 /// kernel, whose ln Z is low: the negative control). A run's 2000 posterior samples are drawn
 /// from its exactly corrected final samples, so the moments' Monte Carlo errors are those of
-/// the distinct corrected samples: the harness's ESS is N / (N / distinct). Tolerances as in
+/// the distinct corrected samples: the harness's ESS is N / (N / distinct); a plain TMCMC
+/// run's (`results/plain/`) come from batch means, as for any TMCMC run. Tolerances as in
 /// `run_case`: moments within 4 s.e., ln Z within 4 reported s.e. (at least 0.15).
 fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), pass: &[&str], fail: &[&str]) {
     use pisces::cli::output::{read_samples_csv, sha256_hex};
@@ -307,10 +308,17 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
         });
         assert_eq!(run_sha, data_sha, "{run} was made on other data than {name}");
         let (names, posterior) = read_samples_csv(&dir.join("samples.csv")).unwrap();
-        let RunDiagnostics::Surrogate(d) = &summary.diagnostics else { panic!("{run}: not a surrogate run") };
-        let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
-        let own = summary.log_evidence["tmcmc_surrogate"];
+        let own = summary.log_evidence[&summary.sampler];
         let n = posterior.samples.len();
+        // A surrogate run's samples are drawn from its distinct corrected samples; a plain
+        // TMCMC run's are chains grouped by parent, whose error batch means measure.
+        let ess = match &summary.diagnostics {
+            RunDiagnostics::Surrogate(d) => {
+                let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
+                EssMethod::Inflation(n as f64 / distinct as f64)
+            }
+            _ => EssMethod::BatchMeans(20, 40),
+        };
         let r = RunResult {
             sampler: summary.sampler.clone(),
             names,
@@ -321,10 +329,7 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
             counts: summary.evaluations,
             cost: summary.cost,
         };
-        let tol = Tolerances {
-            log_evidence: (4.0 * own.std_error).max(0.15),
-            ..Tolerances::new(EssMethod::Inflation(n as f64 / distinct as f64))
-        };
+        let tol = Tolerances { log_evidence: (4.0 * own.std_error).max(0.15), ..Tolerances::new(ess) };
         check(run, &r, &reference, &tol)
     };
     let reports: Vec<(Report, bool)> =
@@ -340,8 +345,9 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
 }
 
 /// Full-scale E1 1 %: the current default kernel (`results/lookahead_check/e1_01`), the one
-/// before the look-ahead proposals (`results/adaptive/e1_01`) and the SMC-style setting pass;
-/// the paper's kernel (`results/paper_kernel/e1_01`, ln Z 1.5 low) fails.
+/// before the look-ahead proposals (`results/adaptive/e1_01`), the SMC-style setting and
+/// plain TMCMC without the surrogate (`results/plain/e1_01`: paper kernel, N = 500) pass;
+/// the surrogate run with the paper's kernel (`results/paper_kernel/e1_01`, ln Z 1.5 low) fails.
 #[test]
 #[ignore = "exact runs at T = 20: about 3 min; docs/results.md (c)"]
 fn committed_e1_01_runs_match_quadrature() {
@@ -349,7 +355,7 @@ fn committed_e1_01_runs_match_quadrature() {
         "e1_01",
         &[(0.0, 2.0)],
         (17, 15),
-        &["results/lookahead_check/e1_01", "results/adaptive/e1_01", "results/smc_style/e1_01"],
+        &["results/lookahead_check/e1_01", "results/adaptive/e1_01", "results/smc_style/e1_01", "results/plain/e1_01"],
         &["results/paper_kernel/e1_01"],
     );
 }
@@ -363,7 +369,8 @@ fn committed_e3_01_runs_match_quadrature() {
 
 /// Full-scale E2 1 % (α, K_C and s): the current default kernel (`results/lookahead_check/e2_01`)
 /// passes; the run made before the look-ahead proposals (`results/adaptive/e2_01`, whose ln Z
-/// is 1.95 below it with the same posterior) fails on ln Z.
+/// is 1.95 below it with the same posterior) fails on ln Z, and the paper's kernel
+/// (`results/paper_kernel/e2_01`: K_C's mean 4 s.e. off, α's variance 5 s.e. wide) on moments.
 #[test]
 #[ignore = "290 exact runs at T = 20: about 18 min; docs/results.md (c)"]
 fn committed_e2_01_runs_match_quadrature() {
@@ -372,6 +379,6 @@ fn committed_e2_01_runs_match_quadrature() {
         &[(0.0, 2.0), (0.0, 16.0)],
         (13, 11),
         &["results/lookahead_check/e2_01"],
-        &["results/adaptive/e2_01"],
+        &["results/adaptive/e2_01", "results/paper_kernel/e2_01"],
     );
 }
