@@ -180,6 +180,15 @@ fn plot_draws_corner_and_stages_and_prints_the_table() {
     let o = run_in(d, &["plot", "--table", "--markdown", "run"]);
     assert_ok(&o);
     assert!(stdout(&o).starts_with("| experiment | parameter |"), "{}", stdout(&o));
+    // Two runs of one experiment (same directory name) in one table: each labelled with
+    // the folder that holds it; a run alone keeps its plain label.
+    assert!(!t.contains("line 5% ("), "{t}");
+    assert_ok(&run_in(d, &["run", "line.toml", "--out", "other/run", "-q"]));
+    let o = run_in(d, &["plot", "--table", "--markdown", "--reference", "ref.toml", "run", "other/run"]);
+    assert_ok(&o);
+    let t = stdout(&o);
+    let own = d.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(t.contains(&format!("| line 5% ({own}) |")) && t.contains("| line 5% (other) |"), "{t}");
 
     // Bad input: not a run directory, bad reference file.
     let o = run_in(d, &["plot", "nowhere"]);

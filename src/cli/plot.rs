@@ -359,10 +359,22 @@ struct RunLine {
 pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>, markdown: bool) -> String {
     let mut rows = Vec::new();
     let mut lines = Vec::new();
-    for run in runs {
-        let name = run_name(&run.dir);
+    let names: Vec<String> = runs.iter().map(|r| run_name(&r.dir)).collect();
+    for (run, name) in runs.iter().zip(&names) {
+        let name = name.clone();
         let r = reference.get(&name);
-        let label = r.and_then(|r| r.label.clone()).unwrap_or_else(|| name.clone());
+        let mut label = r.and_then(|r| r.label.clone()).unwrap_or_else(|| name.clone());
+        // Runs of one experiment from several places (e.g. two kernels' result folders):
+        // tell them apart by the folder that holds each.
+        if names.iter().filter(|n| **n == name).count() > 1 {
+            let parent = output::absolute(&run.dir)
+                .parent()
+                .and_then(|p| p.file_name())
+                .map(|n| n.to_string_lossy().into_owned());
+            if let Some(parent) = parent {
+                label = format!("{label} ({parent})");
+            }
+        }
         let Some(s) = &run.summary else {
             lines.push(RunLine {
                 run: name.clone(),
