@@ -8,8 +8,9 @@
 #   results/adaptive/<exp>      surrogate sampler, the default adaptive kernel
 #   results/paper_kernel/<exp>  surrogate sampler, the paper's kernel (kernel = "paper")
 #   results/plain/e1_01         cross-check: plain TMCMC (no surrogate), paper kernel, N = 500
-#   results/lookahead_check/e2_01  E2 1 % again with the look-ahead kernel (the adaptive E1/E2
-#                                  runs were made before it)
+#   results/lookahead_check/<exp>  E1 and E2 again with the look-ahead kernel (the adaptive
+#                                  E1/E2 runs were made before it)
+#   results/table.md            all of them in one table
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 R=examples/paper/run_all.sh
