@@ -284,7 +284,7 @@ fn surrogate_reduced_e2_matches_quadrature() {
 /// kernel, whose ln Z is low: the negative control). A run's 2000 posterior samples are drawn
 /// from its exactly corrected final samples, so the moments' Monte Carlo errors are those of
 /// the distinct corrected samples: the harness's ESS is N / (N / distinct); a plain TMCMC
-/// run's (`results/plain/`) come from batch means, as for any TMCMC run. Tolerances as in
+/// run's (`results/plain/`) is the harness's own for TMCMC (batch means). Tolerances as in
 /// `run_case`: moments within 4 s.e., ln Z within 4 reported s.e. (at least 0.15).
 fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), pass: &[&str], fail: &[&str]) {
     use pisces::cli::output::{read_samples_csv, sha256_hex};
@@ -310,15 +310,6 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
         let (names, posterior) = read_samples_csv(&dir.join("samples.csv")).unwrap();
         let own = summary.log_evidence[&summary.sampler];
         let n = posterior.samples.len();
-        // A surrogate run's samples are drawn from its distinct corrected samples; a plain
-        // TMCMC run's are chains grouped by parent, whose error batch means measure.
-        let ess = match &summary.diagnostics {
-            RunDiagnostics::Surrogate(d) => {
-                let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
-                EssMethod::Inflation(n as f64 / distinct as f64)
-            }
-            _ => EssMethod::BatchMeans(20, 40),
-        };
         let r = RunResult {
             sampler: summary.sampler.clone(),
             names,
@@ -329,7 +320,16 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
             counts: summary.evaluations,
             cost: summary.cost,
         };
-        let tol = Tolerances { log_evidence: (4.0 * own.std_error).max(0.15), ..Tolerances::new(ess) };
+        // A surrogate run's samples are drawn from its distinct corrected samples; any other
+        // run's error is estimated as the harness does for its sampler.
+        let base = match &summary.diagnostics {
+            RunDiagnostics::Surrogate(d) => {
+                let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
+                Tolerances::new(EssMethod::Inflation(n as f64 / distinct as f64))
+            }
+            _ => Tolerances::for_sampler(&r),
+        };
+        let tol = Tolerances { log_evidence: (4.0 * own.std_error).max(0.15), ..base };
         check(run, &r, &reference, &tol)
     };
     let reports: Vec<(Report, bool)> =

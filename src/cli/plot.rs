@@ -360,8 +360,7 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
     let mut rows = Vec::new();
     let mut lines = Vec::new();
     let names: Vec<String> = runs.iter().map(|r| run_name(&r.dir)).collect();
-    for (run, name) in runs.iter().zip(&names) {
-        let name = name.clone();
+    for (run, name) in runs.iter().zip(names.iter().cloned()) {
         let r = reference.get(&name);
         let mut label = r.and_then(|r| r.label.clone()).unwrap_or_else(|| name.clone());
         // Runs of one experiment from several places (e.g. two kernels' result folders):
