@@ -77,6 +77,9 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     assert_ok(&o);
     assert!(stderr(&o).contains("resumed from the checkpoint"), "{}", stderr(&o));
     assert_same_results(&d.join("ref"), &d.join("cut"));
+    for run in ["ref", "cut"] {
+        assert!(!d.join(run).join("checkpoint.runs").exists(), "a finished run leaves no run journal");
+    }
 
     // timing.json keeps the killed invocation's time (written after every step) beside the
     // resumed one's, and adds them up; their steps make up the whole run (and at most one

@@ -46,18 +46,16 @@ pub fn evaluate(lik: &dyn Likelihood, what: Quantity, x: &[f64]) -> Outcome {
     })
 }
 
+/// What an [`Evaluator`] calls as each point finishes: its index in the batch and its outcome.
+pub type Done<'a> = dyn Fn(usize, &Outcome) + Sync + 'a;
+
 /// Runs batches of evaluations: the backend behind [`Posterior`](crate::Posterior).
 pub trait Evaluator: Send + Sync + std::fmt::Debug {
-    /// [`evaluate`] `what` at every point, results in input order; `done` is called once
-    /// per finished point (from any thread), for progress. A backend may evaluate copies of
+    /// [`evaluate`] `what` at every point, results in input order; `done(i, outcome)` is
+    /// called once per finished point (from any thread) with its index in `points`, for
+    /// progress and the [run journal](crate::journal). A backend may evaluate copies of
     /// `lik` built from the same configuration (other processes).
-    fn evaluate_batch(
-        &self,
-        lik: &dyn Likelihood,
-        what: Quantity,
-        points: &[Vec<f64>],
-        done: &(dyn Fn() + Sync),
-    ) -> Vec<Outcome>;
+    fn evaluate_batch(&self, lik: &dyn Likelihood, what: Quantity, points: &[Vec<f64>], done: &Done) -> Vec<Outcome>;
 }
 
 /// The default backend: the current rayon pool.
@@ -65,18 +63,13 @@ pub trait Evaluator: Send + Sync + std::fmt::Debug {
 pub struct Threads;
 
 impl Evaluator for Threads {
-    fn evaluate_batch(
-        &self,
-        lik: &dyn Likelihood,
-        what: Quantity,
-        points: &[Vec<f64>],
-        done: &(dyn Fn() + Sync),
-    ) -> Vec<Outcome> {
+    fn evaluate_batch(&self, lik: &dyn Likelihood, what: Quantity, points: &[Vec<f64>], done: &Done) -> Vec<Outcome> {
         points
             .par_iter()
-            .map(|x| {
+            .enumerate()
+            .map(|(i, x)| {
                 let o = evaluate(lik, what, x);
-                done();
+                done(i, &o);
                 o
             })
             .collect()

@@ -1,12 +1,19 @@
 //! The posterior: a prior and a likelihood over the same named parameters, kept apart
 //! (tempering and the evidence need them separately), with evaluation counting. Likelihood
-//! evaluations run in batches through its [`Evaluator`] (the rayon pool by default).
+//! evaluations run in batches through its [`Evaluator`] (the rayon pool by default); while a
+//! [`Journal`] is attached, journaled points are answered from it and slow new ones recorded.
 
 use crate::batch::{Evaluator, Outcome, Quantity, Threads};
+use crate::journal::Journal;
 use crate::rng::Stream;
 use crate::{Error, Likelihood, Prior};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Instant;
+
+/// Evaluations are journaled while a batch takes at least this long per finished point
+/// (wall time): a write costs a few microseconds, so cheap models are not journaled.
+const JOURNAL_MIN_SECONDS: f64 = 1e-4;
 
 /// How many likelihood evaluations ran and how many failed.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -29,6 +36,7 @@ pub struct Posterior {
     likelihood: Box<dyn Likelihood>,
     names: Vec<String>,
     evaluator: Box<dyn Evaluator>,
+    journal: RwLock<Option<Arc<Journal>>>,
     evaluations: AtomicU64,
     failures: AtomicU64,
     first_failure: Mutex<Option<String>>,
@@ -56,6 +64,7 @@ impl Posterior {
             likelihood,
             names,
             evaluator: Box::new(Threads),
+            journal: RwLock::new(None),
             evaluations: AtomicU64::new(0),
             failures: AtomicU64::new(0),
             first_failure: Mutex::new(None),
@@ -118,11 +127,51 @@ impl Posterior {
         self.ln_likelihood_batch(&[theta.to_vec()], &|| {})[0]
     }
 
+    /// Answer evaluations from `journal` and record new ones in it (`None`: detach). The
+    /// sampler driver attaches the journal of a checkpointed run for the run's length.
+    pub fn set_journal(&self, journal: Option<Arc<Journal>>) {
+        *self.journal.write().unwrap_or_else(|p| p.into_inner()) = journal;
+    }
+
     fn evaluate(&self, what: Quantity, points: &[Vec<f64>], done: &(dyn Fn() + Sync)) -> Vec<Outcome> {
         self.evaluations.fetch_add(points.len() as u64, Ordering::Relaxed);
-        let outs = self.evaluator.evaluate_batch(self.likelihood.as_ref(), what, points, done);
-        assert_eq!(outs.len(), points.len(), "the evaluator returned a result per point");
-        outs
+        let lik = self.likelihood.as_ref();
+        let journal = self.journal.read().unwrap_or_else(|p| p.into_inner()).clone();
+        let Some(journal) = journal else {
+            let outs = self.evaluator.evaluate_batch(lik, what, points, &|_, _| done());
+            assert_eq!(outs.len(), points.len(), "the evaluator returned a result per point");
+            return outs;
+        };
+        // Journaled points first (an evaluation is a pure function of its point), then the
+        // rest through the evaluator, each recorded as it finishes.
+        let mut outs: Vec<Option<Outcome>> = if journal.is_empty() {
+            (0..points.len()).map(|_| None).collect()
+        } else {
+            points.iter().map(|x| journal.get(what, x).map(Ok)).collect()
+        };
+        let missing: Vec<usize> = (0..points.len()).filter(|&i| outs[i].is_none()).collect();
+        for _ in 0..points.len() - missing.len() {
+            done();
+        }
+        if !missing.is_empty() {
+            let xs: Vec<Vec<f64>> = missing.iter().map(|&i| points[i].clone()).collect();
+            let start = Instant::now();
+            let finished = AtomicU64::new(0);
+            let new = self.evaluator.evaluate_batch(lik, what, &xs, &|i, o| {
+                let k = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                if let Ok(v) = o
+                    && start.elapsed().as_secs_f64() >= JOURNAL_MIN_SECONDS * k as f64
+                {
+                    journal.record(what, &xs[i], v);
+                }
+                done();
+            });
+            assert_eq!(new.len(), xs.len(), "the evaluator returned a result per point");
+            for (i, o) in missing.into_iter().zip(new) {
+                outs[i] = Some(o);
+            }
+        }
+        outs.into_iter().map(|o| o.expect("every point answered")).collect()
     }
 
     fn fail(&self, msg: String) -> f64 {

@@ -21,17 +21,26 @@
 //! resume the log is checked against the checkpoint's length and checksum and cut back to
 //! that length (records of a step the checkpoint does not count are dropped).
 //!
+//! # Run journal
+//!
+//! `DIR/checkpoint.runs` ([`pisces_core::journal`]): the evaluations of the step in progress,
+//! appended as each finishes (only for a model slow enough to be worth it), emptied after
+//! every checkpoint and deleted when the run is finished. A resumed run answers its
+//! interrupted step's finished evaluations from it, so a run killed in the middle of a long
+//! step (500 exact swimmer runs) loses none of them; the output is the same bits either way.
+//!
 //! # Counts
 //!
 //! A fresh run resets the posterior's evaluation counts to zero; a resumed run restores
 //! the checkpoint's, so `RunResult::counts` covers the whole run either way.
 
 use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError, StepRecord};
-use pisces_core::{EvalCounts, Posterior};
+use pisces_core::{EvalCounts, Journal, Posterior};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Where and how to checkpoint a run.
 #[derive(Debug, Clone)]
@@ -53,6 +62,8 @@ pub type Observer<'a> = dyn FnMut(usize, &SampleSet, &StepRecord) -> Result<(), 
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 /// File name of the step log inside the run directory.
 pub const STEP_LOG_FILE: &str = "checkpoint.steps";
+/// File name of the run journal inside the run directory.
+pub const JOURNAL_FILE: &str = "checkpoint.runs";
 const MAGIC: &[u8; 8] = b"PSCKPT01";
 const LOG_MAGIC: &[u8; 8] = b"PSSTEP01";
 /// Format 2: diagnostics and accumulated samples moved from the checkpoint to the step log.
@@ -91,6 +102,57 @@ pub fn checkpoint_path(dir: &Path) -> PathBuf {
 /// Path of the step log in `dir`.
 pub fn step_log_path(dir: &Path) -> PathBuf {
     dir.join(STEP_LOG_FILE)
+}
+
+/// Path of the run journal in `dir`.
+pub fn journal_path(dir: &Path) -> PathBuf {
+    dir.join(JOURNAL_FILE)
+}
+
+/// The run journal, attached to the posterior while the run lasts.
+struct Attached<'a> {
+    post: &'a Posterior,
+    journal: Arc<Journal>,
+    /// Whether a failed write has been reported.
+    warned: bool,
+}
+
+impl<'a> Attached<'a> {
+    fn open(post: &'a Posterior, cp: &Checkpointing) -> Result<Self, SamplerError> {
+        let path = journal_path(&cp.dir);
+        let journal = Journal::open(&path, &cp.fingerprint, cp.resume).map_err(|e| journal_err(&path, e))?;
+        let journal = Arc::new(journal);
+        post.set_journal(Some(journal.clone()));
+        Ok(Attached { post, journal, warned: false })
+    }
+
+    /// After a checkpoint: the journal's records are no longer needed.
+    fn saved(&mut self, progress: &dyn Progress) -> Result<(), SamplerError> {
+        if let (Some(e), false) = (self.journal.error(), self.warned) {
+            progress.end(&format!("warning: the run journal stopped recording ({e}); a resumed step repeats its runs"));
+            self.warned = true;
+        }
+        self.journal.clear().map_err(|e| journal_err(self.journal.path(), e))
+    }
+
+    /// The run is finished: detach and delete the journal.
+    fn remove(self) -> Result<(), SamplerError> {
+        self.post.set_journal(None);
+        self.journal.remove().map_err(|e| journal_err(self.journal.path(), e))
+    }
+}
+
+impl Drop for Attached<'_> {
+    fn drop(&mut self) {
+        self.post.set_journal(None);
+    }
+}
+
+fn journal_err(path: &Path, e: pisces_core::Error) -> SamplerError {
+    match e {
+        pisces_core::Error::Io { source, .. } => io_err(path, source),
+        e => cp_err(path, e.to_string()),
+    }
 }
 
 fn io_err(path: &Path, source: std::io::Error) -> SamplerError {
@@ -304,6 +366,10 @@ pub fn run<S: Sampler>(
             progress.end(&format!("no checkpoint in {}; starting a fresh run", cp.dir.display()));
         }
     }
+    if let Some(cp) = checkpoint {
+        std::fs::create_dir_all(&cp.dir).map_err(|e| io_err(&cp.dir, e))?;
+    }
+    let mut journal = checkpoint.map(|cp| Attached::open(post, cp)).transpose()?;
     let (mut state, mut diagnostics, mut draws, mut step, mut log) = match loaded {
         Some((l, log_len, hash)) => {
             post.set_counts(l.counts);
@@ -319,10 +385,12 @@ pub fn run<S: Sampler>(
             let state = sampler.init(post, progress)?;
             let mut log = None;
             if let Some(cp) = checkpoint {
-                std::fs::create_dir_all(&cp.dir).map_err(|e| io_err(&cp.dir, e))?;
                 let l = StepLog::create(&cp.dir)?;
                 save(cp, sampler, 0, post.counts(), &state, &l)?;
                 log = Some(l);
+            }
+            if let Some(j) = journal.as_mut() {
+                j.saved(progress)?;
             }
             (state, Vec::new(), Vec::new(), 0, log)
         }
@@ -345,6 +413,12 @@ pub fn run<S: Sampler>(
         if let (Some(cp), Some(log)) = (checkpoint, log.as_ref()) {
             save(cp, sampler, step, post.counts(), &state, log)?;
         }
+        if let Some(j) = journal.as_mut() {
+            j.saved(progress)?;
+        }
+    }
+    if let Some(j) = journal {
+        j.remove()?;
     }
     sampler.finish(post, &state, &diagnostics, &draws)
 }

@@ -1,15 +1,18 @@
 //! The driver: checkpoint round trip, resume identity, corrupt and foreign checkpoints,
-//! thread-count independence.
+//! the run journal, thread-count independence.
 
-use pisces_core::Posterior;
+use pisces_core::{Likelihood, ModelError, Posterior};
 use pisces_harness::LinearGaussian;
-use pisces_samplers::driver::{self, Checkpointing, checkpoint_path, no_observer, step_log_path};
+use pisces_samplers::driver::{
+    self, CHECKPOINT_FILE, Checkpointing, JOURNAL_FILE, STEP_LOG_FILE, checkpoint_path, journal_path, no_observer,
+    step_log_path,
+};
 use pisces_samplers::{
     Metropolis, MetropolisOptions, Progress, RunResult, SampleSet, Sampler, SamplerConfig, SamplerError, Silent,
     StepRecord, Tmcmc, TmcmcOptions,
 };
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 /// A sampler that fails in its `k`-th step (0-based), as a crash would.
 struct Interrupt<S> {
@@ -227,6 +230,74 @@ fn damaged_step_logs_are_refused() {
     let finished = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).unwrap();
     let plain = driver::run(&s, &problem.posterior(), None, &Silent, &mut no_observer()).unwrap();
     same(&plain, &finished);
+}
+
+/// A likelihood slow enough to be journaled (1 ms a run), counting the runs it really makes.
+#[derive(Debug)]
+struct Slow {
+    inner: LinearGaussian,
+    runs: Arc<AtomicUsize>,
+}
+
+impl Likelihood for Slow {
+    fn param_names(&self) -> Vec<String> {
+        self.inner.param_names()
+    }
+    fn ln_likelihood(&self, theta: &[f64]) -> Result<f64, ModelError> {
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        self.runs.fetch_add(1, Ordering::SeqCst);
+        self.inner.ln_likelihood(theta)
+    }
+}
+
+/// The run journal: a run killed after a step's evaluations but before its checkpoint
+/// resumes without running the model for any of them and gives the uninterrupted run's
+/// bits; a fresh run ignores an old journal; a finished run leaves none behind.
+#[test]
+fn a_resumed_step_repeats_none_of_its_journaled_runs() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let s = Tmcmc::new(TmcmcOptions { samples: 60, seed: 9, ..Default::default() }).unwrap();
+    // Two threads: 0.5 ms per finished point, slow enough to be journaled on any machine.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    // (result or error, model runs made) of a run of `s` (or a sampler killed in step 2).
+    let run = |cp: Option<&Checkpointing>, kill: bool| {
+        let runs = Arc::new(AtomicUsize::new(0));
+        let lik = Slow { inner: problem.clone(), runs: runs.clone() };
+        let post = Posterior::new(Box::new(problem.prior()), Box::new(lik)).unwrap();
+        let r = pool.install(|| {
+            driver::run(&s, &post, cp, &Silent, &mut |i, _: &SampleSet, _: &StepRecord| {
+                if kill && i == 2 { Err(SamplerError::Failed("killed".into())) } else { Ok(()) }
+            })
+        });
+        (r, runs.load(Ordering::SeqCst))
+    };
+    let (reference, total) = run(None, false);
+    let reference = reference.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "j".into(), resume: false };
+    let (killed, first) = run(Some(&cp), true);
+    assert!(killed.is_err());
+    let back = driver::load(&cp, &s).unwrap().unwrap();
+    assert_eq!(back.steps_done, 2);
+    let step2 = first - back.counts.evaluations as usize;
+    let journaled = pisces_core::journal::count_records(&journal_path(dir.path())).unwrap();
+    assert!(step2 > 0 && journaled == step2, "step 2 ran {step2} evaluations, {journaled} journaled");
+
+    // A fresh run in a copy of the directory starts its journal afresh: every run is made.
+    let fresh_dir = tempfile::tempdir().unwrap();
+    for f in [CHECKPOINT_FILE, STEP_LOG_FILE, JOURNAL_FILE] {
+        std::fs::copy(dir.path().join(f), fresh_dir.path().join(f)).unwrap();
+    }
+    let fresh = Checkpointing { dir: fresh_dir.path().to_path_buf(), ..cp.clone() };
+    let (r, runs) = run(Some(&fresh), false);
+    same(&reference, &r.unwrap());
+    assert_eq!(runs, total);
+
+    // The resumed run makes none of step 2's runs again.
+    let (resumed, second) = run(Some(&Checkpointing { resume: true, ..cp }), false);
+    same(&reference, &resumed.unwrap());
+    assert_eq!(first + second, total, "killed {first} + resumed {second} runs, uninterrupted {total}");
+    assert!(!journal_path(dir.path()).exists(), "a finished run leaves no journal");
 }
 
 #[test]

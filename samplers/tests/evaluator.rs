@@ -3,7 +3,7 @@
 //! backend that evaluates each batch in another order gives the same bits. A model that
 //! panics is a failed evaluation, as one that returns an error.
 
-use pisces_core::batch::{Evaluator, Outcome, Quantity, evaluate};
+use pisces_core::batch::{Done, Evaluator, Outcome, Quantity, evaluate};
 use pisces_core::{Likelihood, ModelError, Posterior};
 use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::no_observer;
@@ -25,21 +25,16 @@ struct Reversed {
 struct Shared(Arc<Reversed>);
 
 impl Evaluator for Shared {
-    fn evaluate_batch(
-        &self,
-        lik: &dyn Likelihood,
-        what: Quantity,
-        points: &[Vec<f64>],
-        done: &(dyn Fn() + Sync),
-    ) -> Vec<Outcome> {
+    fn evaluate_batch(&self, lik: &dyn Likelihood, what: Quantity, points: &[Vec<f64>], done: &Done) -> Vec<Outcome> {
         self.0.points.fetch_add(points.len() as u64, Ordering::Relaxed);
         self.0.batches.fetch_add(1, Ordering::Relaxed);
         let mut out: Vec<Outcome> = points
             .iter()
+            .enumerate()
             .rev()
-            .map(|x| {
+            .map(|(i, x)| {
                 let o = evaluate(lik, what, x);
-                done();
+                done(i, &o);
                 o
             })
             .collect();

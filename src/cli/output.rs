@@ -9,7 +9,8 @@
 //! ```
 //! plus the sampler driver's checkpoint (`checkpoint.bin` and its step log
 //! `checkpoint.steps`, kept after the run finishes:
-//! `--resume` of a finished run rewrites the same files), `stages/checksums.sha256`
+//! `--resume` of a finished run rewrites the same files), its run journal
+//! (`checkpoint.runs`, while a run is unfinished), `stages/checksums.sha256`
 //! (the SHA-256 of each stage file, checked by `--resume`; `sha256sum -c` reads it) and
 //! `.pisces.lock` (locked while a run writes the directory).
 

@@ -10,7 +10,7 @@ use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIM
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
-use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, STEP_LOG_FILE};
+use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, JOURNAL_FILE, STEP_LOG_FILE};
 use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -180,7 +180,7 @@ fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
             continue;
         };
         let written = if parent == dir {
-            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, STEP_LOG_FILE, LOCK].contains(&name)
+            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, STEP_LOG_FILE, JOURNAL_FILE, LOCK].contains(&name)
                 || (name.starts_with('.') && name.ends_with(".tmp"))
         } else {
             parent == stages && (name.starts_with("stage_") || name.starts_with('.') || name == CHECKSUMS)
@@ -398,6 +398,7 @@ fn clear_out_dir(out: &Path) -> anyhow::Result<()> {
     files.push(out.join(CHECKPOINT_FILE));
     files.push(output::temp_path(&out.join(CHECKPOINT_FILE)));
     files.push(out.join(STEP_LOG_FILE));
+    files.push(out.join(JOURNAL_FILE));
     for f in files {
         if f.exists() {
             std::fs::remove_file(&f).with_context(|| format!("cannot remove {}", f.display()))?;

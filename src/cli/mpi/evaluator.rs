@@ -9,7 +9,7 @@
 
 use super::protocol::{self, Backoff, ToRoot, ToWorker};
 use mpi::topology::{Communicator, SimpleCommunicator};
-use pisces_core::batch::{Evaluator, Outcome, evaluate};
+use pisces_core::batch::{Done, Evaluator, Outcome, evaluate};
 use pisces_core::{Likelihood, Quantity};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -97,13 +97,7 @@ struct Busy {
 }
 
 impl Evaluator for Ranks {
-    fn evaluate_batch(
-        &self,
-        lik: &dyn Likelihood,
-        what: Quantity,
-        points: &[Vec<f64>],
-        done: &(dyn Fn() + Sync),
-    ) -> Vec<Outcome> {
+    fn evaluate_batch(&self, lik: &dyn Likelihood, what: Quantity, points: &[Vec<f64>], done: &Done) -> Vec<Outcome> {
         assert_eq!(
             std::thread::current().id(),
             self.main_thread,
@@ -125,9 +119,9 @@ impl Evaluator for Ranks {
                         if i >= n {
                             break;
                         }
-                        let _ = slots[i].set(evaluate(lik, what, &points[i]));
+                        let o = slots[i].get_or_init(|| evaluate(lik, what, &points[i]));
                         Traffic::add(&self.traffic.local_evaluations, 1);
-                        done();
+                        done(i, o);
                     }
                 });
             }
@@ -175,7 +169,7 @@ impl Evaluator for Ranks {
                                 }
                                 b.in_flight -= 1;
                                 Traffic::add(&self.traffic.remote_evaluations, 1);
-                                done();
+                                done(i as usize, slot.get().expect("just set"));
                             }
                         }
                         ToRoot::Ready(..) => panic!("pisces: MPI rank {from} sent `ready` during a batch"),
