@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The full-scale runs of docs/results.md (the paper's twelve configurations at T = 20,
 # Δt = 1e-4, N = 2000 on the committed data), in the order they were made. Resumable: run it
-# again to continue; finished runs are only re-summarised.
+# again to continue; finished runs are only re-summarised. A run stopped in the middle of a
+# step keeps that step's finished exact runs in its checkpoint.runs (commit it with the
+# checkpoint): resumed, the step makes only the rest.
 #   bash results/run.sh                 (from the repository root)
 #   PISCES=path/to/pisces bash results/run.sh
 #

@@ -39,6 +39,46 @@ fn killed_metropolis_run_resumes_to_identical_files() {
     }
 }
 
+/// A run killed in the middle of a stage, with that stage's finished evaluations in its run
+/// journal (`checkpoint.runs`; the model is slow enough at one thread, about 0.3 ms a run, to
+/// be journaled), resumes from the journal to the same files as an uninterrupted run and
+/// leaves no journal behind. (That the resumed step runs none of them again is checked in
+/// samplers/tests/driver.rs, where the model's own runs can be counted.)
+#[test]
+fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_slow_problem(d, 100_000);
+    let cfg = std::fs::read_to_string(d.join("slow.toml")).unwrap().replace("samples = 300", "samples = 100");
+    std::fs::write(d.join("slow.toml"), cfg).unwrap();
+    let args = |out: &'static str| ["run", "slow.toml", "--out", out, "--threads", "1", "-q"];
+    assert_ok(&run_in(d, &args("ref")));
+    let mut child = pisces()
+        .current_dir(d)
+        .args(args("cut"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for stage 1's files and for records in the journal (its header is 8 + 4 + 64
+    // bytes, a record of a 3-parameter point 53), then kill the run in the middle of a stage.
+    let journal = d.join("cut/checkpoint.runs");
+    let deadline = Instant::now() + Duration::from_secs(300);
+    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    while !(d.join("cut/stages/stage_001.csv").exists() && size(&journal) > 76 + 5 * 53) {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its journal held a stage's runs");
+        assert!(Instant::now() < deadline, "no journal records appeared");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap(); // SIGKILL
+    assert!(!child.wait().unwrap().success());
+    assert!(!d.join("cut/summary.json").exists(), "the killed run had finished");
+    let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
+    assert_ok(&o);
+    assert_same_results(&d.join("ref"), &d.join("cut"));
+    assert!(!journal.exists(), "a finished run leaves no run journal");
+}
+
 /// Run `cfg` into `ref`; run it again into `cut`, SIGKILL it after its first checkpointed
 /// step, resume it, and compare the two run directories.
 fn kill_and_resume(d: &Path, cfg: &str) {
