@@ -360,11 +360,19 @@ fn committed_e1_01_runs_match_quadrature() {
     );
 }
 
-/// Full-scale E3 1 % (`results/adaptive/e3_01`): two swimmers, α wide and low.
+/// Full-scale E3 1 %: two swimmers, α wide and low. Both kernels pass: the default
+/// (`results/adaptive/e3_01`) and the paper's (`results/paper_kernel/e3_01`, near the edge:
+/// α's mean +2.8 and ln Z −3.1 of their s.e.).
 #[test]
 #[ignore = "exact runs of two swimmers at T = 20: about 9 min; docs/results.md (c)"]
 fn committed_e3_01_runs_match_quadrature() {
-    committed_runs_match("e3_01", &[(0.0, 2.0)], (17, 15), &["results/adaptive/e3_01"], &[]);
+    committed_runs_match(
+        "e3_01",
+        &[(0.0, 2.0)],
+        (17, 15),
+        &["results/adaptive/e3_01", "results/paper_kernel/e3_01"],
+        &[],
+    );
 }
 
 /// Full-scale E2 1 % (α, K_C and s): the current default kernel (`results/lookahead_check/e2_01`)
