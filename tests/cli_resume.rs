@@ -75,6 +75,7 @@ fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
     assert!(!d.join("cut/summary.json").exists(), "the killed run had finished");
     let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
     assert_ok(&o);
+    assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));
     assert_same_results(&d.join("ref"), &d.join("cut"));
     assert!(!journal.exists(), "a finished run leaves no run journal");
 }

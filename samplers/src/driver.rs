@@ -118,9 +118,15 @@ struct Attached<'a> {
 }
 
 impl<'a> Attached<'a> {
-    fn open(post: &'a Posterior, cp: &Checkpointing) -> Result<Self, SamplerError> {
+    fn open(post: &'a Posterior, cp: &Checkpointing, progress: &dyn Progress) -> Result<Self, SamplerError> {
         let path = journal_path(&cp.dir);
         let journal = Journal::open(&path, &cp.fingerprint, cp.resume).map_err(|e| journal_err(&path, e))?;
+        if !journal.is_empty() {
+            progress.end(&format!(
+                "the run journal holds {} finished evaluation(s) of the interrupted step; they are not run again",
+                journal.len()
+            ));
+        }
         let journal = Arc::new(journal);
         post.set_journal(Some(journal.clone()));
         Ok(Attached { post, journal, warned: false })
@@ -369,7 +375,7 @@ pub fn run<S: Sampler>(
     if let Some(cp) = checkpoint {
         std::fs::create_dir_all(&cp.dir).map_err(|e| io_err(&cp.dir, e))?;
     }
-    let mut journal = checkpoint.map(|cp| Attached::open(post, cp)).transpose()?;
+    let mut journal = checkpoint.map(|cp| Attached::open(post, cp, progress)).transpose()?;
     let (mut state, mut diagnostics, mut draws, mut step, mut log) = match loaded {
         Some((l, log_len, hash)) => {
             post.set_counts(l.counts);

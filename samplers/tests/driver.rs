@@ -259,18 +259,19 @@ fn a_resumed_step_repeats_none_of_its_journaled_runs() {
     let s = Tmcmc::new(TmcmcOptions { samples: 60, seed: 9, ..Default::default() }).unwrap();
     // Two threads: 0.5 ms per finished point, slow enough to be journaled on any machine.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-    // (result or error, model runs made) of a run of `s` (or a sampler killed in step 2).
-    let run = |cp: Option<&Checkpointing>, kill: bool| {
+    // (result or error, model runs made) of a run of `s`, killed in step 2 if `kill`.
+    let run_with = |cp: Option<&Checkpointing>, kill: bool, progress: &dyn Progress| {
         let runs = Arc::new(AtomicUsize::new(0));
         let lik = Slow { inner: problem.clone(), runs: runs.clone() };
         let post = Posterior::new(Box::new(problem.prior()), Box::new(lik)).unwrap();
         let r = pool.install(|| {
-            driver::run(&s, &post, cp, &Silent, &mut |i, _: &SampleSet, _: &StepRecord| {
+            driver::run(&s, &post, cp, progress, &mut |i, _: &SampleSet, _: &StepRecord| {
                 if kill && i == 2 { Err(SamplerError::Failed("killed".into())) } else { Ok(()) }
             })
         });
         (r, runs.load(Ordering::SeqCst))
     };
+    let run = |cp: Option<&Checkpointing>, kill: bool| run_with(cp, kill, &Silent);
     let (reference, total) = run(None, false);
     let reference = reference.unwrap();
     let dir = tempfile::tempdir().unwrap();
@@ -293,8 +294,11 @@ fn a_resumed_step_repeats_none_of_its_journaled_runs() {
     same(&reference, &r.unwrap());
     assert_eq!(runs, total);
 
-    // The resumed run makes none of step 2's runs again.
-    let (resumed, second) = run(Some(&Checkpointing { resume: true, ..cp }), false);
+    // The resumed run makes none of step 2's runs again, and says so.
+    let rec = Recorder::default();
+    let (resumed, second) = run_with(Some(&Checkpointing { resume: true, ..cp }), false, &rec);
+    let said = format!("the run journal holds {step2} finished evaluation(s)");
+    assert!(rec.0.lock().unwrap().iter().any(|l| l.contains(&said)), "{:?}", rec.0.lock().unwrap());
     same(&reference, &resumed.unwrap());
     assert_eq!(first + second, total, "killed {first} + resumed {second} runs, uninterrupted {total}");
     assert!(!journal_path(dir.path()).exists(), "a finished run leaves no journal");
