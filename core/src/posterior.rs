@@ -154,10 +154,16 @@ impl Posterior {
             done();
         }
         if !missing.is_empty() {
-            let xs: Vec<Vec<f64>> = missing.iter().map(|&i| points[i].clone()).collect();
+            let picked: Vec<Vec<f64>>;
+            let xs: &[Vec<f64>] = if missing.len() == points.len() {
+                points
+            } else {
+                picked = missing.iter().map(|&i| points[i].clone()).collect();
+                &picked
+            };
             let start = Instant::now();
             let finished = AtomicU64::new(0);
-            let new = self.evaluator.evaluate_batch(lik, what, &xs, &|i, o| {
+            let new = self.evaluator.evaluate_batch(lik, what, xs, &|i, o| {
                 let k = finished.fetch_add(1, Ordering::Relaxed) + 1;
                 if let Ok(v) = o
                     && start.elapsed().as_secs_f64() >= JOURNAL_MIN_SECONDS * k as f64
