@@ -53,23 +53,19 @@ fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
     std::fs::write(d.join("slow.toml"), cfg).unwrap();
     let args = |out: &'static str| ["run", "slow.toml", "--out", out, "--threads", "1", "-q"];
     assert_ok(&run_in(d, &args("ref")));
-    let mut child = pisces()
-        .current_dir(d)
-        .args(args("cut"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_in(d, &args("cut"));
     // Wait for stage 1's files and for records in the journal (its header is 8 + 4 + 64
     // bytes, a record of a 3-parameter point 53), then kill the run in the middle of a stage.
     let journal = d.join("cut/checkpoint.runs");
     let deadline = Instant::now() + Duration::from_secs(300);
     let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-    while !(d.join("cut/stages/stage_001.csv").exists() && size(&journal) > 76 + 5 * 53) {
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before its journal held a stage's runs");
-        assert!(Instant::now() < deadline, "no journal records appeared");
-        std::thread::sleep(Duration::from_millis(1));
-    }
+    wait_until(
+        &mut child,
+        deadline,
+        || d.join("cut/stages/stage_001.csv").exists() && size(&journal) > 76 + 5 * 53,
+        "the run ended before its journal held a stage's runs",
+        "no journal records appeared",
+    );
     child.kill().unwrap(); // SIGKILL
     assert!(!child.wait().unwrap().success());
     assert!(!d.join("cut/summary.json").exists(), "the killed run had finished");
@@ -89,22 +85,18 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     let ref_stages = stage_files(&d.join("ref"));
     assert!(ref_stages >= 4, "the problem is too easy for this test: {ref_stages} stages");
 
-    let mut child = pisces()
-        .current_dir(d)
-        .args(["run", cfg, "--out", "cut", "-q"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_in(d, &["run", cfg, "--out", "cut", "-q"]);
     // Wait for the first stage's files (its stage file and, written after it, the timing
     // record), then kill the run during the next stage.
     let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
     let first = ["cut/checkpoint.bin", "cut/stages/stage_001.csv", "cut/timing.json"];
-    while !first.iter().all(|f| d.join(f).exists()) {
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first stage was checkpointed");
-        assert!(Instant::now() < deadline, "no checkpoint appeared");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    wait_until(
+        &mut child,
+        deadline,
+        || first.iter().all(|f| d.join(f).exists()),
+        "the run ended before its first stage was checkpointed",
+        "no checkpoint appeared",
+    );
     assert!(child.try_wait().unwrap().is_none(), "the run had finished before it could be killed");
     child.kill().unwrap(); // SIGKILL
     let status = child.wait().unwrap();

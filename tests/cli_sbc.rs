@@ -93,21 +93,17 @@ fn killed_sbc_resumes_inside_a_replicate() {
     assert_ok(&run_in(d, &args("ref")));
     let reference_time = t0.elapsed();
 
-    let mut child = pisces()
-        .current_dir(d)
-        .args(args("cut"))
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_in(d, &args("cut"));
     // Wait until a replicate has checkpointed a step, then kill the SBC inside it.
     let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
     let cp = d.join("cut/partial/rep_000000/checkpoint.bin");
-    while !(cp.exists() && std::fs::metadata(&cp).map(|m| m.len() > 0).unwrap_or(false)) {
-        assert!(child.try_wait().unwrap().is_none(), "the SBC ended before its first replicate checkpointed");
-        assert!(Instant::now() < deadline, "no checkpoint appeared");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+    wait_until(
+        &mut child,
+        deadline,
+        || cp.exists() && std::fs::metadata(&cp).map(|m| m.len() > 0).unwrap_or(false),
+        "the SBC ended before its first replicate checkpointed",
+        "no checkpoint appeared",
+    );
     assert!(child.try_wait().unwrap().is_none(), "the SBC had finished before it could be killed");
     child.kill().unwrap(); // SIGKILL
     assert!(!child.wait().unwrap().success());

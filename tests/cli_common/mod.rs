@@ -3,7 +3,8 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 /// The binary under test.
 pub fn pisces() -> Command {
@@ -15,6 +16,21 @@ pub fn pisces() -> Command {
 /// Run `pisces ARGS` in `dir`.
 pub fn run_in(dir: &Path, args: &[&str]) -> Output {
     pisces().current_dir(dir).args(args).output().expect("the pisces binary runs")
+}
+
+/// Start `pisces ARGS` in `dir` in the background, its output discarded (to be killed).
+pub fn spawn_in(dir: &Path, args: &[&str]) -> Child {
+    pisces().current_dir(dir).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap()
+}
+
+/// Poll (every millisecond) until `ready`; fail with `ended` if `child` exits first, with
+/// `late` after `deadline`.
+pub fn wait_until(child: &mut Child, deadline: Instant, ready: impl Fn() -> bool, ended: &str, late: &str) {
+    while !ready() {
+        assert!(child.try_wait().unwrap().is_none(), "{ended}");
+        assert!(Instant::now() < deadline, "{late}");
+        std::thread::sleep(Duration::from_millis(1));
+    }
 }
 
 pub fn stdout(o: &Output) -> String {
