@@ -202,6 +202,10 @@ fn d10_degenerate_runs_warn_and_mark_the_table() {
     assert!(stderr(&o).contains("warning: only 1 stage-0 lineages survive"), "{}", stderr(&o));
     let out = stdout(&o);
     assert!(out.contains("UNRELIABLE") && out.contains("warning: only 1 stage-0"), "{out}");
+    // The paper-style table marks that ln Z too.
+    let o = run_in(d, &["plot", "--table", "a"]);
+    assert_ok(&o);
+    assert!(stdout(&o).contains("(tmcmc; UNRELIABLE: see the run's warnings)"), "{}", stdout(&o));
 }
 
 #[test]
