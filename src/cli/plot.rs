@@ -401,14 +401,12 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
                 paper: r.and_then(|r| r.values.get(&p.name).copied()),
             });
         }
-        // As `pisces run` marks it: the sampler's own estimate (not bridge sampling's) is
-        // unreliable when the run left warnings (e.g. few surviving lineages).
-        let unreliable = !s.warnings().is_empty();
         let log_z = s
             .log_evidence
             .iter()
             .map(|(m, e)| {
-                let mark = if unreliable && m != "bridge" { "; UNRELIABLE: see the run's warnings" } else { "" };
+                // As `pisces run` marks it (e.g. few surviving lineages).
+                let mark = if s.evidence_unreliable(m) { "; UNRELIABLE: see the run's warnings" } else { "" };
                 format!("{} ± {} ({m}{mark})", fmt_g(e.value, 7), fmt_g(e.std_error, 2))
             })
             .collect::<Vec<_>>()

@@ -120,6 +120,12 @@ impl Summary {
         self.diagnostics.warnings()
     }
 
+    /// Whether the `method` estimate of ln Z is marked unreliable: the sampler's own estimate
+    /// when the run left warnings (bridge sampling uses only the final samples).
+    pub fn evidence_unreliable(&self, method: &str) -> bool {
+        !self.warnings().is_empty() && method != "bridge"
+    }
+
     /// A warning when the sampler's own log-evidence and bridge sampling's disagree.
     pub fn evidence_disagreement(&self) -> Option<String> {
         evidence_disagreement(&self.log_evidence)
@@ -276,7 +282,7 @@ pub fn table(s: &Summary) -> String {
         let _ = writeln!(out, "log-evidence (bridge): none (bridge sampling failed: {why})");
     }
     for (method, e) in &s.log_evidence {
-        let mark = if warnings.is_empty() || method == "bridge" { "" } else { "  UNRELIABLE: see the warnings" };
+        let mark = if s.evidence_unreliable(method) { "  UNRELIABLE: see the warnings" } else { "" };
         let _ = writeln!(out, "log-evidence ({method}): {} ± {}{mark}", fmt_g(e.value, 8), fmt_g(e.std_error, 3));
     }
     match &s.cost {
