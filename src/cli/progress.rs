@@ -13,11 +13,13 @@ use std::time::{Duration, Instant};
 pub const LINE_EVERY: Duration = Duration::from_secs(60);
 
 /// The line of a step still running: work done, elapsed time, and the time left at the
-/// rate so far.
-fn running_line(label: &str, pos: u64, total: u64, elapsed: Duration) -> String {
+/// rate since the previous line (`window`: units done, time taken): the rate now, from the
+/// second line on also for a resumed step that began with a burst answered from its journal.
+fn running_line(label: &str, pos: u64, total: u64, elapsed: Duration, window: (u64, Duration)) -> String {
     let secs = elapsed.as_secs_f64();
-    let eta = if pos > 0 && total >= pos {
-        format!(", about {:.0} s left", secs * (total - pos) as f64 / pos as f64)
+    let (units, took) = window;
+    let eta = if units > 0 && total >= pos {
+        format!(", about {:.0} s left", took.as_secs_f64() * (total - pos) as f64 / units as f64)
     } else {
         String::new()
     };
@@ -54,8 +56,9 @@ struct Current {
     label: String,
     total: u64,
     pos: u64,
-    /// When the last line about this step was printed (lines mode).
+    /// When the last line about this step was printed (lines mode), and `pos` then.
     last_line: Instant,
+    last_pos: u64,
 }
 
 struct State {
@@ -153,7 +156,8 @@ impl Progress for StepProgress {
             bar
         });
         let now = Instant::now();
-        st.current = Some(Current { bar, started: now, label: label.to_string(), total, pos: 0, last_line: now });
+        st.current =
+            Some(Current { bar, started: now, label: label.to_string(), total, pos: 0, last_line: now, last_pos: 0 });
     }
 
     fn advance(&self, n: u64) {
@@ -166,8 +170,10 @@ impl Progress for StepProgress {
         if let Some(bar) = &c.bar {
             bar.inc(n);
         } else if c.pos < c.total && c.last_line.elapsed() >= self.line_every {
+            let window = (c.pos - c.last_pos, c.last_line.elapsed());
+            super::eprint_line(&running_line(&c.label, c.pos, c.total, c.started.elapsed(), window));
             c.last_line = Instant::now();
-            super::eprint_line(&running_line(&c.label, c.pos, c.total, c.started.elapsed()));
+            c.last_pos = c.pos;
         }
     }
 
@@ -204,11 +210,18 @@ mod tests {
 
     #[test]
     fn running_line_reports_work_and_time_left() {
+        let min = Duration::from_secs(60);
         assert_eq!(
-            running_line("correction", 100, 500, Duration::from_secs(600)),
+            running_line("correction", 100, 500, Duration::from_secs(600), (10, min)),
             "correction: 100/500 after 600 s, about 2400 s left"
         );
-        assert_eq!(running_line("stage 2", 0, 10, Duration::from_secs(61)), "stage 2: 0/10 after 61 s");
+        // A resumed step: 225 answered from the journal at once, then 8 s per run; the time
+        // left is at the rate of the last minute, not at the burst's.
+        assert_eq!(
+            running_line("correction", 300, 493, Duration::from_secs(600), (8, Duration::from_secs(64))),
+            "correction: 300/493 after 600 s, about 1544 s left"
+        );
+        assert_eq!(running_line("stage 2", 0, 10, Duration::from_secs(61), (0, min)), "stage 2: 0/10 after 61 s");
     }
 
     #[test]
@@ -229,5 +242,10 @@ mod tests {
         std::thread::sleep(Duration::from_millis(2));
         p.advance(3);
         assert_eq!(since_begin(&p), (3, true), "no line after the interval");
+        // The next line's rate counts only the units since this one.
+        let last_pos = |p: &StepProgress| p.lock().current.as_ref().unwrap().last_pos;
+        assert_eq!(last_pos(&p), 3);
+        p.advance(2);
+        assert_eq!(last_pos(&p), 5);
     }
 }
