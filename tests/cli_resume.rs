@@ -76,6 +76,61 @@ fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
     assert!(!journal.exists(), "a finished run leaves no run journal");
 }
 
+/// A run killed in its first step, before any checkpoint, has its time in timing.json
+/// (written at the step's first finished evaluation); resumed from its run journal, the next
+/// invocation continues that work, so the record keeps both invocations and adds them up.
+#[test]
+fn a_run_killed_before_its_first_checkpoint_keeps_its_time() {
+    let dir = tempdir();
+    let d = dir.path();
+    // About 1 ms a run at one thread: the 4000 prior samples take seconds.
+    write_slow_problem(d, 300_000);
+    let cfg = std::fs::read_to_string(d.join("slow.toml")).unwrap().replace("samples = 300", "samples = 4000");
+    std::fs::write(d.join("slow.toml"), cfg).unwrap();
+    let args: &[&str] = &["run", "slow.toml", "--out", "cut", "--threads", "1", "-q", "--resume"];
+    let journal = d.join("cut/checkpoint.runs");
+    let timing = d.join("cut/timing.json");
+    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let invocations = |p: &Path| -> Option<Vec<serde_json::Value>> {
+        let t: serde_json::Value = serde_json::from_slice(&std::fs::read(p).ok()?).ok()?;
+        t["invocations"].as_array().cloned()
+    };
+    let deadline = Instant::now() + Duration::from_secs(300);
+
+    let mut child = spawn_in(d, args);
+    wait_until(
+        &mut child,
+        deadline,
+        || timing.exists() && size(&journal) > 76 + 5 * 53,
+        "the run ended before its first step had journaled runs",
+        "no timing record or journal records appeared",
+    );
+    child.kill().unwrap(); // SIGKILL
+    assert!(!child.wait().unwrap().success());
+    assert!(!d.join("cut/checkpoint.bin").exists(), "killed after its first checkpoint");
+    let first = invocations(&timing).expect("a timing record");
+    assert_eq!(first.len(), 1);
+    assert_eq!(first[0]["steps_run"], 0);
+
+    // Resumed: its first finished evaluation (from the journal) rewrites the record.
+    let mut child = spawn_in(d, args);
+    wait_until(
+        &mut child,
+        deadline,
+        || invocations(&timing).is_some_and(|i| i.len() == 2),
+        "the resumed run ended without recording two invocations",
+        "the resumed run's record did not appear",
+    );
+    child.kill().unwrap();
+    let _ = child.wait();
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&timing).unwrap()).unwrap();
+    let inv = t["invocations"].as_array().unwrap();
+    assert_eq!(inv[0]["started_unix_seconds"], first[0]["started_unix_seconds"], "{t}");
+    assert!(inv[0]["seconds"].as_f64().unwrap() > 0.0, "{t}");
+    let total: f64 = inv.iter().map(|i| i["seconds"].as_f64().unwrap()).sum();
+    assert!((t["total_seconds"].as_f64().unwrap() - total).abs() < 1e-9, "{t}");
+}
+
 /// Run `cfg` into `ref`; run it again into `cut`, SIGKILL it after its first checkpointed
 /// step, resume it, and compare the two run directories.
 fn kill_and_resume(d: &Path, cfg: &str) {
@@ -87,13 +142,21 @@ fn kill_and_resume(d: &Path, cfg: &str) {
 
     let mut child = spawn_in(d, &["run", cfg, "--out", "cut", "-q"]);
     // Wait for the first stage's files (its stage file and, written after it, the timing
-    // record), then kill the run during the next stage.
+    // record of a finished step: the record is also written before, at the step's first
+    // finished evaluation), then kill the run during the next stage.
     let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
-    let first = ["cut/checkpoint.bin", "cut/stages/stage_001.csv", "cut/timing.json"];
+    let first = ["cut/checkpoint.bin", "cut/stages/stage_001.csv"];
+    let a_step_recorded = || {
+        std::fs::read(d.join("cut/timing.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .and_then(|t| t["invocations"][0]["steps_run"].as_u64())
+            .is_some_and(|n| n >= 1)
+    };
     wait_until(
         &mut child,
         deadline,
-        || first.iter().all(|f| d.join(f).exists()),
+        || first.iter().all(|f| d.join(f).exists()) && a_step_recorded(),
         "the run ended before its first stage was checkpointed",
         "no checkpoint appeared",
     );

@@ -166,6 +166,14 @@ impl Journal {
         Ok(Journal { path: path.to_path_buf(), inner: Mutex::new(inner) })
     }
 
+    /// Whether the file at `path` is a journal of the run with this fingerprint (records or
+    /// none), which [`open`](Journal::open) with `keep` would continue.
+    pub fn is_of(path: &Path, fingerprint: &str) -> bool {
+        let head = header(fingerprint);
+        let mut start = vec![0u8; head.len()];
+        File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut start)).is_ok() && start == head
+    }
+
     /// The file.
     pub fn path(&self) -> &Path {
         &self.path
@@ -248,6 +256,19 @@ mod tests {
 
     fn dir() -> tempfile::TempDir {
         tempfile::tempdir().unwrap()
+    }
+
+    #[test]
+    fn a_journal_is_recognised_by_its_runs_fingerprint() {
+        let d = dir();
+        let p = d.path().join("j");
+        assert!(!Journal::is_of(&p, "fp"), "no file");
+        drop(Journal::open(&p, "fp", true).unwrap());
+        assert!(Journal::is_of(&p, "fp"), "a journal without records");
+        assert!(!Journal::is_of(&p, "fq"));
+        assert!(!Journal::is_of(&p, "fp2"));
+        std::fs::write(&p, b"PSRUNS0").unwrap();
+        assert!(!Journal::is_of(&p, "fp"), "a torn header");
     }
 
     #[test]

@@ -109,6 +109,12 @@ pub fn journal_path(dir: &Path) -> PathBuf {
     dir.join(JOURNAL_FILE)
 }
 
+/// Whether a run with `cp` will continue an earlier invocation's run journal (one killed
+/// in a step, the first included, before its checkpoint).
+pub fn continues_journal(cp: &Checkpointing) -> bool {
+    cp.resume && Journal::is_of(&journal_path(&cp.dir), &cp.fingerprint)
+}
+
 /// The run journal, attached to the posterior while the run lasts.
 struct Attached<'a> {
     post: &'a Posterior,

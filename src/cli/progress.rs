@@ -68,16 +68,35 @@ struct State {
     pending: Option<String>,
 }
 
+/// A hook called as work is done: at the first unit, then at most once per interval.
+struct OnWork {
+    every: Duration,
+    last: Mutex<Option<Instant>>,
+    f: Box<dyn Fn() + Send + Sync>,
+}
+
 /// The [`Progress`] of the command line.
 pub struct StepProgress {
     mode: Mode,
     state: Mutex<State>,
     line_every: Duration,
+    on_work: Option<OnWork>,
 }
 
 impl StepProgress {
     pub fn new(mode: Mode) -> Self {
-        StepProgress { mode, state: Mutex::new(State { current: None, pending: None }), line_every: LINE_EVERY }
+        StepProgress {
+            mode,
+            state: Mutex::new(State { current: None, pending: None }),
+            line_every: LINE_EVERY,
+            on_work: None,
+        }
+    }
+
+    /// Also call `f` when work is done (in every mode, quiet too): at the first unit, then at
+    /// most once per `every`; e.g. to keep a record of a long step on disk.
+    pub fn on_work(self, every: Duration, f: impl Fn() + Send + Sync + 'static) -> Self {
+        StepProgress { on_work: Some(OnWork { every, last: Mutex::new(None), f: Box::new(f) }), ..self }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
@@ -161,6 +180,14 @@ impl Progress for StepProgress {
     }
 
     fn advance(&self, n: u64) {
+        // One caller at a time; the others go on without waiting for it.
+        if let Some(w) = &self.on_work
+            && let Ok(mut last) = w.last.try_lock()
+            && last.is_none_or(|t| t.elapsed() >= w.every)
+        {
+            *last = Some(Instant::now());
+            (w.f)();
+        }
         if self.mode == Mode::Quiet {
             return;
         }
@@ -247,5 +274,26 @@ mod tests {
         assert_eq!(last_pos(&p), 3);
         p.advance(2);
         assert_eq!(last_pos(&p), 5);
+    }
+
+    #[test]
+    fn the_work_hook_runs_once_per_interval_in_every_mode() {
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let calls = Arc::new(AtomicUsize::new(0));
+        let c = calls.clone();
+        let p = StepProgress::new(Mode::Quiet).on_work(Duration::from_millis(40), move || {
+            c.fetch_add(1, Ordering::Relaxed);
+        });
+        p.begin("correction", 10);
+        assert_eq!(calls.load(Ordering::Relaxed), 0, "called before any work");
+        p.advance(1);
+        assert_eq!(calls.load(Ordering::Relaxed), 1, "not called at the first unit");
+        p.advance(1);
+        assert_eq!(calls.load(Ordering::Relaxed), 1, "called again within the interval");
+        std::thread::sleep(Duration::from_millis(50));
+        p.advance(1);
+        p.advance(1);
+        assert_eq!(calls.load(Ordering::Relaxed), 2, "once per interval");
     }
 }

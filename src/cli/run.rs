@@ -10,10 +10,11 @@ use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIM
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
-use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, JOURNAL_FILE, STEP_LOG_FILE};
+use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, JOURNAL_FILE, STEP_LOG_FILE, continues_journal};
 use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// Options of `pisces run`.
@@ -488,6 +489,63 @@ impl Timing {
     }
 }
 
+/// While a step makes progress, `timing.json` is rewritten at its first finished evaluation
+/// and then at most this often, so that a killed invocation keeps its time to within it (a
+/// long exact correction is one step).
+const TIMING_EVERY: std::time::Duration = std::time::Duration::from_secs(30);
+
+/// This invocation's wall-clock record, `timing.json`: written after every step, as work is
+/// done within one ([`TIMING_EVERY`]), and at the end.
+struct TimingRecord {
+    path: PathBuf,
+    previous: Vec<Invocation>,
+    resume: bool,
+    started: Instant,
+    /// This invocation, but for its `seconds` and `steps_run`.
+    this: Invocation,
+    steps: Mutex<Vec<StepTime>>,
+}
+
+impl TimingRecord {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<StepTime>> {
+        self.steps.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The record now, with this invocation's `steps`.
+    fn timing(&self, steps: &[StepTime]) -> Timing {
+        let now =
+            Invocation { seconds: self.started.elapsed().as_secs_f64(), steps_run: steps.len(), ..self.this.clone() };
+        Timing::new(&self.previous, now, self.resume, steps.to_vec())
+    }
+
+    fn write(&self, timing: &Timing) -> Result<(), SamplerError> {
+        output::write_atomic(&self.path, output::json_text(timing).as_bytes())
+            .map_err(|source| SamplerError::Io { path: self.path.display().to_string(), source })
+    }
+
+    /// Step `step` (counted from 1) ended after `seconds`.
+    fn step_done(&self, step: usize, seconds: f64) -> Result<(), SamplerError> {
+        let mut steps = self.lock();
+        steps.push(StepTime { step, seconds });
+        self.write(&self.timing(&steps))
+    }
+
+    /// Within a step. Best effort: the step's end writes the record again and reports a
+    /// failure.
+    fn beat(&self) {
+        let steps = self.lock();
+        let _ = self.write(&self.timing(&steps));
+    }
+
+    /// The record at the end, `edit`ed (bridge time, failures) and written.
+    fn finish(&self, edit: impl FnOnce(&mut Timing)) -> Result<(), SamplerError> {
+        let steps = self.lock();
+        let mut timing = self.timing(&steps);
+        edit(&mut timing);
+        self.write(&timing)
+    }
+}
+
 /// The invocations recorded in a run directory's `timing.json` (a file from before
 /// invocations were recorded counts as one); none if it is missing or unreadable.
 fn previous_invocations(out: &Path) -> Vec<Invocation> {
@@ -564,24 +622,34 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         .with_context(|| format!("cannot create {}", out.join(STAGES).display()))?;
     let mut sums = clean_stages(out, resume_steps.unwrap_or(0))?;
     // The wall-clock record: earlier invocations of a resumed run are kept, and the record
-    // is rewritten after every step, so a killed invocation's time is not lost.
-    let previous = if resume_steps.is_some() { previous_invocations(out) } else { Vec::new() };
-    let threads = rayon::current_num_threads();
-    let invocation = |steps_run: usize| Invocation {
-        started_unix_seconds: started_unix,
-        seconds: started.elapsed().as_secs_f64(),
-        threads,
-        ranks,
-        worker_threads: worker_threads.clone(),
-        steps_run,
-    };
-    let timing_path = out.join(TIMING);
+    // is rewritten after every step and during one, so a killed invocation's time is kept.
+    let timing = Arc::new(TimingRecord {
+        path: out.join(TIMING),
+        // Earlier invocations count where this one continues their work: from the
+        // checkpoint, or (one killed in the first step) from the run journal.
+        previous: if resume_steps.is_some() || continues_journal(&p.checkpoint) {
+            previous_invocations(out)
+        } else {
+            Vec::new()
+        },
+        resume: args.resume,
+        started,
+        this: Invocation {
+            started_unix_seconds: started_unix,
+            seconds: 0.0,
+            threads: rayon::current_num_threads(),
+            ranks,
+            worker_threads,
+            steps_run: 0,
+        },
+        steps: Mutex::new(Vec::new()),
+    });
     let config_path = out.join(CONFIG);
     output::write_atomic(&config_path, p.config_text.as_bytes()).with_context(|| io_context(&config_path))?;
 
-    let progress = StepProgress::new(Mode::detect(args.quiet));
+    let beating = timing.clone();
+    let progress = StepProgress::new(Mode::detect(args.quiet)).on_work(TIMING_EVERY, move || beating.beat());
     let names = p.problem.posterior.names().to_vec();
-    let mut step_times = Vec::new();
     let mut last = Instant::now();
     let mut observer = |step: usize, set: &SampleSet, diag: &StepRecord| -> Result<(), SamplerError> {
         progress.step_done(diag);
@@ -595,11 +663,8 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
             path: out.join(STAGES).join(CHECKSUMS).display().to_string(),
             source,
         })?;
-        step_times.push(StepTime { step: step + 1, seconds: last.elapsed().as_secs_f64() });
+        timing.step_done(step + 1, last.elapsed().as_secs_f64())?;
         last = Instant::now();
-        let timing = Timing::new(&previous, invocation(step_times.len()), args.resume, step_times.clone());
-        output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
-            .map_err(|source| SamplerError::Io { path: timing_path.display().to_string(), source })?;
         Ok(())
     };
     let result = p.sampler.run(&p.problem.posterior, Some(&p.checkpoint), &progress, &mut observer);
@@ -646,20 +711,21 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
             result.counts.failures, result.counts.evaluations
         ));
     }
-    let steps_run = step_times.len();
-    // A finished run re-summarised by `--resume` ran nothing: its record of what the run
-    // cost (and of its last working invocation's steps) stays as it was.
-    let resummarised = steps_run == 0 && bridge_seconds.is_none() && !previous.is_empty();
+    // A finished run re-summarised by `--resume` ran nothing (no step, so no work for the
+    // record's mid-step writes either): its record of what the run cost (and of its last
+    // working invocation's steps) stays as it was.
+    let resummarised = timing.lock().is_empty() && bridge_seconds.is_none() && !timing.previous.is_empty();
     if !resummarised {
-        let mut timing = Timing::new(&previous, invocation(steps_run), args.resume, step_times);
-        timing.bridge_seconds = bridge_seconds;
-        timing.first_failure = p.problem.posterior.first_failure();
-        #[cfg(feature = "mpi")]
-        {
-            timing.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());
-        }
-        output::write_atomic(&timing_path, output::json_text(&timing).as_bytes())
-            .with_context(|| io_context(&timing_path))?;
+        timing
+            .finish(|t| {
+                t.bridge_seconds = bridge_seconds;
+                t.first_failure = p.problem.posterior.first_failure();
+                #[cfg(feature = "mpi")]
+                {
+                    t.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());
+                }
+            })
+            .with_context(|| io_context(&timing.path))?;
     }
     let summary_path = out.join(SUMMARY);
     output::write_atomic(&summary_path, output::json_text(&s).as_bytes()).with_context(|| io_context(&summary_path))?;
@@ -686,5 +752,65 @@ pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String
         diagnostics: result.diagnostics.clone(),
         data_sha256: None,
         evidence_failures: BTreeMap::new(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(path: &Path) -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    }
+
+    /// A record written within a step holds this invocation's time so far beside the
+    /// earlier invocations; a step's end and the run's end add the step.
+    #[test]
+    fn the_timing_record_keeps_a_step_in_progress() {
+        let dir = std::env::temp_dir().join(format!("pisces-timing-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let earlier = Invocation {
+            started_unix_seconds: 1.0,
+            seconds: 5.0,
+            threads: 2,
+            ranks: 1,
+            worker_threads: vec![],
+            steps_run: 3,
+        };
+        let rec = TimingRecord {
+            path: dir.join(TIMING),
+            previous: vec![earlier],
+            resume: true,
+            started: Instant::now(),
+            this: Invocation {
+                started_unix_seconds: 2.0,
+                seconds: 0.0,
+                threads: 1,
+                ranks: 1,
+                worker_threads: vec![],
+                steps_run: 0,
+            },
+            steps: Mutex::new(Vec::new()),
+        };
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        rec.beat();
+        let t = read(&rec.path);
+        let inv = t["invocations"].as_array().unwrap();
+        assert_eq!(inv.len(), 2, "{t}");
+        let now = inv[1]["seconds"].as_f64().unwrap();
+        assert!(now >= 0.02, "{t}");
+        assert_eq!(inv[1]["steps_run"], 0, "{t}");
+        assert!((t["total_seconds"].as_f64().unwrap() - (5.0 + now)).abs() < 1e-9, "{t}");
+
+        rec.step_done(4, 0.5).unwrap();
+        let t = read(&rec.path);
+        assert_eq!(t["invocations"][1]["steps_run"], 1, "{t}");
+        assert_eq!(t["steps"][0]["step"], 4, "{t}");
+        rec.finish(|t| t.bridge_seconds = Some(0.25)).unwrap();
+        let t = read(&rec.path);
+        assert_eq!(t["invocations"].as_array().unwrap().len(), 2, "{t}");
+        assert_eq!(t["bridge_seconds"], 0.25, "{t}");
+        assert!(t["invocations"][1]["seconds"].as_f64().unwrap() >= now, "{t}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
