@@ -91,10 +91,6 @@ fn a_run_killed_before_its_first_checkpoint_keeps_its_time() {
     let journal = d.join("cut/checkpoint.runs");
     let timing = d.join("cut/timing.json");
     let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-    let invocations = |p: &Path| -> Option<Vec<serde_json::Value>> {
-        let t: serde_json::Value = serde_json::from_slice(&std::fs::read(p).ok()?).ok()?;
-        t["invocations"].as_array().cloned()
-    };
     let deadline = Instant::now() + Duration::from_secs(300);
 
     let mut child = spawn_in(d, args);
@@ -108,7 +104,7 @@ fn a_run_killed_before_its_first_checkpoint_keeps_its_time() {
     child.kill().unwrap(); // SIGKILL
     assert!(!child.wait().unwrap().success());
     assert!(!d.join("cut/checkpoint.bin").exists(), "killed after its first checkpoint");
-    let first = invocations(&timing).expect("a timing record");
+    let first = recorded_invocations(&timing).expect("a timing record");
     assert_eq!(first.len(), 1);
     assert_eq!(first[0]["steps_run"], 0);
 
@@ -117,13 +113,13 @@ fn a_run_killed_before_its_first_checkpoint_keeps_its_time() {
     wait_until(
         &mut child,
         deadline,
-        || invocations(&timing).is_some_and(|i| i.len() == 2),
+        || recorded_invocations(&timing).is_some_and(|i| i.len() == 2),
         "the resumed run ended without recording two invocations",
         "the resumed run's record did not appear",
     );
     child.kill().unwrap();
     let _ = child.wait();
-    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(&timing).unwrap()).unwrap();
+    let t = read_json(&timing);
     let inv = t["invocations"].as_array().unwrap();
     assert_eq!(inv[0]["started_unix_seconds"], first[0]["started_unix_seconds"], "{t}");
     assert!(inv[0]["seconds"].as_f64().unwrap() > 0.0, "{t}");
@@ -147,10 +143,8 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     let deadline = Instant::now() + reference_time * 10 + Duration::from_secs(30);
     let first = ["cut/checkpoint.bin", "cut/stages/stage_001.csv"];
     let a_step_recorded = || {
-        std::fs::read(d.join("cut/timing.json"))
-            .ok()
-            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-            .and_then(|t| t["invocations"][0]["steps_run"].as_u64())
+        recorded_invocations(&d.join("cut/timing.json"))
+            .and_then(|i| i.first()?["steps_run"].as_u64())
             .is_some_and(|n| n >= 1)
     };
     wait_until(
@@ -191,6 +185,12 @@ fn kill_and_resume(d: &Path, cfg: &str) {
     let total: f64 = inv.iter().map(|i| i["seconds"].as_f64().unwrap()).sum();
     assert!((t["total_seconds"].as_f64().unwrap() - total).abs() < 1e-9, "{t}");
     assert!(inv[0]["seconds"].as_f64().unwrap() > 0.0, "{t}");
+}
+
+/// The invocations in a timing record (`None` while there is none).
+fn recorded_invocations(timing: &Path) -> Option<Vec<serde_json::Value>> {
+    let t: serde_json::Value = serde_json::from_slice(&std::fs::read(timing).ok()?).ok()?;
+    t["invocations"].as_array().cloned()
 }
 
 /// The number of stage files (`stages/stage_*.csv`; the directory also holds their checksums).

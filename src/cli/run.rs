@@ -518,9 +518,8 @@ impl TimingRecord {
         Timing::new(&self.previous, now, self.resume, steps.to_vec())
     }
 
-    fn write(&self, timing: &Timing) -> Result<(), SamplerError> {
+    fn write(&self, timing: &Timing) -> std::io::Result<()> {
         output::write_atomic(&self.path, output::json_text(timing).as_bytes())
-            .map_err(|source| SamplerError::Io { path: self.path.display().to_string(), source })
     }
 
     /// Step `step` (counted from 1) ended after `seconds`.
@@ -528,6 +527,7 @@ impl TimingRecord {
         let mut steps = self.lock();
         steps.push(StepTime { step, seconds });
         self.write(&self.timing(&steps))
+            .map_err(|source| SamplerError::Io { path: self.path.display().to_string(), source })
     }
 
     /// Within a step. Best effort: the step's end writes the record again and reports a
@@ -538,7 +538,7 @@ impl TimingRecord {
     }
 
     /// The record at the end, `edit`ed (bridge time, failures) and written.
-    fn finish(&self, edit: impl FnOnce(&mut Timing)) -> Result<(), SamplerError> {
+    fn finish(&self, edit: impl FnOnce(&mut Timing)) -> std::io::Result<()> {
         let steps = self.lock();
         let mut timing = self.timing(&steps);
         edit(&mut timing);
