@@ -88,9 +88,57 @@ impl ProblemConfig {
     }
 }
 
+/// Input files (configurations, data, design and covariance matrices) above this size are
+/// refused rather than read into memory.
+pub const MAX_INPUT_BYTES: u64 = 1 << 30;
+
+/// The bytes of an input file: a regular file (or a link to one) of at most
+/// [`MAX_INPUT_BYTES`]. A device or FIFO (`/dev/zero`, a pipe) is refused before it is
+/// opened, as it could be read without end or block.
+pub fn read_input(path: &Path) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error as IoError, ErrorKind, Read as _};
+    let too_large = || {
+        IoError::new(
+            ErrorKind::InvalidData,
+            format!("larger than {} GiB: refused as an input file", MAX_INPUT_BYTES >> 30),
+        )
+    };
+    let check = |meta: std::fs::Metadata| {
+        if meta.is_dir() {
+            Err(IoError::new(ErrorKind::InvalidInput, "is a directory, not a file"))
+        } else if !meta.is_file() {
+            Err(IoError::new(
+                ErrorKind::InvalidInput,
+                "not a regular file (a device, FIFO or socket): refused as an input file",
+            ))
+        } else if meta.len() > MAX_INPUT_BYTES {
+            Err(too_large())
+        } else {
+            Ok(meta.len())
+        }
+    };
+    check(std::fs::metadata(path)?)?;
+    let file = std::fs::File::open(path)?;
+    // Checked again on the opened file (it may have been replaced in between), and read
+    // with the limit in case it grows.
+    let len = check(file.metadata()?)?;
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    file.take(MAX_INPUT_BYTES + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > MAX_INPUT_BYTES {
+        return Err(too_large());
+    }
+    Ok(bytes)
+}
+
+/// An input file as text (UTF-8), as [`read_input`] reads it.
+pub fn read_input_string(path: &Path) -> std::io::Result<String> {
+    String::from_utf8(read_input(path)?)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "stream did not contain valid UTF-8"))
+}
+
 /// Read a TOML file into a table; the error names the file and, from the parser, the line.
 pub fn read_table(path: &Path) -> Result<toml::Table, Error> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+    let text = read_input_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
     text.parse::<toml::Table>().map_err(|e| Error::config(path.display().to_string(), format!("not valid TOML: {e}")))
 }
 
@@ -162,6 +210,26 @@ mod tests {
         assert_eq!(t["x"]["list"].as_array().map(|a| a.len()), Some(2));
         assert!(apply_overrides(&mut t, &["sampler.samples.x=1".into()]).is_err());
         assert!(apply_overrides(&mut t, &["nonsense".into()]).is_err());
+    }
+
+    /// A device is refused without being read (`/dev/zero` was read until memory ran
+    /// out); a regular file is read whole.
+    #[test]
+    fn input_files_must_be_regular_files() {
+        #[cfg(unix)]
+        for dev in ["/dev/zero", "/dev/null"] {
+            let e = read_input(Path::new(dev)).unwrap_err();
+            assert!(e.to_string().contains("not a regular file"), "{dev}: {e}");
+            let e = read_table(Path::new(dev)).unwrap_err().to_string();
+            assert!(e.contains(dev) && e.contains("not a regular file"), "{e}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let e = read_input(dir.path()).unwrap_err();
+        assert!(e.to_string().contains("directory"), "{e}");
+        let p = dir.path().join("a.toml");
+        std::fs::write(&p, "x = 1\n").unwrap();
+        assert_eq!(read_input(&p).unwrap(), b"x = 1\n");
+        assert_eq!(read_table(&p).unwrap()["x"].as_integer(), Some(1));
     }
 
     #[test]

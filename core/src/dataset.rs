@@ -76,7 +76,7 @@ impl Dataset {
 
     /// Read JSON or CSV (by extension: `.csv` is CSV, anything else JSON).
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
+        let text = crate::config::read_input_string(path).map_err(|source| Error::Io { path: path.into(), source })?;
         Self::parse(&text, path)
     }
 
@@ -95,12 +95,16 @@ impl Dataset {
         Ok(d)
     }
 
-    /// Write JSON or CSV (by extension).
-    pub fn write(&self, path: &Path) -> Result<(), Error> {
+    /// The text of the data set as `path` names it: CSV for `.csv`, JSON otherwise.
+    pub fn text_for(&self, path: &Path) -> String {
         let is_csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-        let text =
-            if is_csv { self.to_csv() } else { serde_json::to_string_pretty(self).expect("dataset serialises") + "\n" };
-        std::fs::write(path, text).map_err(|source| Error::Io { path: path.into(), source })
+        if is_csv { self.to_csv() } else { serde_json::to_string_pretty(self).expect("dataset serialises") + "\n" }
+    }
+
+    /// Write JSON or CSV (by extension), replacing `path` atomically.
+    pub fn write(&self, path: &Path) -> Result<(), Error> {
+        crate::file::write_atomic(path, self.text_for(path).as_bytes())
+            .map_err(|source| Error::Io { path: path.into(), source })
     }
 
     /// CSV text: metadata comment line, header, `channel,value` rows.
@@ -137,6 +141,12 @@ impl Dataset {
         }
         let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(body.as_bytes());
         let headers = rdr.headers().map_err(|e| e.to_string())?.clone();
+        // Two `value` columns were read silently as the first one.
+        for name in ["channel", "value"] {
+            if headers.iter().filter(|h| *h == name).count() > 1 {
+                return Err(format!("the column `{name}` appears more than once in the header"));
+            }
+        }
         let ci = headers.iter().position(|h| h == "channel").ok_or("CSV needs a `channel` column")?;
         let vi = headers.iter().position(|h| h == "value").ok_or("CSV needs a `value` column")?;
         let (mut values, mut channels) = (Vec::new(), Vec::new());
@@ -217,6 +227,17 @@ mod tests {
         std::fs::write(&p, format!("\u{feff}{}", serde_json::to_string(&d).unwrap())).unwrap();
         assert_eq!(Dataset::read(&p).unwrap(), d);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A repeated `value` or `channel` column is refused, not read as its first copy.
+    #[test]
+    fn duplicate_columns_are_refused() {
+        for text in ["channel,value,value\nvx,1,2\n", "channel,value,channel\nvx,1,vy\n"] {
+            let e = Dataset::parse(text, Path::new("d.csv")).unwrap_err().to_string();
+            assert!(e.contains("d.csv") && e.contains("appears more than once"), "{e}");
+        }
+        let ok = Dataset::parse("channel,value,note,note\nvx,1,a,b\n", Path::new("d.csv")).unwrap();
+        assert_eq!(ok.values, vec![1.0]);
     }
 
     #[test]

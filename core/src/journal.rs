@@ -147,13 +147,10 @@ impl Journal {
             entries.extend(records);
             good = end as u64;
         }
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(path)
-            .map_err(|e| io(path, e))?;
+        // Never through a link planted at the journal's name (it would write outside the run).
+        let mut file =
+            crate::file::open_no_follow(OpenOptions::new().read(true).write(true).create(true).truncate(false), path)
+                .map_err(|e| io(path, e))?;
         if good == 0 {
             file.set_len(0).map_err(|e| io(path, e))?;
             file.write_all(&head).map_err(|e| io(path, e))?;

@@ -107,7 +107,7 @@ impl BuildContext {
     pub fn read(&self, path: &Path) -> std::io::Result<Vec<u8>> {
         let bytes = match self.shipped.get(path) {
             Some(b) => b.clone(),
-            None => std::fs::read(path)?,
+            None => crate::config::read_input(path)?,
         };
         if let Ok(mut r) = self.read.lock() {
             r.insert(path.to_path_buf(), bytes.clone());
@@ -130,4 +130,28 @@ impl BuildContext {
 #[typetag::serde(tag = "type")]
 pub trait ModelConfig: Debug + Send + Sync {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn ForwardModel>, ModelError>;
+    /// Code from outside Pisces that this model runs (a plug-in library, a program), for the
+    /// notice printed at the start of a run and the resume fingerprint; `None` by default.
+    fn external_code(&self, _ctx: &BuildContext) -> Option<ExternalCode> {
+        None
+    }
+}
+
+/// Code from outside Pisces that a configuration makes Pisces run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ExternalCode {
+    /// One line for the user, e.g. `running program model: python3 osc.py (in /dir)`.
+    pub description: String,
+    /// The files that hold the code, whose bytes the resume fingerprint covers.
+    pub files: Vec<CodeFile>,
+}
+
+/// One file of [`ExternalCode`]: what it is, its name as the configuration writes it (for
+/// records that do not depend on the working directory), and its resolved path.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CodeFile {
+    /// `library`, `program` or `argument`.
+    pub role: String,
+    pub name: String,
+    pub path: PathBuf,
 }

@@ -4,6 +4,7 @@
 //! [`Journal`] is attached, journaled points are answered from it and slow new ones recorded.
 
 use crate::batch::{Evaluator, Outcome, Quantity, Threads};
+use crate::failures::Failures;
 use crate::journal::Journal;
 use crate::rng::Stream;
 use crate::{Error, Likelihood, Prior};
@@ -39,7 +40,7 @@ pub struct Posterior {
     journal: RwLock<Option<Arc<Journal>>>,
     evaluations: AtomicU64,
     failures: AtomicU64,
-    first_failure: Mutex<Option<String>>,
+    failed: Mutex<Failures>,
 }
 
 impl Posterior {
@@ -67,7 +68,7 @@ impl Posterior {
             journal: RwLock::new(None),
             evaluations: AtomicU64::new(0),
             failures: AtomicU64::new(0),
-            first_failure: Mutex::new(None),
+            failed: Mutex::new(Failures::default()),
         })
     }
 
@@ -182,11 +183,7 @@ impl Posterior {
 
     fn fail(&self, msg: String) -> f64 {
         self.failures.fetch_add(1, Ordering::Relaxed);
-        if let Ok(mut g) = self.first_failure.lock()
-            && g.is_none()
-        {
-            *g = Some(msg);
-        }
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).record(&msg);
         f64::NEG_INFINITY
     }
 
@@ -264,6 +261,12 @@ impl Posterior {
 
     /// The message of the first failed evaluation, if any.
     pub fn first_failure(&self) -> Option<String> {
-        self.first_failure.lock().ok().and_then(|g| g.clone())
+        self.failures().first
+    }
+
+    /// The failed evaluations of this process so far (not restored on a resume): the first
+    /// one's message and the count per reason.
+    pub fn failures(&self) -> Failures {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 }

@@ -112,11 +112,16 @@ impl Univariate {
                         format!("empty support: low = {low} is not below high = {high}"),
                     ));
                 }
+                // Masses far below 1e-300 are fine in log space (N(0, 1) on [40, 41]);
+                // refused only where even the log-density leaves a 64-bit float.
                 let t = TruncNormal::new(mean, sd, low, high);
-                if !(t.ln_mass > 1e-300f64.ln()) {
+                if !(t.ln_mass_rel.is_finite() && t.c.is_finite()) {
                     return Err(Error::config(
                         format!("prior.{name}"),
-                        "the truncation interval holds no probability mass".to_string(),
+                        format!(
+                            "the truncation interval [{low}, {high}] lies too far in the tail of Normal({mean}, {sd}) \
+                             for its probability mass to be represented, even as a logarithm"
+                        ),
                     ));
                 }
             }
@@ -156,9 +161,7 @@ impl Univariate {
             Univariate::Uniform { low, high } => -(high - low).ln(),
             Univariate::Normal { mean, sd } => normal_ln_pdf(x, mean, sd),
             Univariate::LogNormal { mu, sigma } => normal_ln_pdf(x.ln(), mu, sigma) - x.ln(),
-            Univariate::TruncatedNormal { mean, sd, low, high } => {
-                normal_ln_pdf(x, mean, sd) - TruncNormal::new(mean, sd, low, high).ln_mass
-            }
+            Univariate::TruncatedNormal { mean, sd, low, high } => TruncNormal::new(mean, sd, low, high).ln_pdf(x),
             Univariate::Gamma { shape, rate } => {
                 statrs::distribution::Gamma::new(shape, rate).map(|g| g.ln_pdf(x)).unwrap_or(f64::NEG_INFINITY)
             }
@@ -197,24 +200,11 @@ impl Univariate {
                 let s2 = sigma * sigma;
                 ((mu + 0.5 * s2).exp(), (s2.exp() - 1.0) * (2.0 * mu + s2).exp())
             }
-            Univariate::TruncatedNormal { mean, sd, low, high } => {
-                let t = TruncNormal::new(mean, sd, low, high);
-                let (a, b) = ((low - mean) / sd, (high - mean) / sd);
-                let (pa, pb) = (std_pdf(a), std_pdf(b));
-                let ta = if a.is_finite() { a * pa } else { 0.0 };
-                let tb = if b.is_finite() { b * pb } else { 0.0 };
-                let m = mean + sd * (pa - pb) / t.ln_mass.exp();
-                let v = sd * sd * (1.0 + (ta - tb) / t.ln_mass.exp() - ((pa - pb) / t.ln_mass.exp()).powi(2));
-                (m, v)
-            }
+            Univariate::TruncatedNormal { mean, sd, low, high } => TruncNormal::new(mean, sd, low, high).mean_var(),
             Univariate::Gamma { shape, rate } => (shape / rate, shape / (rate * rate)),
             Univariate::Beta { a, b } => (a / (a + b), a * b / ((a + b).powi(2) * (a + b + 1.0))),
         }
     }
-}
-
-fn std_pdf(z: f64) -> f64 {
-    if z.is_finite() { (-0.5 * z * z).exp() / (2.0 * std::f64::consts::PI).sqrt() } else { 0.0 }
 }
 
 fn normal_ln_pdf(x: f64, mean: f64, sd: f64) -> f64 {
@@ -222,22 +212,44 @@ fn normal_ln_pdf(x: f64, mean: f64, sd: f64) -> f64 {
     -0.5 * z * z - sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
 }
 
-/// A truncated normal whose mass is computed without cancellation; sampled by inverting the
-/// CDF on the smaller-tail side, or by rejection from a uniform on narrow intervals.
+const LN_SQRT_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// ln R(u) for u ≥ 0, R the Mills ratio Q(u)/φ(u) (Q the upper tail probability):
+/// R(u) = √(π/2)·erfcx(u/√2), finite far beyond where Q(u) underflows.
+fn ln_mills(u: f64) -> f64 {
+    ((std::f64::consts::PI / 2.0).sqrt() * puruspe::erfcx(u / std::f64::consts::SQRT_2)).ln()
+}
+
+/// How a [`TruncNormal`]'s normaliser is computed and how it is sampled.
+enum Method {
+    /// Differences of Φ, and the inverse CDF (or rejection when `narrow`): every interval
+    /// holding more than 1e-300 of the normal's mass. Kept as it was, so that the priors
+    /// accepted before give the same bits.
+    Cdf { a: f64, b: f64, lo_cdf: f64, mass: f64, flip: bool, narrow: bool },
+    /// An interval so narrow against sd that the density is nearly flat on it (sd = 1e300
+    /// on [−1, 1]): midpoint rule, uniform proposals accepted by the density.
+    Flat,
+    /// An interval in a far tail (N(0, 1) on [40, 41]): tail probabilities as Mills ratios
+    /// from the bound nearest the mean, at `s` sd from it, over a width of `w` sd.
+    Tail { s: f64, w: f64, ln_one_minus_r: f64 },
+}
+
+/// A truncated normal whose mass is computed without cancellation or underflow. Densities
+/// are taken relative to the peak (the point of [low, high] nearest the mean), so that
+/// intervals far in a tail, whose mass underflows a 64-bit float, keep accurate log-densities.
 struct TruncNormal {
     mean: f64,
     sd: f64,
-    /// Standardised bounds, mirrored when `flip`.
-    a: f64,
-    b: f64,
-    lo_cdf: f64,
-    flip: bool,
-    /// Φ(b) − Φ(a) as the inverse-CDF sampler uses it.
-    mass: f64,
-    /// ln of the truncated mass, computed stably.
-    ln_mass: f64,
-    /// The interval is so narrow that the density is nearly flat on it.
-    narrow: bool,
+    low: f64,
+    high: f64,
+    /// The point the density is taken relative to: the mean itself for [`Method::Cdf`],
+    /// else the point of [low, high] nearest the mean.
+    peak: f64,
+    /// (peak − mean)/sd.
+    c: f64,
+    /// ln of the truncated mass over φ(c): ln mass = `ln_mass_rel` − c²/2.
+    ln_mass_rel: f64,
+    method: Method,
 }
 
 impl TruncNormal {
@@ -261,34 +273,134 @@ impl TruncNormal {
         } else {
             (hi_cdf - lo_cdf).ln()
         };
-        TruncNormal { mean, sd, a, b, lo_cdf, flip, mass: hi_cdf - lo_cdf, ln_mass, narrow }
+        let method = Method::Cdf { a, b, lo_cdf, mass: hi_cdf - lo_cdf, flip, narrow };
+        if ln_mass > 1e-300f64.ln() {
+            return TruncNormal { mean, sd, low, high, peak: mean, c: 0.0, ln_mass_rel: ln_mass, method };
+        }
+        // Below 1e-300 of mass: in log space, relative to the peak, with widths and
+        // distances taken from the bounds (b − a loses them when sd is huge).
+        let peak = mean.clamp(low, high);
+        let c = (peak - mean) / sd;
+        let w = (high - low) / sd;
+        let (a, b) = ((low - mean) / sd, (high - mean) / sd);
+        if w * a.abs().max(b.abs()).max(1.0) < 1e-3 {
+            // The midpoint rule as above, with m² − c² = (m − c)(m + c).
+            let mid = low + 0.5 * (high - low);
+            let (m, dm) = ((mid - mean) / sd, (mid - peak) / sd);
+            let ln_w = (high - low).ln() - sd.ln();
+            let ln_mass_rel =
+                ln_w - 0.5 * dm * (dm + 2.0 * c) - LN_SQRT_2PI + (((m * w).powi(2) - w * w) / 24.0).ln_1p();
+            return TruncNormal { mean, sd, low, high, peak, c, ln_mass_rel, method: Method::Flat };
+        }
+        // Not narrow and not straddling the mean (that always holds more than 1e-300):
+        // mass = Q(s) − Q(s + w) = φ(s) R(s) (1 − r), r = Q(s + w)/Q(s).
+        let s = c.abs();
+        let ln_r =
+            if w.is_finite() { -0.5 * w * (2.0 * s + w) + ln_mills(s + w) - ln_mills(s) } else { f64::NEG_INFINITY };
+        let ln_one_minus_r = (-ln_r.exp_m1()).ln();
+        let ln_mass_rel = ln_mills(s) + ln_one_minus_r - LN_SQRT_2PI;
+        TruncNormal { mean, sd, low, high, peak, c, ln_mass_rel, method: Method::Tail { s, w, ln_one_minus_r } }
+    }
+
+    /// Log-density at `x` in [low, high]: ln φ(z)/sd − ln mass with z² − c² written as
+    /// d (d + 2c), d = (x − peak)/sd (for the `Cdf` method, peak = mean and c = 0: −z²/2 as before).
+    fn ln_pdf(&self, x: f64) -> f64 {
+        let d = (x - self.peak) / self.sd;
+        -0.5 * d * (d + 2.0 * self.c) - self.sd.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln() - self.ln_mass_rel
+    }
+
+    /// φ(z)/mass at the bound `x` (0 for an infinite bound), for the moments.
+    fn pdf_over_mass(&self, x: f64) -> f64 {
+        if !x.is_finite() {
+            return 0.0;
+        }
+        let d = (x - self.peak) / self.sd;
+        (-0.5 * d * (d + 2.0 * self.c) - LN_SQRT_2PI - self.ln_mass_rel).exp()
+    }
+
+    /// Mean and variance: the standard moments of the truncated normal with φ/mass taken
+    /// in log space; for a nearly flat interval, those of its linearised density.
+    fn mean_var(&self) -> (f64, f64) {
+        let (low, high, sd) = (self.low, self.high, self.sd);
+        if let Method::Flat = self.method {
+            // Density ∝ 1 − m (z − m) on [a, b]: mean shifted by −m w²/12, variance w²/12.
+            let (mid, width) = (low + 0.5 * (high - low), high - low);
+            let mw = (mid - self.mean) / sd * (width / sd);
+            return (mid - mw * width / 12.0, width * width / 12.0);
+        }
+        let (a, b) = ((low - self.mean) / sd, (high - self.mean) / sd);
+        let (pa, pb) = (self.pdf_over_mass(low), self.pdf_over_mass(high));
+        let ta = if a.is_finite() { a * pa } else { 0.0 };
+        let tb = if b.is_finite() { b * pb } else { 0.0 };
+        (self.mean + sd * (pa - pb), sd * sd * (1.0 + (ta - tb) - (pa - pb).powi(2)))
+    }
+
+    /// The `p`-quantile (p in [0, 1)) of a `Tail` interval: Q(y) = Q(s) (1 − p (1 − r)),
+    /// solved for y = s + δ by Newton's method on ln Q, which is concave, so that after the
+    /// first step the iterates decrease monotonically to the root; δ is kept in [0, w].
+    fn tail_quantile(&self, s: f64, w: f64, ln_one_minus_r: f64, p: f64) -> f64 {
+        let target = (-p * ln_one_minus_r.exp()).ln_1p();
+        let ln_rs = ln_mills(s);
+        let g = |d: f64| -0.5 * d * (2.0 * s + d) + ln_mills(s + d) - ln_rs - target;
+        // The root without the Mills ratios: δ (2s + δ) = −2 target.
+        let mut d = if target == 0.0 { 0.0 } else { -2.0 * target / (s + (s * s - 2.0 * target).sqrt()) };
+        for _ in 0..100 {
+            let next = (d + g(d) * ln_mills(s + d).exp()).clamp(0.0, w);
+            if next.is_nan() {
+                break;
+            }
+            let step = (next - d).abs();
+            d = next;
+            if step <= 4.0 * f64::EPSILON * d {
+                break;
+            }
+        }
+        let x = if self.peak == self.low { self.low + self.sd * d } else { self.high - self.sd * d };
+        x.clamp(self.low, self.high)
     }
 
     fn sample(&self, rng: &mut Stream) -> f64 {
-        let z = if self.narrow {
-            // Uniform proposals on [a, b], accepted with φ(z)/max φ (at least e^{-0.001}).
-            let peak = if self.a > 0.0 {
-                self.a
-            } else if self.b < 0.0 {
-                self.b
-            } else {
-                0.0
-            };
-            let mut z = self.a;
-            for _ in 0..1000 {
-                z = self.a + (self.b - self.a) * rng.random::<f64>();
-                if rng.random::<f64>().ln() <= -0.5 * (z * z - peak * peak) {
-                    break;
-                }
+        match self.method {
+            Method::Cdf { a, b, lo_cdf, mass, flip, narrow } => {
+                let z = if narrow {
+                    // Uniform proposals on [a, b], accepted with φ(z)/max φ (at least e^{-0.001}).
+                    let peak = if a > 0.0 {
+                        a
+                    } else if b < 0.0 {
+                        b
+                    } else {
+                        0.0
+                    };
+                    let mut z = a;
+                    for _ in 0..1000 {
+                        z = a + (b - a) * rng.random::<f64>();
+                        if rng.random::<f64>().ln() <= -0.5 * (z * z - peak * peak) {
+                            break;
+                        }
+                    }
+                    z
+                } else {
+                    let n = statrs::distribution::Normal::standard();
+                    let u: f64 = rng.random();
+                    n.inverse_cdf(lo_cdf + u * mass)
+                };
+                let z = if flip { -z } else { z };
+                self.mean + self.sd * z
             }
-            z
-        } else {
-            let n = statrs::distribution::Normal::standard();
-            let u: f64 = rng.random();
-            n.inverse_cdf(self.lo_cdf + u * self.mass)
-        };
-        let z = if self.flip { -z } else { z };
-        self.mean + self.sd * z
+            Method::Flat => {
+                // Uniform proposals on [low, high], accepted with φ(z)/φ(c) (at least e^{-0.001}).
+                let mut x = self.low;
+                for _ in 0..1000 {
+                    x = self.low + (self.high - self.low) * rng.random::<f64>();
+                    let d = (x - self.peak) / self.sd;
+                    if rng.random::<f64>().ln() <= -0.5 * d * (d + 2.0 * self.c) {
+                        break;
+                    }
+                }
+                x.clamp(self.low, self.high)
+            }
+            Method::Tail { s, w, ln_one_minus_r } => self.tail_quantile(s, w, ln_one_minus_r, rng.random()),
+        }
     }
 }
 
@@ -378,7 +490,16 @@ mod tests {
     /// mass was a difference of two CDF values near 0.5).
     #[test]
     fn very_wide_truncated_normal_is_uniform() {
-        for (mean, sd, low, high) in [(0.0, 1e16, -1.0, 1.0), (5.0, 1e12, 1.0, 2.0), (0.0, 1e10, 30.0, 31.0)] {
+        // sd = 1e300 and 1e308 were refused: the mass, about 1e-300 of the normal's, is fine in log space.
+        let cases = [
+            (0.0, 1e16, -1.0, 1.0),
+            (5.0, 1e12, 1.0, 2.0),
+            (0.0, 1e10, 30.0, 31.0),
+            (0.0, 1e300, -1.0, 1.0),
+            (0.0, 1e308, -1.0, 1.0),
+            (1e307, 1e308, -1.0, 1.0),
+        ];
+        for (mean, sd, low, high) in cases {
             let t = Univariate::TruncatedNormal { mean, sd, low, high };
             t.validate("x").unwrap();
             let u = -(high - low).ln();
@@ -395,6 +516,117 @@ mod tests {
             assert!((m - m0).abs() < 5.0 * (v0 / n as f64).sqrt(), "mean {m} vs {m0}");
             assert!((v / v0 - 1.0).abs() < 0.05, "variance {v} vs {v0}");
         }
+    }
+
+    /// Far-tail intervals whose mass underflows a 64-bit float (N(0, 1) on [40, 41]: about
+    /// 1e-349) were refused. Against values computed with mpmath at 60 digits: ln mass,
+    /// log-densities, quantiles (the inverse CDF draws are made by), mean and variance.
+    #[test]
+    fn far_tail_truncated_normals_are_right_in_log_space() {
+        // (mean, sd, low, high), ln mass, [(x, ln pdf)], [(p, quantile)], mean, variance.
+        type Case = ((f64, f64, f64, f64), f64, [(f64, f64); 2], [(f64, f64); 4], f64, f64);
+        let cases: [Case; 4] = [
+            (
+                (0.0, 1.0, 40.0, 41.0),
+                -804.608_442_013_753_8,
+                [(40.0, 3.689_503_480_549_115), (40.5, -16.435_496_519_450_885)],
+                [
+                    (0.1, 40.002_632_283_207_01),
+                    (0.5, 40.017_314_126_764_65),
+                    (0.9, 40.057_487_458_036_02),
+                    (0.999, 40.172_215_882_479_08),
+                ],
+                40.024_968_847_207_26,
+                6.226_683_785_913_863e-4,
+            ),
+            (
+                (0.0, 1.0, 40.0, f64::INFINITY),
+                -804.608_442_013_753_8,
+                [(40.0, 3.689_503_480_549_115), (40.5, -16.435_496_519_450_885)],
+                [
+                    (0.1, 40.002_632_283_207_01),
+                    (0.5, 40.017_314_126_764_65),
+                    (0.9, 40.057_487_458_036_02),
+                    (0.999, 40.172_215_882_479_08),
+                ],
+                40.024_968_847_207_26,
+                6.226_683_785_913_888e-4,
+            ),
+            (
+                (5.0, 2.0, 100.0, 1e6),
+                -1_132.905_110_967_517,
+                [(100.0, 3.168_025_253_752_381), (100.5, -8.738_224_746_247_619)],
+                [
+                    (0.1, 100.004_434_165_257_9),
+                    (0.5, 100.029_167_752_649_13),
+                    (0.9, 100.096_858_705_110_93),
+                    (0.999, 100.290_281_017_044_33),
+                ],
+                100.042_068_022_373_55,
+                1.768_156_006_235_924e-3,
+            ),
+            (
+                (0.0, 1.0, 1e4, 1e4 + 1.0),
+                -50_000_010.129_278_92,
+                [(1e4, 9.210_340_381_976_182), (1e4 + 0.5, -4_990.914_659_618_024)],
+                [
+                    (0.1, 10_000.000_010_536_05),
+                    (0.5, 10_000.000_069_314_717),
+                    (0.9, 10_000.000_230_258_504),
+                    (0.999, 10_000.000_690_775_497),
+                ],
+                10_000.000_1,
+                f64::NAN,
+            ),
+        ];
+        for ((mean, sd, low, high), ln_mass, pdfs, quantiles, m0, v0) in cases {
+            let f = Univariate::TruncatedNormal { mean, sd, low, high };
+            f.validate("x").unwrap();
+            let t = TruncNormal::new(mean, sd, low, high);
+            let Method::Tail { s, w, ln_one_minus_r } = t.method else { panic!("{f:?}: not the tail method") };
+            let lm = t.ln_mass_rel - 0.5 * t.c * t.c;
+            assert!((lm / ln_mass - 1.0).abs() < 1e-13, "{f:?}: ln mass {lm} vs {ln_mass}");
+            for (x, lp) in pdfs {
+                assert!((f.ln_pdf(x) - lp).abs() < 1e-9, "{f:?}: ln pdf at {x}: {} vs {lp}", f.ln_pdf(x));
+            }
+            for (p, q) in quantiles {
+                let got = t.tail_quantile(s, w, ln_one_minus_r, p);
+                // Relative to the distance from the bound, which is what the draw is made of.
+                assert!((got - q).abs() <= 1e-9 * (q - low) + 2e-15 * q, "{f:?}: quantile {p}: {got} vs {q}");
+            }
+            let (m, v) = f.mean_var();
+            assert!((m - m0).abs() < 1e-9 * m0, "{f:?}: mean {m} vs {m0}");
+            assert!(v0.is_nan() || (v / v0 - 1.0).abs() < 1e-6, "{f:?}: variance {v} vs {v0}");
+            // Draws: inside [low, high], their mean and median those of the distribution.
+            let mut rng = stream(3, 0, 0);
+            let n = 20_000;
+            let mut xs: Vec<f64> = (0..n).map(|_| f.sample(&mut rng)).collect();
+            assert!(xs.iter().all(|x| (low..=high).contains(x)), "{f:?}: a draw outside [{low}, {high}]");
+            let sample_mean = xs.iter().sum::<f64>() / n as f64;
+            if v0.is_finite() {
+                assert!((sample_mean - m0).abs() < 5.0 * (v0 / n as f64).sqrt(), "{f:?}: draws' mean {sample_mean}");
+            }
+            xs.sort_by(f64::total_cmp);
+            let (median, q50) = (xs[n / 2], quantiles[1].1);
+            assert!(((median - low) / (q50 - low) - 1.0).abs() < 0.05, "{f:?}: draws' median {median} vs {q50}");
+        }
+        // The mirror image, below the mean.
+        let f = Univariate::TruncatedNormal { mean: 0.0, sd: 1.0, low: -41.0, high: -40.0 };
+        f.validate("x").unwrap();
+        assert!((f.ln_pdf(-40.5) + 16.435_496_519_450_885).abs() < 1e-9);
+        let mut rng = stream(4, 0, 0);
+        assert!((0..1000).map(|_| f.sample(&mut rng)).all(|x| (-41.0..=-40.0).contains(&x)));
+        // Narrow and far out: the midpoint rule, relative to the bound nearest the mean.
+        let high = 40.0 + 2f64.powi(-20);
+        let f = Univariate::TruncatedNormal { mean: 0.0, sd: 1.0, low: 40.0, high };
+        f.validate("x").unwrap();
+        assert!(matches!(TruncNormal::new(0.0, 1.0, 40.0, high).method, Method::Flat));
+        assert!((f.ln_pdf(40.0) - 13.862_962_684_624_753).abs() < 1e-9, "{}", f.ln_pdf(40.0));
+        assert!((f.ln_pdf(high) - 13.862_924_537_651_642).abs() < 1e-9, "{}", f.ln_pdf(high));
+        // Refused only where even the logarithm leaves a 64-bit float.
+        let f = Univariate::TruncatedNormal { mean: -1e308, sd: 1.0, low: 1e308, high: f64::INFINITY };
+        let e = f.validate("x").unwrap_err().to_string();
+        assert!(e.contains("prior.x") && e.contains("too far in the tail"), "{e}");
     }
 
     #[test]

@@ -22,9 +22,9 @@ pisces=./target/release/pisces
 ex=examples/compare
 
 # The data sets are committed; remaking them must give the same bytes.
-"$pisces" synth "$ex/brinkman.toml" --noise 0.02 --seed 11 --out "$out/swimmer.json" -q
+"$pisces" synth "$ex/brinkman.toml" --noise 0.02 --seed 11 --out "$out/swimmer.json" --force -q
 cmp "$out/swimmer.json" "$ex/data/swimmer.json"
-"$pisces" synth "$ex/oscillator_polynomial.toml" --noise 0.02 --seed 4 --out "$out/cubic.json" -q
+"$pisces" synth "$ex/oscillator_polynomial.toml" --noise 0.02 --seed 4 --out "$out/cubic.json" --force -q
 cmp "$out/cubic.json" "$ex/data/cubic.json"
 
 # results/compare/{stokes,brinkman,stiffening} were made before the look-ahead kernel

@@ -60,7 +60,8 @@ while read -r cfg noise seed; do
         continue
     fi
     echo "synth $out  (pisces synth examples/paper/$cfg.toml --noise $noise --seed $seed ${EXTRA[*]:-})"
-    "$PISCES" synth "$conf" --noise "$noise" --seed "$seed" --out "$out" \
+    # Here the file is new or --force was given (an existing file is kept above).
+    "$PISCES" synth "$conf" --noise "$noise" --seed "$seed" --out "$out" --force \
         --description "pisces synth examples/paper/$cfg.toml --noise $noise --seed $seed${EXTRA[*]:+ ${EXTRA[*]}}" \
         "${EXTRA[@]}"
 done <<< "$SETS"

@@ -3,10 +3,11 @@
 
     x'' + 2 zeta omega x' + omega^2 x = 0,   x(0) = 1, x'(0) = 0
 
-Reads one JSON request per line on stdin, {"params": [omega, zeta]}, and writes one
-reply per line on stdout: {"outputs": [x(t_1), ..., x(t_n)]} at t_k = k t_final / n, or
-{"error": "why"}. Usage: oscillator.py [T_FINAL [N_OBS]] (defaults 10 and 40). Works in
-both modes: it answers lines until its stdin ends.
+Reads one JSON request per line on stdin, {"id": 7, "params": [omega, zeta]}, and writes
+one reply per line on stdout, echoing the request's id: {"id": 7, "outputs": [x(t_1), ...,
+x(t_n)]} at t_k = k t_final / n, or {"id": 7, "error": "why"}. Usage: oscillator.py
+[T_FINAL [N_OBS]] (defaults 10 and 40). Works in both modes: it answers lines until its
+stdin ends.
 """
 import json
 import math
@@ -37,11 +38,12 @@ def main():
     for line in sys.stdin:
         if not line.strip():
             continue
-        omega, zeta = json.loads(line)["params"]
+        request = json.loads(line)
+        omega, zeta = request["params"]
         if not omega > 0.0 or not zeta >= 0.0:
-            reply = {"error": f"need omega > 0 and zeta >= 0, got {omega}, {zeta}"}
+            reply = {"id": request.get("id"), "error": f"need omega > 0 and zeta >= 0, got {omega}, {zeta}"}
         else:
-            reply = {"outputs": trajectory(omega, zeta, t_final, n)}
+            reply = {"id": request.get("id"), "outputs": trajectory(omega, zeta, t_final, n)}
         sys.stdout.write(json.dumps(reply) + "\n")
         sys.stdout.flush()
 

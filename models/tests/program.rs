@@ -106,7 +106,11 @@ fn misbehaving_program_fails_evaluations_and_recovers() {
 fn bad_commands_are_config_errors_on_command() {
     let dir = tempfile::tempdir().unwrap();
     let script = dir.path().join("model.sh");
-    std::fs::write(&script, "#!/bin/sh\nread -r request\necho '{\"outputs\": [1]}'\n").unwrap();
+    // Echoes the request's id (`{"id":N,"params":[...]}`), as persistent mode requires.
+    let echo = r#"id=$(printf '%s\n' "$request" | sed 's/.*"id":\([0-9]*\).*/\1/')
+echo "{\"id\": $id, \"outputs\": [1]}"
+"#;
+    std::fs::write(&script, format!("#!/bin/sh\nread -r request\n{echo}")).unwrap();
     let c = |cmd: &str| ProgramConfig {
         command: vec![cmd.into()],
         names: vec!["a".into()],

@@ -177,6 +177,11 @@ fn cp_err(path: &Path, reason: impl Into<String>) -> SamplerError {
 
 const UNUSABLE: &str = "it cannot be used; remove it to start again, or use a new --out";
 
+/// Open the step log, never through a link planted at its name.
+fn open_log(path: &Path, options: &mut std::fs::OpenOptions) -> Result<std::fs::File, SamplerError> {
+    pisces_core::file::open_no_follow(options, path).map_err(|e| io_err(path, e))
+}
+
 /// The step log being written: its file, length and running SHA-256.
 struct StepLog {
     path: PathBuf,
@@ -189,7 +194,7 @@ impl StepLog {
     /// A new, empty log in `dir` (replacing any earlier one).
     fn create(dir: &Path) -> Result<StepLog, SamplerError> {
         let path = step_log_path(dir);
-        let mut file = std::fs::File::create(&path).map_err(|e| io_err(&path, e))?;
+        let mut file = open_log(&path, std::fs::OpenOptions::new().write(true).create(true).truncate(true))?;
         file.write_all(LOG_MAGIC).map_err(|e| io_err(&path, e))?;
         let mut hash = Sha256::new();
         hash.update(LOG_MAGIC);
@@ -201,7 +206,7 @@ impl StepLog {
     /// The log of a loaded checkpoint: cut back to the checkpoint's part, appended to after it.
     fn reopen(dir: &Path, len: u64, hash: Sha256) -> Result<StepLog, SamplerError> {
         let path = step_log_path(dir);
-        let file = std::fs::OpenOptions::new().append(true).open(&path).map_err(|e| io_err(&path, e))?;
+        let file = open_log(&path, std::fs::OpenOptions::new().append(true))?;
         file.set_len(len).map_err(|e| io_err(&path, e))?;
         Ok(StepLog { path, file, len, hash })
     }

@@ -71,11 +71,11 @@ fn run() -> u8 {
     };
     #[cfg(feature = "mpi")]
     if let Some(s) = session.as_ref().filter(|s| !s.is_root()) {
-        // A worker: its own --threads, silently (rank 0 reports bad arguments).
-        if let Ok(Cli { threads: Some(n), .. }) = Cli::try_parse()
-            && n > 0
-        {
-            let _ = rayon::ThreadPoolBuilder::new().num_threads(super::capped_threads(n).0).build_global();
+        // A worker: its own --threads or RAYON_NUM_THREADS, capped, silently (rank 0
+        // reports bad arguments).
+        let flag = Cli::try_parse().ok().and_then(|c| c.threads);
+        if let Ok(Some((n, _))) = super::pool_threads(flag, std::env::var("RAYON_NUM_THREADS").ok().as_deref()) {
+            let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
         }
         return super::mpi::serve(s);
     }
@@ -101,18 +101,21 @@ fn run_command(backend: &super::run::Backend) -> u8 {
             return u8::try_from(e.exit_code()).unwrap_or(2);
         }
     };
-    if let Some(n) = cli.threads {
-        if n == 0 {
-            super::eprint_line("error: --threads: must be at least 1");
+    // The same pool for every subcommand (run, sbc, compare, ...), built before any of them.
+    match super::pool_threads(cli.threads, std::env::var("RAYON_NUM_THREADS").ok().as_deref()) {
+        Err(e) => {
+            super::eprint_line(&format!("error: {e}"));
             return 2;
         }
-        let (n, warning) = super::capped_threads(n);
-        if let Some(w) = warning {
-            super::eprint_line(&w);
-        }
-        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
-            super::eprint_line(&format!("error: --threads {n}: cannot start the thread pool: {e}"));
-            return 1;
+        Ok(None) => {}
+        Ok(Some((n, warning))) => {
+            if let Some(w) = warning {
+                super::eprint_line(&w);
+            }
+            if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+                super::eprint_line(&format!("error: {n} threads: cannot start the thread pool: {e}"));
+                return 1;
+            }
         }
     }
     let result = match cli.command {

@@ -41,14 +41,15 @@ pub struct Args {
     /// The log-evidence estimate to use.
     #[arg(long, value_enum, default_value_t = Estimate::Auto)]
     pub evidence: Estimate,
-    /// Also write the comparison as JSON to FILE.
+    /// Also write the comparison as JSON to FILE (`-`: standard output). A regular file is
+    /// replaced atomically; a symbolic link, FIFO or device is written through.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
 }
 
 fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
     let path = dir.join(SUMMARY);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
+    let text = pisces_core::config::read_input_string(&path).map_err(|e| {
         bad_input(format!("{}: {e} (is {} a finished `pisces run` directory?)", path.display(), dir.display()))
     })?;
     serde_json::from_str(&text).map_err(|e| bad_input(format!("{}: not a Pisces summary: {e}", path.display())))
@@ -125,11 +126,38 @@ fn priors(args: &Args, names: &[String]) -> anyhow::Result<Vec<f64>> {
     } else {
         vec![1.0; n]
     };
+    Ok(normalised(raw))
+}
+
+/// Probabilities (finite, > 0) divided by their sum; scaled by the largest first where the
+/// sum overflows (`1e308,1e308` summed to infinity and every probability became 0).
+fn normalised(raw: Vec<f64>) -> Vec<f64> {
     let total: f64 = raw.iter().sum();
-    if !(total > 0.0) {
-        return Err(bad_input("prior model probabilities: at least one must be > 0"));
+    if total.is_finite() {
+        return raw.into_iter().map(|p| p / total).collect();
     }
-    Ok(raw.into_iter().map(|p| p / total).collect())
+    let max = raw.iter().copied().fold(0.0, f64::max);
+    let total: f64 = raw.iter().map(|p| p / max).sum();
+    raw.into_iter().map(|p| p / max / total).collect()
+}
+
+/// Refuse a run whose chosen estimate has no finite ln Z or standard error (`null` in its
+/// summary.json), naming the file, instead of the comparison's own option message.
+fn check_estimate(dir: &Path, key: &str, e: &super::summary::EvidenceEntry) -> anyhow::Result<()> {
+    let file = dir.join(SUMMARY);
+    // `null` is read back as NaN.
+    let shown = |v: f64| if v.is_nan() { "null".to_string() } else { v.to_string() };
+    let what = if !e.value.is_finite() {
+        format!("has no log-evidence (ln Z `{key}` is {})", shown(e.value))
+    } else if !(e.std_error.is_finite() && e.std_error >= 0.0) {
+        format!("has no standard error for its log-evidence (`{key}` std_error is {})", shown(e.std_error))
+    } else {
+        return Ok(());
+    };
+    Err(bad_input(format!(
+        "{} {what}: the run did not estimate it; leave the run out of the comparison, or compare another estimate with --evidence",
+        file.display()
+    )))
 }
 
 /// The summary key of a run's estimate of `family`: TMCMC's own is `tmcmc`, or
@@ -211,6 +239,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.runs.iter().map(|d| read_summary(d).map(|s| (d.clone(), s))).collect::<anyhow::Result<_>>()?;
     check_same_data(&summaries)?;
     let (keys, method) = method(&args, &summaries)?;
+    for ((dir, s), &key) in summaries.iter().zip(&keys) {
+        check_estimate(dir, key, &s.log_evidence[key])?;
+    }
     for ((dir, s), name) in summaries.iter().zip(&names) {
         if let Some(w) = s.evidence_disagreement() {
             super::eprint_line(&format!("warning: {name} ({}): {w}", dir.display()));
@@ -238,8 +269,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "runs": args.runs.iter().map(|r| r.display().to_string()).collect::<Vec<_>>(),
             "comparison": cmp,
         });
-        output::write_atomic(path, output::json_text(&value).as_bytes())
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        output::write_named(path, output::json_text(&value).as_bytes())
+            .with_context(|| format!("cannot write {}", output::named(path)))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::summary::EvidenceEntry;
+    use super::*;
+
+    /// `1e308,1e308` summed to infinity, and every probability became 0.
+    #[test]
+    fn huge_prior_probabilities_are_normalised() {
+        assert_eq!(normalised(vec![1e308, 1e308]), vec![0.5, 0.5]);
+        assert_eq!(normalised(vec![f64::MAX, f64::MAX / 4.0]), vec![0.8, 0.2]);
+        assert_eq!(normalised(vec![0.3, 0.7]), vec![0.3, 0.7]);
+        assert_eq!(normalised(vec![1.0; 4]), vec![0.25; 4]);
+    }
+
+    /// A null ln Z (read back as NaN) is named as missing in its summary.json.
+    #[test]
+    fn a_null_log_evidence_names_the_file() {
+        let dir = Path::new("runs/a");
+        assert!(check_estimate(dir, "tmcmc", &EvidenceEntry { value: -3.0, std_error: 0.1 }).is_ok());
+        let e = check_estimate(dir, "tmcmc", &EvidenceEntry { value: f64::NAN, std_error: 0.1 }).unwrap_err();
+        assert_eq!(crate::cli::exit_code(&e), 2);
+        let m = e.to_string();
+        assert!(m.contains("runs/a/summary.json has no log-evidence (ln Z `tmcmc` is null)"), "{m}");
+        let e = check_estimate(dir, "bridge", &EvidenceEntry { value: 1.0, std_error: f64::NAN }).unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("no standard error") && m.contains("`bridge` std_error is null"), "{m}");
+    }
 }

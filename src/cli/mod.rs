@@ -5,6 +5,7 @@
 //! (statistics in `summary.json`), [`progress`] (progress bar or plain lines).
 
 mod app;
+mod code;
 pub mod compare;
 pub mod config;
 #[cfg(feature = "mpi")]
@@ -65,17 +66,32 @@ pub fn eprint_line(line: &str) {
 /// contention (results do not depend on the count).
 pub const THREADS_PER_CORE: usize = 4;
 
-/// The thread count for `--threads n` on this machine, with a warning when it was capped.
-pub fn capped_threads(n: usize) -> (usize, Option<String>) {
+/// The thread count for `n` threads asked for by `source` (`--threads N` or
+/// `RAYON_NUM_THREADS=N`) on this machine, with a warning when it was capped.
+pub fn capped_threads(n: usize, source: &str) -> (usize, Option<String>) {
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let max = cores * THREADS_PER_CORE;
     if n <= max {
         return (n, None);
     }
     let msg = format!(
-        "warning: --threads {n}: capped at {max} ({THREADS_PER_CORE} per core, {cores} core(s)); more threads only add contention"
+        "warning: {source}: capped at {max} ({THREADS_PER_CORE} per core, {cores} core(s)); more threads only add contention"
     );
     (max, Some(msg))
+}
+
+/// The size of the rayon pool to build, with its warning, from `--threads` or else the
+/// `RAYON_NUM_THREADS` value `env` (rayon would use that one uncapped); `None` leaves
+/// rayon's default (all cores: no variable, or one that is 0 or not a number, as rayon reads it).
+pub fn pool_threads(flag: Option<usize>, env: Option<&str>) -> Result<Option<(usize, Option<String>)>, String> {
+    match flag {
+        Some(0) => Err("--threads: must be at least 1".into()),
+        Some(n) => Ok(Some(capped_threads(n, &format!("--threads {n}")))),
+        None => Ok(env
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .filter(|&n| n > 0)
+            .map(|n| capped_threads(n, &format!("RAYON_NUM_THREADS={n}")))),
+    }
 }
 
 /// The error and its causes, `: `-separated like `{:#}`, leaving out a cause whose text
@@ -110,9 +126,25 @@ mod tests {
     #[test]
     fn thread_counts_are_capped_per_core() {
         let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
-        assert_eq!(capped_threads(1), (1, None));
-        let (n, w) = capped_threads(10_000);
+        assert_eq!(capped_threads(1, "--threads 1"), (1, None));
+        let (n, w) = capped_threads(10_000, "--threads 10000");
         assert_eq!(n, cores * THREADS_PER_CORE);
-        assert!(w.unwrap().contains("capped"));
+        assert!(w.unwrap().contains("--threads 10000: capped"));
+    }
+
+    /// `RAYON_NUM_THREADS` is capped as `--threads` is (rayon took 1000 as it was), and
+    /// `--threads` wins over it.
+    #[test]
+    fn the_environment_thread_count_is_capped_too() {
+        let max = std::thread::available_parallelism().map_or(1, |c| c.get()) * THREADS_PER_CORE;
+        let (n, w) = pool_threads(None, Some("100000")).unwrap().unwrap();
+        assert_eq!(n, max);
+        assert!(w.unwrap().contains("RAYON_NUM_THREADS=100000: capped at"));
+        assert_eq!(pool_threads(None, Some("1")).unwrap(), Some((1, None)));
+        assert_eq!(pool_threads(Some(2), Some("100000")).unwrap(), Some((2, None)));
+        assert_eq!(pool_threads(None, None).unwrap(), None);
+        assert_eq!(pool_threads(None, Some("0")).unwrap(), None);
+        assert_eq!(pool_threads(None, Some("many")).unwrap(), None);
+        assert!(pool_threads(Some(0), None).is_err());
     }
 }

@@ -58,6 +58,23 @@ pub fn write_checksums(dir: &Path, sums: &std::collections::BTreeMap<String, Str
     write_atomic(&dir.join(STAGES).join(CHECKSUMS), text.as_bytes())
 }
 
+/// Write `contents` to an output file the user named (`compare --json`, `synth --out`):
+/// `-` is standard output; otherwise [`pisces_core::file::write_named`] (a regular file or
+/// a new name replaced atomically, a symbolic link, FIFO or device written in place).
+pub fn write_named(path: &Path, contents: &[u8]) -> io::Result<()> {
+    if path.as_os_str() == "-" {
+        use std::io::Write as _;
+        let mut out = io::stdout().lock();
+        return out.write_all(contents).and_then(|()| out.flush());
+    }
+    pisces_core::file::write_named(path, contents)
+}
+
+/// How an output path is named in messages: `standard output` for `-`.
+pub fn named(path: &Path) -> String {
+    if path.as_os_str() == "-" { "standard output".to_string() } else { path.display().to_string() }
+}
+
 /// An exclusive lock on a run directory, released when dropped (or the process dies).
 #[derive(Debug)]
 pub struct DirLock {
@@ -76,13 +93,12 @@ pub enum LockError {
 pub fn lock_dir(dir: &Path) -> Result<DirLock, LockError> {
     use std::io::Write as _;
     let path = dir.join(LOCK);
-    let mut f = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(LockError::Io)?;
+    // Never through a link planted at the lock's name (it would write outside DIR).
+    let mut f = pisces_core::file::open_no_follow(
+        std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false),
+        &path,
+    )
+    .map_err(LockError::Io)?;
     match f.try_lock() {
         Ok(()) => {}
         Err(std::fs::TryLockError::WouldBlock) => {

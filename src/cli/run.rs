@@ -108,6 +108,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     evidence.bridge |= args.bridge;
 
     let context = cfg.context();
+    let code = super::code::announce(&cfg, &context)?;
     let problem = cfg.build_problem_in(&context)?;
     check_memory(&file, &sampler, problem.posterior.dim())?;
 
@@ -129,10 +130,12 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let config_text = cfg.text_for(&out, &extra);
 
     let data_bytes = match &problem.data_file {
-        Some(f) => std::fs::read(f)
+        Some(f) => pisces_core::config::read_input(f)
             .map_err(|e| bad_input(format!("{}: cannot read data file {}: {e}", file.display(), f.display())))?,
         None => Vec::new(),
     };
+    // The code a plug-in or program model runs is recorded in the text, hence fingerprinted.
+    let config_text = config_text + &super::code::record(code.as_ref(), &out, args.resume)?;
     let fingerprint = pisces_core::config::fingerprint(&[config_text.as_bytes(), &data_bytes]);
     let checkpoint = Checkpointing { dir: out.clone(), fingerprint, resume: args.resume };
 
@@ -172,10 +175,17 @@ fn input_files(cfg: &LoadedConfig, problem: &pisces_core::Problem) -> Vec<PathBu
     files.into_iter().filter_map(|p| p.canonicalize().ok()).collect()
 }
 
-/// Refuse an `--out` where the run would write over, or `--force` remove, a file it reads.
+/// Refuse an `--out` where the run would write over, or `--force` remove, a file it reads,
+/// or whose `stages` is a symbolic link (the stage files would be written outside DIR).
 fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
     let Ok(dir) = out.canonicalize() else { return Ok(()) };
     let stages = dir.join(STAGES);
+    if std::fs::symlink_metadata(&stages).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(bad_input(format!(
+            "--out {}: {STAGES} is a symbolic link, which a run never writes through; remove it, or use another --out",
+            out.display()
+        )));
+    }
     for input in inputs {
         let (Some(parent), Some(name)) = (input.parent(), input.file_name().and_then(|n| n.to_str())) else {
             continue;
@@ -197,22 +207,28 @@ fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// On `--resume`, every stage file the checkpoint counts must be there and intact
-/// (matching `stages/checksums.sha256`, or readable where an older run wrote none).
+/// On `--resume`, every stage file the checkpoint counts must be there and match
+/// `stages/checksums.sha256`. A run writes a stage's checksum before the checkpoint that
+/// counts the stage, so a missing checksum file (or entry) is damage, never an older run.
 fn check_stages(out: &Path, steps: usize) -> anyhow::Result<()> {
-    let sums = output::read_checksums(out);
     let advice = "it cannot be resumed as it was; use --force to start over, or another --out";
+    if steps == 0 {
+        return Ok(());
+    }
+    let checksums = out.join(STAGES).join(CHECKSUMS);
+    let Some(sums) = output::read_checksums(out) else {
+        return Err(bad_input(format!(
+            "--resume: {} is missing (or unreadable), so the {steps} stage file(s) the checkpoint counts cannot be checked; {advice}",
+            checksums.display()
+        )));
+    };
     for i in 0..steps {
         let p = output::stage_file(out, i);
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
         let bytes = std::fs::read(&p).map_err(|e| {
             bad_input(format!("--resume: {}: {e}; the checkpoint counts {steps} step(s), so {advice}", p.display()))
         })?;
-        let intact = match &sums {
-            Some(sums) => sums.get(&name) == Some(&output::sha256_hex(&bytes)),
-            None => output::read_samples_csv(&p).is_ok(),
-        };
-        if !intact {
+        if sums.get(&name) != Some(&output::sha256_hex(&bytes)) {
             return Err(bad_input(format!(
                 "--resume: {} is damaged (it does not match {STAGES}/{CHECKSUMS}); {advice}",
                 p.display()
@@ -228,7 +244,8 @@ fn stage_number(name: &str) -> Option<usize> {
 }
 
 /// Remove the stage files a run will not write over (all of them on a fresh start, those
-/// after step `keep` on a resume) and return the checksums of the ones kept.
+/// after step `keep` on a resume) and return the checksums of the ones kept, which
+/// [`check_stages`] has checked.
 fn clean_stages(out: &Path, keep: usize) -> anyhow::Result<std::collections::BTreeMap<String, String>> {
     let stages = out.join(STAGES);
     let mut sums = if keep > 0 { output::read_checksums(out).unwrap_or_default() } else { BTreeMap::new() };
@@ -242,13 +259,6 @@ fn clean_stages(out: &Path, keep: usize) -> anyhow::Result<std::collections::BTr
             };
             if stale {
                 std::fs::remove_file(&p).with_context(|| format!("cannot remove {}", p.display()))?;
-            } else if let Some(n) = stage_number(&name)
-                && !sums.contains_key(&name)
-                && n <= keep
-            {
-                // A directory from before checksums were written: record the files as they are.
-                let bytes = std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?;
-                sums.insert(name, output::sha256_hex(&bytes));
             }
         }
     }
@@ -463,7 +473,10 @@ struct Timing {
     /// This invocation's steps.
     steps: Vec<StepTime>,
     bridge_seconds: Option<f64>,
+    /// This invocation's first failed evaluation and its failures by reason.
     first_failure: Option<String>,
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    failures_by_reason: BTreeMap<String, u64>,
 }
 
 impl Timing {
@@ -485,7 +498,13 @@ impl Timing {
             steps,
             bridge_seconds: None,
             first_failure: None,
+            failures_by_reason: BTreeMap::new(),
         }
+    }
+
+    fn set_failures(&mut self, f: &pisces_core::Failures) {
+        self.first_failure = f.first.clone();
+        self.failures_by_reason = f.by_reason.clone();
     }
 }
 
@@ -669,9 +688,28 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     };
     let result = p.sampler.run(&p.problem.posterior, Some(&p.checkpoint), &progress, &mut observer);
     progress.flush();
-    let result = result.map_err(|e| sampler_error(&args.config, e)).with_context(|| {
-        format!("the run in {} did not finish (its checkpoint and stage files are kept)", out.display())
-    })?;
+    let result = match result {
+        Ok(r) => r,
+        Err(e) => {
+            // Say why evaluations failed, in the error and in timing.json (best effort: the
+            // error is what matters).
+            let failures = p.problem.posterior.failures();
+            let _ = timing.finish(|t| t.set_failures(&failures));
+            let err = sampler_error(&args.config, e).context(format!(
+                "the run in {} did not finish (its checkpoint and stage files are kept)",
+                out.display()
+            ));
+            let Some(first) = &failures.first else { return Err(err) };
+            // The reasons after the error's own line, keeping its exit code.
+            let msg = format!(
+                "{err:#}\n{} of {} likelihood evaluations of this invocation failed; the first: {first}\nfailures by reason:\n{}",
+                failures.total(),
+                p.problem.posterior.counts().evaluations,
+                failures.tally()
+            );
+            return Err(if super::exit_code(&err) == 2 { bad_input(msg) } else { anyhow::anyhow!(msg) });
+        }
+    };
 
     let mut log_evidence = BTreeMap::new();
     if let Some(e) = result.log_evidence {
@@ -705,10 +743,13 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     let samples_path = out.join(SAMPLES);
     output::write_atomic(&samples_path, output::samples_csv(&result.names, &result.posterior).as_bytes())
         .with_context(|| io_context(&samples_path))?;
-    if let Some(msg) = p.problem.posterior.first_failure() {
+    let failures = p.problem.posterior.failures();
+    if let Some(first) = &failures.first {
         progress.println(&format!(
-            "warning: {} of {} likelihood evaluations failed; one of them: {msg}",
-            result.counts.failures, result.counts.evaluations
+            "warning: {} of {} likelihood evaluations failed; the first: {first}\nfailures by reason (this invocation):\n{}",
+            result.counts.failures,
+            result.counts.evaluations,
+            failures.tally()
         ));
     }
     // A finished run re-summarised by `--resume` ran nothing (no step, so no work for the
@@ -719,7 +760,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         timing
             .finish(|t| {
                 t.bridge_seconds = bridge_seconds;
-                t.first_failure = p.problem.posterior.first_failure();
+                t.set_failures(&failures);
                 #[cfg(feature = "mpi")]
                 {
                     t.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());

@@ -66,7 +66,9 @@ pub struct Args {
 
 /// Format tags of the files.
 const MANIFEST_FORMAT: &str = "pisces-sbc-1";
-const REPLICATE_FORMAT: &str = "pisces-sbc-replicate-1";
+const REPLICATE_FORMAT: &str = "pisces-sbc-replicate-2";
+/// Replicate files of Pisces before they carried a checksum: read, unchecked, with a warning.
+const REPLICATE_FORMAT_UNCHECKED: &str = "pisces-sbc-replicate-1";
 const CALIBRATION_FORMAT: &str = "pisces-sbc-calibration-1";
 const MANIFEST: &str = "sbc.json";
 const REPLICATES: &str = "replicates";
@@ -93,6 +95,32 @@ struct ReplicateFile {
     format: String,
     fingerprint: String,
     replicate: Replicate,
+    /// [`ReplicateFile::digest`], so that `--resume` refuses a damaged file instead of
+    /// ranking it (absent in the files of format 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    sha256: Option<String>,
+}
+
+impl ReplicateFile {
+    /// The file of a finished replicate, with its checksum.
+    fn new(fingerprint: &str, replicate: &Replicate) -> ReplicateFile {
+        let mut f = ReplicateFile {
+            format: REPLICATE_FORMAT.into(),
+            fingerprint: fingerprint.into(),
+            replicate: replicate.clone(),
+            sha256: None,
+        };
+        f.sha256 = Some(f.digest());
+        f
+    }
+
+    /// SHA-256 of the compact JSON of `format`, `fingerprint` and `replicate`: canonical
+    /// (numbers read back bit for bit), so it covers every value the file holds.
+    fn digest(&self) -> String {
+        let canonical = serde_json::to_string(&(&self.format, &self.fingerprint, &self.replicate))
+            .expect("JSON serialisation of plain data");
+        output::sha256_hex(canonical.as_bytes())
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -206,6 +234,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let sampler: SamplerConfig = cfg.section("sampler")?.unwrap_or_default();
     sampler.validate().map_err(|e| bad_input(format!("{}: [sampler]: {e}", file.display())))?;
     // Every table checked with the messages of `pisces run`, then the generative model.
+    let code = super::code::announce(&cfg, &cfg.context())?;
     let problem = cfg.build_problem()?;
     let simulator = Simulator::from_config(&cfg.problem_config()?, &cfg.context()).map_err(|e| invalid(&file, e))?;
     let seed = args.seed.unwrap_or_else(|| sampler.seed());
@@ -229,11 +258,13 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     cfg.table.remove("sampler");
     let config_text = cfg.text_for(&out, &[("sampler", sampler_value)]);
     let data_bytes = match &problem.data_file {
-        Some(f) => std::fs::read(f)
+        Some(f) => pisces_core::config::read_input(f)
             .map_err(|e| bad_input(format!("{}: cannot read data file {}: {e}", file.display(), f.display())))?,
         None => Vec::new(),
     };
     let settings = format!("sbc seed={seed} draws={}", args.draws);
+    // The code a plug-in or program model runs is recorded in the text, hence fingerprinted.
+    let config_text = config_text + &super::code::record(code.as_ref(), &out, args.resume)?;
     let fingerprint = pisces_core::config::fingerprint(&[config_text.as_bytes(), &data_bytes, settings.as_bytes()]);
     let manifest = Manifest {
         format: MANIFEST_FORMAT.into(),
@@ -306,9 +337,20 @@ fn check_out_dir(args: &Args, p: &Prepared) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The finished replicates among 0..r in DIR (checked against the fingerprint).
-fn load_finished(out: &Path, r: u64, fingerprint: &str) -> anyhow::Result<BTreeMap<u64, Replicate>> {
+/// The finished replicates among 0..r in DIR (each checked against its checksum and the
+/// fingerprint), and how many of them are unchecked files of format 1.
+fn load_finished(out: &Path, r: u64, fingerprint: &str) -> anyhow::Result<(BTreeMap<u64, Replicate>, usize)> {
+    for dir in [REPLICATES, PARTIAL] {
+        if std::fs::symlink_metadata(out.join(dir)).is_ok_and(|m| m.file_type().is_symlink()) {
+            return Err(bad_input(format!(
+                "--out {}: {dir} is a symbolic link, which an SBC never writes through; remove it, or use another --out",
+                out.display()
+            )));
+        }
+    }
     let mut done = BTreeMap::new();
+    let mut unchecked = 0;
+    let again = "delete it to run that replicate again";
     for i in 0..r {
         let path = replicate_file(out, i);
         let text = match std::fs::read_to_string(&path) {
@@ -316,18 +358,38 @@ fn load_finished(out: &Path, r: u64, fingerprint: &str) -> anyhow::Result<BTreeM
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
             Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
         };
-        let file: ReplicateFile = serde_json::from_str(&text).map_err(|e| {
-            bad_input(format!("--resume: {} is damaged ({e}); delete it to run that replicate again", path.display()))
-        })?;
-        if file.format != REPLICATE_FORMAT || file.fingerprint != fingerprint || file.replicate.index != i {
+        let file: ReplicateFile = serde_json::from_str(&text)
+            .map_err(|e| bad_input(format!("--resume: {} is damaged ({e}); {again}", path.display())))?;
+        let intact = match (file.format.as_str(), &file.sha256) {
+            (REPLICATE_FORMAT, Some(sum)) => *sum == file.digest(),
+            (REPLICATE_FORMAT_UNCHECKED, None) => {
+                unchecked += 1;
+                true
+            }
+            (REPLICATE_FORMAT | REPLICATE_FORMAT_UNCHECKED, _) => false,
+            _ => {
+                return Err(bad_input(format!(
+                    "--resume: {} is not a replicate file of this Pisces (format `{}`); {again}",
+                    path.display(),
+                    file.format
+                )));
+            }
+        };
+        if !intact {
             return Err(bad_input(format!(
-                "--resume: {} belongs to another SBC (format, fingerprint or index); delete it to run that replicate again",
+                "--resume: {} is damaged (its content does not match its sha256); {again}",
+                path.display()
+            )));
+        }
+        if file.fingerprint != fingerprint || file.replicate.index != i {
+            return Err(bad_input(format!(
+                "--resume: {} belongs to another SBC (fingerprint or index); {again}",
                 path.display()
             )));
         }
         done.insert(i, file.replicate);
     }
-    Ok(done)
+    Ok((done, unchecked))
 }
 
 /// Progress lines on stderr: at most one a second (and the last), with an estimate of the
@@ -426,7 +488,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", manifest_path.display()))?;
 
     let r = args.replicates;
-    let mut finished = load_finished(out, r, &p.manifest.fingerprint)?;
+    let (mut finished, unchecked) = load_finished(out, r, &p.manifest.fingerprint)?;
+    if unchecked > 0 && !args.quiet {
+        super::eprint_line(&format!(
+            "warning: {unchecked} replicate file(s) in {} are of format {REPLICATE_FORMAT_UNCHECKED} (no checksum) and are used unchecked",
+            out.join(REPLICATES).display()
+        ));
+    }
     let workspace = Workspace { dir: out.join(PARTIAL), fingerprint: p.manifest.fingerprint.clone() };
     for i in finished.keys() {
         let stale = workspace.replicate_dir(*i);
@@ -455,8 +523,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let fingerprint = p.manifest.fingerprint.clone();
     let save = |rep: &Replicate| -> Result<(), String> {
         let path = replicate_file(out, rep.index);
-        let file =
-            ReplicateFile { format: REPLICATE_FORMAT.into(), fingerprint: fingerprint.clone(), replicate: rep.clone() };
+        let file = ReplicateFile::new(&fingerprint, rep);
         output::write_atomic(&path, output::json_text(&file).as_bytes())
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         reporter.finished(rep)

@@ -138,7 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ds = Dataset::new(outputs.clone(), layout.channels.clone(), meta)
         .map_err(|e| anyhow::anyhow!("the run produced unusable outputs: {e}"))?;
     for name in ["observations.json", "observations.csv"] {
-        ds.write(&out(name)).map_err(|e| anyhow::anyhow!("{e}"))?;
+        write_file(&out(name), ds.text_for(&out(name)).as_bytes())?;
         written.push(out(name));
     }
     let per = layout.len() / model.observations().max(1);
@@ -262,6 +262,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Write one output file: atomically, never through a symbolic link planted at its name.
 fn write_file(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+    super::output::write_atomic(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }

@@ -26,10 +26,15 @@ pub struct Args {
     /// Seed of the noise (stream (seed, 0, 0)).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Output file, `.json` or `.csv`. Default: the configuration's `[data] file`
-    /// (resolved relative to the configuration file).
+    /// Output file, `.json` or `.csv` (`-`: JSON on standard output). Default: the
+    /// configuration's `[data] file` (resolved relative to the configuration file). An
+    /// existing file is refused without --force; a symbolic link, FIFO or device is written
+    /// through.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Overwrite an existing output file.
+    #[arg(long)]
+    pub force: bool,
     /// Override a configuration field before building, e.g. `--set model.T=4` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -67,6 +72,10 @@ pub fn synthesize(
     let model_cfg: Box<dyn ModelConfig> = cfg
         .section("model")?
         .ok_or_else(|| bad_input(format!("{}: no [model] table (synth needs a forward model)", config.display())))?;
+    // Say what code the configuration runs, as `run` and `sbc` do.
+    if let Some(code) = model_cfg.external_code(&cfg.context()) {
+        super::eprint_line(&format!("pisces: {}", code.description));
+    }
     let noise_cfg: Option<NoiseConfig> = cfg.section("noise")?;
     let groups = noise_cfg.as_ref().map(|n| n.groups().clone()).unwrap_or_default();
 
@@ -166,17 +175,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         d
     });
+    let stdout = out.as_os_str() == "-";
+    if !args.force && !stdout && std::fs::metadata(&out).is_ok_and(|m| m.is_file()) {
+        return Err(bad_input(format!(
+            "{} exists{}; use --force to overwrite it, or --out to write elsewhere",
+            out.display(),
+            if args.out.is_none() {
+                format!(" (the `[data] file` of {})", args.config.display())
+            } else {
+                String::new()
+            }
+        )));
+    }
     let syn = synthesize(&args.config, &args.sets, args.noise, args.seed, &description)?;
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty() && !stdout) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    syn.dataset.write(&out)?;
+    let text = syn.dataset.text_for(&out);
+    super::output::write_named(&out, text.as_bytes())
+        .with_context(|| format!("cannot write {}", super::output::named(&out)))?;
     if !args.quiet {
         let beta: Vec<String> = syn.dataset.meta.beta.iter().map(|(g, b)| format!("β_{g} = {b:.6}")).collect();
         let nominal: Vec<String> = syn.dataset.meta.nominal.iter().map(|(n, v)| format!("{n} = {v}")).collect();
         super::eprint_line(&format!(
             "wrote {} ({} values; nominal {}; {}; noise {}, seed {})",
-            out.display(),
+            super::output::named(&out),
             syn.dataset.len(),
             nominal.join(", "),
             beta.join(", "),

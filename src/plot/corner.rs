@@ -207,16 +207,20 @@ pub fn write_corner(stem: &Path, data: &CornerData, opts: &CornerOptions) -> any
     super::register_font();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
+    let mut rgb = super::png_buffer(size);
     {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         draw(&root, data, opts).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
         root.present().map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
     }
+    super::save_png(&png, &rgb, size)?;
+    let mut text = String::new();
     {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
         draw(&root, data, opts).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
         root.present().map_err(|e| anyhow!("writing {}: {e}", svg.display()))?;
     }
+    super::save_svg(&svg, &text)?;
     Ok(vec![png, svg])
 }
 

@@ -151,8 +151,10 @@ macro_rules! png_and_svg {
         super::register_font();
         let png = $stem.with_extension("png");
         let svg = $stem.with_extension("svg");
+        let size = $size;
+        let mut rgb = super::png_buffer(size);
         {
-            let $root = BitMapBackend::new(&png, $size).into_drawing_area();
+            let $root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
             let r: DrawResult = (|| {
                 let $root = &$root;
                 $body
@@ -160,8 +162,10 @@ macro_rules! png_and_svg {
             r.map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
             $root.present().map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
         }
+        super::save_png(&png, &rgb, size)?;
+        let mut text = String::new();
         {
-            let $root = SVGBackend::new(&svg, $size).into_drawing_area();
+            let $root = SVGBackend::with_string(&mut text, size).into_drawing_area();
             let r: DrawResult = (|| {
                 let $root = &$root;
                 $body
@@ -169,6 +173,7 @@ macro_rules! png_and_svg {
             r.map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
             $root.present().map_err(|e| anyhow!("writing {}: {e}", svg.display()))?;
         }
+        super::save_svg(&svg, &text)?;
         Ok::<Vec<PathBuf>, anyhow::Error>(vec![png, svg])
     }};
 }

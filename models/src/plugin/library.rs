@@ -14,6 +14,7 @@
 //! `type = "program"` ([`super::program`]) for codes that may crash or hang.
 
 use super::Settings;
+use pisces_core::model::{CodeFile, ExternalCode};
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
 use serde::{Deserialize, Serialize};
 use std::ffi::{CStr, CString, c_char, c_void};
@@ -47,6 +48,15 @@ pub struct PluginConfig {
 impl ModelConfig for PluginConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn ForwardModel>, ModelError> {
         Ok(Box::new(PluginModel::load(self, ctx)?))
+    }
+
+    fn external_code(&self, ctx: &BuildContext) -> Option<ExternalCode> {
+        let path = ctx.resolve(&self.library);
+        let shown = std::path::absolute(&path).unwrap_or_else(|_| path.clone());
+        Some(ExternalCode {
+            description: format!("loading plug-in library {}", shown.display()),
+            files: vec![CodeFile { role: "library".into(), name: self.library.display().to_string(), path }],
+        })
     }
 }
 
@@ -202,9 +212,10 @@ impl PluginModel {
         if n_params == 0 || n_params > 10_000 {
             return Err(ModelError::config("library", format!("{}: reports {n_params} parameters", p.display())));
         }
-        if n_out == 0 || n_out > 100_000_000 {
+        if n_out == 0 {
             return Err(ModelError::config("library", format!("{}: reports {n_out} outputs", p.display())));
         }
+        super::check_output_count("library", &format!("{}: reports", p.display()), n_out)?;
         let mut names = Vec::with_capacity(n_params);
         for i in 0..n_params {
             // SAFETY: i < param count, as the ABI requires.

@@ -10,6 +10,26 @@ pub use program::{FailureCounts, ProgramConfig, ProgramMode, ProgramModel};
 
 use serde::{Deserialize, Serialize};
 
+/// Most outputs a plug-in or program model may have (its channel names alone take about
+/// 24 bytes each, before any data): larger counts are refused as configuration errors.
+pub const MAX_OUTPUTS: usize = 100_000_000;
+
+/// Refuse an output count above [`MAX_OUTPUTS`] as a configuration error on `field`, with
+/// the memory one evaluation's channel names and values would need (`what` starts the message).
+pub fn check_output_count(field: &str, what: &str, n: usize) -> Result<(), pisces_core::ModelError> {
+    if n <= MAX_OUTPUTS {
+        return Ok(());
+    }
+    let gb = n as f64 * (std::mem::size_of::<String>() + std::mem::size_of::<f64>()) as f64 / 1e9;
+    Err(pisces_core::ModelError::config(
+        field,
+        format!(
+            "{what} {n} outputs, more than the {MAX_OUTPUTS} a model may have \
+             (about {gb:.1} GB of memory for one evaluation's channel names and values)"
+        ),
+    ))
+}
+
 /// Plug-in settings: a string passed as it is, or a table passed as JSON text.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]

@@ -13,12 +13,21 @@
 //! timeout = 10.0                 # seconds per evaluation
 //! ```
 //!
-//! Request, one line: `{"params": [2.0, 0.1]}`. Reply, one line: `{"outputs": [...]}`
-//! (`null` for a non-finite value) or `{"error": "why"}`. A crash, a hang past the timeout,
-//! a malformed line or a wrong output count fails the evaluation; the reason is counted
-//! ([`ProgramModel::failures`]) and named in the error, and the process is restarted.
+//! Request, one line: `{"id": 7, "params": [2.0, 0.1]}`. Reply, one line:
+//! `{"id": 7, "outputs": [...]}` (`null` for a non-finite value) or `{"id": 7, "error": "why"}`
+//! (`"error": null` is no error, `"id": null` no id). The reply echoes its request's `id`:
+//! required in persistent mode, so that a reply is never paired with another request (a
+//! program that writes an extra line fails the next evaluation instead of shifting every
+//! later answer); optional, but checked where given, per evaluation. A crash, a hang past the
+//! timeout, a malformed line, a wrong or missing `id` or a wrong output count fails the
+//! evaluation; the reason is counted ([`ProgramModel::failures`]) and named in the error, and
+//! the process is restarted.
+//!
+//! On Linux every process runs in a process group of its own, which is killed (grandchildren
+//! included) when the process is given up, and gets SIGKILL when Pisces dies, however it dies.
 
 use super::super::toy::Channels;
+use pisces_core::model::{CodeFile, ExternalCode};
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufReader, Read, Write};
@@ -81,6 +90,27 @@ impl ModelConfig for ProgramConfig {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn ForwardModel>, ModelError> {
         Ok(Box::new(ProgramModel::new(self, ctx)?))
     }
+
+    /// The command; its program where given as a path, and every argument naming a file
+    /// relative to the configuration's directory (a script, an input of the program).
+    fn external_code(&self, ctx: &BuildContext) -> Option<ExternalCode> {
+        let first = self.command.first()?;
+        let mut files = Vec::new();
+        if first.contains('/') {
+            files.push(CodeFile { role: "program".into(), name: first.clone(), path: ctx.resolve(first.as_ref()) });
+        }
+        for a in &self.command[1..] {
+            let path = ctx.resolve(a.as_ref());
+            if !a.is_empty() && path.is_file() {
+                files.push(CodeFile { role: "argument".into(), name: a.clone(), path });
+            }
+        }
+        let dir = std::path::absolute(&ctx.base_dir).unwrap_or_else(|_| ctx.base_dir.clone());
+        Some(ExternalCode {
+            description: format!("running program model: {} (in {})", self.command.join(" "), dir.display()),
+            files,
+        })
+    }
 }
 
 /// Failed evaluations of a program model, by reason.
@@ -90,7 +120,8 @@ pub struct FailureCounts {
     pub timeout: u64,
     /// The process exited or closed its stdout before replying.
     pub crash: u64,
-    /// The reply was not a JSON object with `outputs` or `error`.
+    /// The reply was not a JSON object with `outputs` or `error`, or did not echo the
+    /// request's `id` (an extra or missing reply line).
     pub malformed: u64,
     /// The reply had the wrong number of outputs.
     pub wrong_count: u64,
@@ -158,6 +189,8 @@ pub struct ProgramModel {
     nominal: Option<Vec<f64>>,
     idle: Mutex<Vec<Worker>>,
     counters: Counters,
+    /// The `id` of the next request (unique within the model).
+    next_id: AtomicU64,
 }
 
 impl ProgramModel {
@@ -181,6 +214,7 @@ impl ProgramModel {
         if c.outputs == 0 {
             return Err(ModelError::config("outputs", "must be at least 1"));
         }
+        super::check_output_count("outputs", "asks for", c.outputs)?;
         let channels = Channels::expand(c.channels.as_ref(), "channels", c.outputs)?;
         if !(c.timeout.is_finite() && c.timeout > 0.0 && c.timeout <= 1e6) {
             return Err(ModelError::config("timeout", format!("must be in (0, 1e6] seconds, got {}", c.timeout)));
@@ -208,6 +242,7 @@ impl ProgramModel {
             nominal: c.nominal.clone(),
             idle: Mutex::new(Vec::new()),
             counters: Counters::default(),
+            next_id: AtomicU64::new(1),
         };
         let mut w = model.spawn().map_err(|e| ModelError::config("command", e))?;
         // A program that exits before its first request (a missing script, bad arguments)
@@ -238,13 +273,10 @@ impl ProgramModel {
     }
 
     fn spawn(&self) -> Result<Worker, String> {
-        let mut child = Command::new(&self.program)
-            .args(&self.args)
-            .current_dir(&self.dir)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
+        let mut cmd = Command::new(&self.program);
+        cmd.args(&self.args).current_dir(&self.dir).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        contain(&mut cmd);
+        let mut child = spawn_contained(cmd)
             .map_err(|e| format!("cannot start `{}` (in {}): {e}", self.display, self.dir.display()))?;
         let (Some(stdin), Some(stdout), Some(stderr)) = (child.stdin.take(), child.stdout.take(), child.stderr.take())
         else {
@@ -312,7 +344,8 @@ impl ProgramModel {
 
     /// One request and its reply on `w`; `Err((keep, error))`, `keep` = the process is sound.
     fn exchange(&self, w: &mut Worker, params: &[f64]) -> Result<Vec<f64>, (bool, ModelError)> {
-        let request = format!("{}\n", serde_json::json!({ "params": params }));
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let request = format!("{}\n", serde_json::json!({ "id": id, "params": params }));
         let deadline = Instant::now() + self.timeout;
         let sent = match w.writer.as_ref().map(|wr| wr.send(request.into_bytes(), self.timeout)) {
             Some(Some(ok)) => ok,
@@ -354,7 +387,27 @@ impl ProgramModel {
             Ok(v) => v,
             Err(e) => return Err((false, self.fail(Reason::Malformed, format!("malformed reply `{short}`: {e}"), w))),
         };
-        if let Some(err) = reply.get("error") {
+        // The id first: a reply to another request is never taken for this one's, not even
+        // its error (with it, the process is out of step and is restarted).
+        match reply.get("id").filter(|v| !v.is_null()) {
+            Some(v) if v.as_u64() == Some(id) => {}
+            Some(v) => {
+                let what = format!(
+                    "reply `{short}` has \"id\": {v}, but the request had {id}: the program wrote more (or \
+                     fewer) reply lines than it was sent requests"
+                );
+                return Err((false, self.fail(Reason::Malformed, what, w)));
+            }
+            None if self.mode == ProgramMode::Persistent && reply.is_object() => {
+                let what = format!(
+                    "reply `{short}` has no \"id\": in mode = \"persistent\" a reply must echo its request's \
+                     \"id\" (docs/plugins.md), or use mode = \"per_evaluation\""
+                );
+                return Err((false, self.fail(Reason::Malformed, what, w)));
+            }
+            None => {}
+        }
+        if let Some(err) = reply.get("error").filter(|e| !e.is_null()) {
             let m = err.as_str().map(str::to_string).unwrap_or_else(|| err.to_string());
             return Err((true, self.fail(Reason::Reported, format!("reported an error: {m}"), w)));
         }
@@ -542,11 +595,82 @@ impl Worker {
 impl Drop for Worker {
     fn drop(&mut self) {
         self.writer = None;
-        // A per-evaluation process that replied exits by itself on end of input.
+        // Whatever the process started (a shell's children) goes with it: its group is
+        // killed, also after a per-evaluation process that replied has exited by itself.
+        kill_group(&self.child);
         if let Ok(Some(_)) = self.child.try_wait() {
             return;
         }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// Make the process of `cmd` the leader of a process group of its own (so that
+/// [`kill_group`] reaches its children too) that gets SIGKILL when Pisces dies (Linux).
+#[cfg(target_os = "linux")]
+fn contain(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    cmd.process_group(0);
+    let parent = std::process::id();
+    // SAFETY: the closure runs in the forked child before exec and makes only the
+    // async-signal-safe system calls prctl and getppid, allocating nothing (the errors are
+    // plain OS error codes).
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong, 0, 0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // Pisces died between the fork and the prctl: the signal will never come.
+            if libc::getppid() as u32 != parent {
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            Ok(())
+        });
+    }
+}
+
+/// Elsewhere the process stays in Pisces's group (so that Ctrl-C reaches it) and ends when
+/// its stdin closes with Pisces.
+#[cfg(not(target_os = "linux"))]
+fn contain(_cmd: &mut Command) {}
+
+/// SIGKILL to the process group that [`contain`] made for `child` (Linux).
+#[cfg(target_os = "linux")]
+fn kill_group(child: &Child) {
+    let Ok(pgid) = libc::pid_t::try_from(child.id()) else { return };
+    // The group's id is the child's pid (process_group(0)); Linux does not reuse it while
+    // the child is unreaped or any member of the group lives, and after that the call finds
+    // no group (a new group leader would need the pid to come round again in between).
+    // SAFETY: a system call that takes no pointers.
+    unsafe {
+        libc::killpg(pgid, libc::SIGKILL);
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn kill_group(_child: &Child) {}
+
+/// Start `cmd` from one thread that lives as long as Pisces: Linux sends the parent-death
+/// signal when the *thread* that forked the process ends, and evaluations may run on threads
+/// that end before the run does (a scoped thread, a rayon pool built for one stage).
+fn spawn_contained(cmd: Command) -> std::io::Result<Child> {
+    type Job = (Command, mpsc::Sender<std::io::Result<Child>>);
+    static SPAWNER: std::sync::OnceLock<mpsc::Sender<Job>> = std::sync::OnceLock::new();
+    let spawner = SPAWNER.get_or_init(|| {
+        let (tx, rx) = mpsc::channel::<Job>();
+        // The sender lives in this static, so the thread waits for work until the process
+        // exits. Should the thread not start, `rx` is dropped with it and jobs fail below.
+        let _ = std::thread::Builder::new().name("pisces-program-spawner".into()).spawn(move || {
+            for (mut cmd, reply) in rx {
+                let _ = reply.send(cmd.spawn());
+            }
+        });
+        tx
+    });
+    let (reply_tx, reply_rx) = mpsc::channel();
+    if spawner.send((cmd, reply_tx)).is_err() {
+        return Err(std::io::Error::other("cannot start the thread that starts programs"));
+    }
+    reply_rx.recv().map_err(|_| std::io::Error::other("the thread that starts programs has ended"))?
 }

@@ -11,7 +11,8 @@ import time
 sys.stderr.write(f"misbehave started, pid {os.getpid()}\n")
 sys.stderr.flush()
 for line in sys.stdin:
-    a, b = json.loads(line)["params"]
+    request = json.loads(line)
+    a, b = request["params"]
     if a < -5:
         sys.stderr.write("misbehave: crashing on purpose\n")
         sys.stderr.flush()
@@ -21,10 +22,10 @@ for line in sys.stdin:
     if a > 50:
         reply = "this is not json"
     elif b > 50:
-        reply = json.dumps({"outputs": [1.0, 2.0]})
+        reply = json.dumps({"id": request.get("id"), "outputs": [1.0, 2.0]})
     elif b < -50:
-        reply = json.dumps({"error": "b is too negative"})
+        reply = json.dumps({"id": request.get("id"), "error": "b is too negative"})
     else:
-        reply = json.dumps({"outputs": [a + b * 0.5 * i for i in range(6)]})
+        reply = json.dumps({"id": request.get("id"), "outputs": [a + b * 0.5 * i for i in range(6)]})
     sys.stdout.write(reply + "\n")
     sys.stdout.flush()
