@@ -8,19 +8,12 @@ use std::path::Path;
 /// The fixture `tests/data/line.toml` with `edits` (from, to) applied, written with the
 /// data fixtures into a fresh directory as `NAME.toml`.
 fn variant(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
-    for d in ["line.csv", "line_nan.csv", "line_short.csv", "line_channel.csv"] {
+    for d in ["line_nan.csv", "line_short.csv", "line_channel.csv"] {
         if !dir.join(d).exists() {
             copy_data(d, dir);
         }
     }
-    let mut text = std::fs::read_to_string(data("line.toml")).unwrap();
-    for (from, to) in edits {
-        assert!(text.contains(from), "fixture has no `{from}`");
-        text = text.replacen(from, to, 1);
-    }
-    let file = format!("{name}.toml");
-    std::fs::write(dir.join(&file), text).unwrap();
-    file
+    line_variant(dir, name, edits)
 }
 
 /// Run `pisces run FILE --out out ARGS` in `dir` and check the bad-input contract;

@@ -54,11 +54,7 @@ fn a_program_that_always_crashes_or_errs_is_quoted() {
     let dir = tempdir();
     let d = dir.path();
     copy_data("line.csv", d);
-    let script = root().join("models/tests/programs/misbehave.py");
-    let model = format!(
-        "[model]\ntype = \"program\"\ncommand = [\"python3\", \"{}\"]\nnames = [\"a\", \"b\"]\noutputs = 6\ntimeout = 20.0\n",
-        script.display()
-    );
+    let model = misbehave_model();
     // a < -5: the program crashes at every request.
     let crash = line_with(&model).replace(
         "[prior.a]\ntype = \"normal\"\nmean = 0.0\nsd = 2.0",

@@ -6,21 +6,6 @@ use cli_common::*;
 use std::path::Path;
 use std::process::Output;
 
-/// `tests/data/line.toml` with `edits` applied, written with its data as `dir/NAME.toml`.
-fn variant(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
-    if !dir.join("line.csv").exists() {
-        copy_data("line.csv", dir);
-    }
-    let mut text = std::fs::read_to_string(data("line.toml")).unwrap();
-    for (from, to) in edits {
-        assert!(text.contains(from), "fixture has no `{from}`");
-        text = text.replacen(from, to, 1);
-    }
-    let file = format!("{name}.toml");
-    std::fs::write(dir.join(&file), text).unwrap();
-    file
-}
-
 /// Assert exit code `code`, no panic, and every needle in stderr.
 fn expect(o: &Output, code: i32, needles: &[&str]) {
     let err = stderr(o);
@@ -44,7 +29,7 @@ fn run_args<'a>(file: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> 
 fn d01_unwritable_stdout_is_an_error_not_a_panic() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let full = || std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
     let o = pisces().current_dir(d).args(run_args(&f, "a", FAST)).stdout(full()).output().unwrap();
     expect(&o, 1, &["cannot write to standard output"]);
@@ -62,11 +47,12 @@ fn d01_unwritable_stdout_is_an_error_not_a_panic() {
 fn d02_runs_that_cannot_fit_in_memory_are_refused() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let o = run_in(d, &run_args(&f, "a", &["--set", "sampler.samples=4000000000"]));
     expect(&o, 2, &["line.toml", "`samples` = 4000000000", "memory"]);
     assert!(!d.join("a").exists(), "a run directory was left");
-    let m = variant(d, "metro", &[("type = \"tmcmc\"\nsamples = 400", "type = \"metropolis\"\nchains = 1000000000")]);
+    let m =
+        line_variant(d, "metro", &[("type = \"tmcmc\"\nsamples = 400", "type = \"metropolis\"\nchains = 1000000000")]);
     let o = run_in(d, &run_args(&m, "b", &[]));
     expect(&o, 2, &["metro.toml", "`chains`", "1000000000", "memory"]);
     assert!(!d.join("b").exists());
@@ -76,7 +62,7 @@ fn d02_runs_that_cannot_fit_in_memory_are_refused() {
 fn d03_every_accepted_seed_works() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let o = run_in(d, &run_args(&f, "a", &["--seed", "9223372036854775808"]));
     expect(&o, 2, &["--seed", "9223372036854775807"]);
     let o = run_in(d, &run_args(&f, "a", &["--set", "sampler.seed=18446744073709551615"]));
@@ -92,7 +78,7 @@ fn d03_every_accepted_seed_works() {
 fn d04_a_run_directory_in_use_is_refused() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     std::fs::create_dir(d.join("busy")).unwrap();
     let lock = std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(d.join("busy/.pisces.lock"));
     let mut lock = lock.unwrap();
@@ -118,7 +104,7 @@ fn d05_inputs_are_never_overwritten_or_deleted() {
     assert_eq!(std::fs::read_to_string(d.join("cfg/config.toml")).unwrap(), text);
 
     // A data file named samples.csv inside the run directory, with --force.
-    let f = variant(d, "own", &[("file = \"line.csv\"", "file = \"r/samples.csv\"")]);
+    let f = line_variant(d, "own", &[("file = \"line.csv\"", "file = \"r/samples.csv\"")]);
     std::fs::create_dir(d.join("r")).unwrap();
     std::fs::copy(data("line.csv"), d.join("r/samples.csv")).unwrap();
     let o = run_in(d, &run_args(&f, "r", &["--force", "--set", "sampler.samples=60"]));
@@ -130,7 +116,7 @@ fn d05_inputs_are_never_overwritten_or_deleted() {
 fn d06_zero_prior_probabilities_are_refused() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     for r in ["a", "b"] {
         assert_ok(&run_in(d, &run_args(&f, r, FAST)));
     }
@@ -145,10 +131,10 @@ fn d06_zero_prior_probabilities_are_refused() {
 fn d07_compare_refuses_runs_on_different_data() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let other = std::fs::read_to_string(data("line.csv")).unwrap().replacen("0.12", "0.22", 1);
     std::fs::write(d.join("other.csv"), other).unwrap();
-    let g = variant(d, "other", &[("line.csv", "other.csv")]);
+    let g = line_variant(d, "other", &[("line.csv", "other.csv")]);
     assert_ok(&run_in(d, &run_args(&f, "a", FAST)));
     assert_ok(&run_in(d, &run_args(&g, "b", FAST)));
     assert!(read_json(&d.join("a/summary.json"))["data_sha256"].as_str().is_some_and(|s| s.len() == 64));
@@ -161,8 +147,8 @@ fn d07_compare_refuses_runs_on_different_data() {
 fn d08_very_wide_truncated_normal_is_the_uniform_prior() {
     let dir = tempdir();
     let d = dir.path();
-    let u = variant(d, "uniform", &[]);
-    let t = variant(
+    let u = line_variant(d, "uniform", &[]);
+    let t = line_variant(
         d,
         "trunc",
         &[(
@@ -184,7 +170,7 @@ fn d08_very_wide_truncated_normal_is_the_uniform_prior() {
 fn d09_absurd_thread_counts_are_capped() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let mut args = run_args(&f, "a", FAST);
     args.extend_from_slice(&["--threads", "10000"]);
     let o = run_in(d, &args);
@@ -196,7 +182,7 @@ fn d09_absurd_thread_counts_are_capped() {
 fn d10_degenerate_runs_warn_and_mark_the_table() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let o = run_in(d, &["run", &f, "--out", "a", "--set", "sampler.samples=2"]);
     assert_ok(&o);
     assert!(stderr(&o).contains("warning: only 1 stage-0 lineages survive"), "{}", stderr(&o));
@@ -212,7 +198,7 @@ fn d10_degenerate_runs_warn_and_mark_the_table() {
 fn d11_failed_bridge_sampling_says_why() {
     let dir = tempdir();
     let d = dir.path();
-    let m = variant(
+    let m = line_variant(
         d,
         "metro",
         &[(
@@ -238,7 +224,7 @@ fn d12_overflowing_parameters_fail_validation() {
     std::fs::write(d.join("mix.toml"), mix).unwrap();
     let o = run_in(d, &run_args("mix.toml", "a", &[]));
     expect(&o, 2, &["mix.toml", "target.weights", "sum to inf"]);
-    let f = variant(
+    let f = line_variant(
         d,
         "lognormal",
         &[("type = \"uniform\"\nlow = -3.0\nhigh = 3.0", "type = \"log_normal\"\nmu = 1000.0\nsigma = 1.0")],
@@ -262,7 +248,7 @@ fn stage_names(dir: &Path) -> Vec<String> {
 fn d13_stale_and_damaged_stage_files() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     // A longer earlier run, then a shorter one with --force: no stale stage files.
     assert_ok(&run_in(d, &run_args(&f, "a", &["--set", "sampler.target_cov=0.3", "--set", "sampler.samples=60"])));
     let long = stage_names(&d.join("a")).len();
@@ -293,10 +279,10 @@ fn d14_messages() {
     // JSON data with a byte-order mark is accepted, like CSV and TOML.
     let json = "\u{feff}{\"values\": [0.12, 0.43, 1.02, 1.18, 1.61, 1.89], \"channels\": [\"y\",\"y\",\"y\",\"y\",\"y\",\"y\"]}";
     std::fs::write(d.join("bom.json"), json).unwrap();
-    let f = variant(d, "bom", &[("line.csv", "bom.json")]);
+    let f = line_variant(d, "bom", &[("line.csv", "bom.json")]);
     assert_ok(&run_in(d, &run_args(&f, "bom", FAST)));
     // A dangling symbolic link as --out.
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     #[cfg(unix)]
     {
         std::os::unix::fs::symlink(d.join("nowhere"), d.join("dangling")).unwrap();
@@ -308,23 +294,23 @@ fn d14_messages() {
     expect(&o, 1, &["Is a directory"]);
     assert_eq!(stderr(&o).matches("Is a directory").count(), 1, "{}", stderr(&o));
     // A missing field is named as missing in its table, not as another field.
-    let g = variant(d, "no_sd", &[("sd = 2.0\n", "")]);
+    let g = line_variant(d, "no_sd", &[("sd = 2.0\n", "")]);
     let o = run_in(d, &run_args(&g, "x", &[]));
     expect(&o, 2, &["[prior.a]", "missing field `sd`"]);
     assert!(!stderr(&o).contains("prior.a.mean"), "{}", stderr(&o));
     // An empty design.
-    let g = variant(
+    let g = line_variant(
         d,
         "no_design",
         &[("design = [[1.0, 0.0], [1.0, 0.5], [1.0, 1.0], [1.0, 1.5], [1.0, 2.0], [1.0, 2.5]]", "design = []")],
     );
     expect(&run_in(d, &run_args(&g, "x", &[])), 2, &["model.design", "no rows"]);
     // [sampler] without `type` is TMCMC, as documented.
-    let g = variant(d, "no_type", &[("type = \"tmcmc\"\n", "")]);
+    let g = line_variant(d, "no_type", &[("type = \"tmcmc\"\n", "")]);
     assert_ok(&run_in(d, &run_args(&g, "nt", FAST)));
     assert_eq!(read_json(&d.join("nt/summary.json"))["sampler"], "tmcmc");
     // --noise too large to print as a percentage, or to give finite data.
-    let g = variant(d, "nominal", &[("names = [\"a\", \"b\"]", "names = [\"a\", \"b\"]\nnominal = [0.5, 1.0]")]);
+    let g = line_variant(d, "nominal", &[("names = [\"a\", \"b\"]", "names = [\"a\", \"b\"]\nnominal = [0.5, 1.0]")]);
     let o = run_in(d, &["synth", &g, "--noise", "1e300", "--out", "s.csv"]);
     assert_ok(&o);
     assert!(stderr(&o).contains("noise 1e302%") && !stderr(&o).contains("inf"), "{}", stderr(&o));
@@ -347,7 +333,7 @@ fn d14_messages() {
 fn d15_metropolis_stage_files_hold_each_draw_once() {
     let dir = tempdir();
     let d = dir.path();
-    let m = variant(
+    let m = line_variant(
         d,
         "metro",
         &[(

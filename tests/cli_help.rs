@@ -1,4 +1,4 @@
-//! `pisces --help` and the help of `run`, `compare` and `sbc` document every option.
+//! `pisces --help` and the help of `run`, `compare`, `sbc` and `serve` document every option.
 
 mod cli_common;
 use cli_common::*;
@@ -29,7 +29,7 @@ fn assert_documented(text: &str, options: &[&str]) {
 #[test]
 fn top_level_help_lists_subcommands_and_global_options() {
     let h = help(&["--help"]);
-    for sub in ["run", "compare", "simulate", "synth", "plot", "sbc"] {
+    for sub in ["run", "compare", "simulate", "synth", "plot", "sbc", "serve"] {
         assert!(h.lines().any(|l| l.trim_start().starts_with(sub)), "no `{sub}` in:\n{h}");
     }
     assert_documented(&h, &["--threads", "--help", "--version"]);
@@ -74,4 +74,12 @@ fn sbc_help_documents_every_option() {
             "--help",
         ],
     );
+}
+
+#[test]
+fn serve_help_documents_every_option() {
+    let h = help(&["serve", "--help"]);
+    assert!(h.contains("<CONFIG.toml>"), "{h}");
+    assert_documented(&h, &["--host", "--port", "--set", "--threads", "--help"]);
+    assert!(h.contains("127.0.0.1") && h.contains("4242"), "the defaults are shown:\n{h}");
 }

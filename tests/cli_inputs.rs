@@ -8,21 +8,6 @@ use cli_common::*;
 use std::path::Path;
 use std::process::Output;
 
-/// `tests/data/line.toml` and its data in `dir`, with `edits` (from, to) applied, as `NAME.toml`.
-fn variant(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
-    if !dir.join("line.csv").exists() {
-        copy_data("line.csv", dir);
-    }
-    let mut text = std::fs::read_to_string(data("line.toml")).unwrap();
-    for (from, to) in edits {
-        assert!(text.contains(from), "fixture has no `{from}`");
-        text = text.replacen(from, to, 1);
-    }
-    let file = format!("{name}.toml");
-    std::fs::write(dir.join(&file), text).unwrap();
-    file
-}
-
 const FAST: &[&str] = &["--set", "sampler.samples=60"];
 
 /// `pisces ARGS` in `dir` with `RAYON_NUM_THREADS=threads`.
@@ -37,7 +22,7 @@ fn run_with_rayon_threads(dir: &Path, threads: &str, args: &[&str]) -> Output {
 fn rayon_num_threads_is_capped_like_threads() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
+    let f = line_variant(d, "line", &[]);
     let max = std::thread::available_parallelism().map_or(1, |c| c.get()) * 4;
     let expected = max.min(1000);
     let mut args = vec!["run", f.as_str(), "--out", "env", "-q"];
@@ -102,12 +87,12 @@ fn a_device_as_configuration_file_is_refused() {
 fn a_device_as_data_or_design_file_is_refused() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "zero", &[("file = \"line.csv\"", "file = \"/dev/zero\"")]);
+    let f = line_variant(d, "zero", &[("file = \"line.csv\"", "file = \"/dev/zero\"")]);
     let args = ["run", f.as_str(), "--out", "zero_run", "-q"];
     assert_refused(&run_bounded(d, &args), &args, &["zero.toml", "/dev/zero", "not a regular file"]);
     assert!(!d.join("zero_run").exists());
     let design = "design = [[1.0, 0.0], [1.0, 0.5], [1.0, 1.0], [1.0, 1.5], [1.0, 2.0], [1.0, 2.5]]";
-    let f = variant(d, "zero_design", &[(design, "design_file = \"/dev/zero\"")]);
+    let f = line_variant(d, "zero_design", &[(design, "design_file = \"/dev/zero\"")]);
     let args = ["run", f.as_str(), "--out", "zero_design_run", "-q"];
     assert_refused(&run_bounded(d, &args), &args, &["zero_design.toml", "/dev/zero", "not a regular file"]);
 }
@@ -117,7 +102,7 @@ fn a_device_as_data_or_design_file_is_refused() {
 fn a_duplicate_csv_column_is_refused() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "dup", &[("file = \"line.csv\"", "file = \"dup.csv\"")]);
+    let f = line_variant(d, "dup", &[("file = \"line.csv\"", "file = \"dup.csv\"")]);
     let csv = std::fs::read_to_string(data("line.csv")).unwrap();
     let mut lines = csv.lines();
     let mut text = format!("{},value\n", lines.next().unwrap());
@@ -137,8 +122,8 @@ fn a_duplicate_csv_column_is_refused() {
 fn compare_normalises_huge_prior_probabilities_and_names_a_missing_log_evidence() {
     let dir = tempdir();
     let d = dir.path();
-    let f = variant(d, "line", &[]);
-    let g = variant(d, "wide", &[("sd = 2.0", "sd = 20.0")]);
+    let f = line_variant(d, "line", &[]);
+    let g = line_variant(d, "wide", &[("sd = 2.0", "sd = 20.0")]);
     assert_ok(&run_in(d, &["run", &f, "--out", "narrow", "-q", FAST[0], FAST[1]]));
     assert_ok(&run_in(d, &["run", &g, "--out", "wide", "-q", FAST[0], FAST[1]]));
     let equal = run_in(d, &["compare", "narrow", "wide"]);

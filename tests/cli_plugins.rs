@@ -146,11 +146,7 @@ fn external_program_crashes_are_counted_and_the_run_finishes() {
     let dir = tempdir();
     let d = dir.path();
     copy_data("line.csv", d);
-    let script = root().join("models/tests/programs/misbehave.py");
-    let model = format!(
-        "[model]\ntype = \"program\"\ncommand = [\"python3\", \"{}\"]\nnames = [\"a\", \"b\"]\noutputs = 6\ntimeout = 20.0\n",
-        script.display()
-    );
+    let model = misbehave_model();
     // a < -5 crashes the program: the prior puts 1/8 of its mass there.
     let text = line_with(&model)
         .replace("mean = 0.0\nsd = 2.0", "")

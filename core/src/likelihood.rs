@@ -14,6 +14,11 @@ pub trait Likelihood: Send + Sync + std::fmt::Debug {
     fn factored(&self) -> Option<&dyn Factored> {
         None
     }
+    /// How many evaluations to keep in flight at once, where that differs from the thread
+    /// count (a remote model waits on the network, not a core); `None`: one per thread.
+    fn concurrency(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// A likelihood ln L(θ) = ℓ(g(θ_m), θ_r): an expensive vector function g (a forward model)
@@ -100,6 +105,11 @@ impl Likelihood for DataLikelihood {
 
     fn factored(&self) -> Option<&dyn Factored> {
         Some(self)
+    }
+
+    /// The model's.
+    fn concurrency(&self) -> Option<usize> {
+        self.model.concurrency()
     }
 }
 

@@ -17,6 +17,11 @@ pub enum ModelError {
     /// The simulation failed for these parameters (diverged, left its valid range, ...).
     #[error("model evaluation failed: {0}")]
     Evaluation(String),
+    /// The model cannot be reached at all (its server is down): not a property of the
+    /// parameters, so the run stops at the end of the batch, keeping its checkpoint, instead
+    /// of counting every later evaluation as failed.
+    #[error("model unavailable: {0}")]
+    Unavailable(String),
 }
 
 impl ModelError {
@@ -68,6 +73,11 @@ pub trait ForwardModel: Send + Sync + Debug {
     /// The nominal ("true") parameter values from the configuration, if the model has them
     /// (used to make synthetic data).
     fn nominal(&self) -> Option<Vec<f64>> {
+        None
+    }
+    /// How many evaluations to keep in flight at once, where that differs from the thread
+    /// count (a remote model waits on the network, not a core); `None`: one per thread.
+    fn concurrency(&self) -> Option<usize> {
         None
     }
 }

@@ -3,11 +3,11 @@
 //! evaluations run in batches through its [`Evaluator`] (the rayon pool by default); while a
 //! [`Journal`] is attached, journaled points are answered from it and slow new ones recorded.
 
-use crate::batch::{Evaluator, Outcome, Quantity, Threads};
+use crate::batch::{Concurrent, Evaluator, Outcome, Quantity, Threads};
 use crate::failures::Failures;
 use crate::journal::Journal;
 use crate::rng::Stream;
-use crate::{Error, Likelihood, Prior};
+use crate::{Error, Likelihood, ModelError, Prior};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
@@ -41,6 +41,8 @@ pub struct Posterior {
     evaluations: AtomicU64,
     failures: AtomicU64,
     failed: Mutex<Failures>,
+    /// The first [`ModelError::Unavailable`] met: the run must stop (see [`Self::unavailable`]).
+    unavailable: Mutex<Option<String>>,
 }
 
 impl Posterior {
@@ -60,15 +62,22 @@ impl Posterior {
         if names.is_empty() {
             return Err(Error::config("prior", "the problem has no parameters"));
         }
+        // A likelihood that asks for its own number of evaluations in flight (a remote
+        // model) gets them on threads of their own; everything else runs in the rayon pool.
+        let evaluator: Box<dyn Evaluator> = match likelihood.concurrency() {
+            Some(workers) => Box::new(Concurrent { workers }),
+            None => Box::new(Threads),
+        };
         Ok(Posterior {
             prior,
             likelihood,
             names,
-            evaluator: Box::new(Threads),
+            evaluator,
             journal: RwLock::new(None),
             evaluations: AtomicU64::new(0),
             failures: AtomicU64::new(0),
             failed: Mutex::new(Failures::default()),
+            unavailable: Mutex::new(None),
         })
     }
 
@@ -102,7 +111,8 @@ impl Posterior {
     }
 
     /// Run likelihood evaluations through `evaluator` from now on (the default is
-    /// [`Threads`], the current rayon pool).
+    /// [`Threads`], the current rayon pool, or [`Concurrent`] for a likelihood with its own
+    /// [`concurrency`](Likelihood::concurrency)).
     pub fn set_evaluator(&mut self, evaluator: Box<dyn Evaluator>) {
         self.evaluator = evaluator;
     }
@@ -118,7 +128,7 @@ impl Posterior {
                 Ok(v) if v.len() == 1 && !v[0].is_nan() => v[0],
                 Ok(v) if v.len() == 1 => self.fail("log-likelihood is NaN".into()),
                 Ok(v) => self.fail(format!("{} values where one log-likelihood was expected", v.len())),
-                Err(e) => self.fail(e.to_string()),
+                Err(e) => self.fail_with(&e),
             })
             .collect()
     }
@@ -181,6 +191,18 @@ impl Posterior {
         outs.into_iter().map(|o| o.expect("every point answered")).collect()
     }
 
+    /// A failed evaluation from its error; an unavailable model is also noted, so that the
+    /// sampler driver stops the run.
+    fn fail_with(&self, e: &ModelError) -> f64 {
+        if let ModelError::Unavailable(m) = e {
+            let mut u = self.unavailable.lock().unwrap_or_else(|p| p.into_inner());
+            if u.is_none() {
+                *u = Some(m.clone());
+            }
+        }
+        self.fail(e.to_string())
+    }
+
     fn fail(&self, msg: String) -> f64 {
         self.failures.fetch_add(1, Ordering::Relaxed);
         self.failed.lock().unwrap_or_else(|p| p.into_inner()).record(&msg);
@@ -214,7 +236,7 @@ impl Posterior {
                     None
                 }
                 Err(e) => {
-                    self.fail(e.to_string());
+                    self.fail_with(&e);
                     None
                 }
             })
@@ -257,6 +279,13 @@ impl Posterior {
     pub fn set_counts(&self, c: EvalCounts) {
         self.evaluations.store(c.evaluations, Ordering::Relaxed);
         self.failures.store(c.failures, Ordering::Relaxed);
+    }
+
+    /// Why the model was unavailable, if an evaluation found it so: the sampler driver then
+    /// stops the run before keeping the step (its results would count the model's absence
+    /// as the parameters' failure).
+    pub fn unavailable(&self) -> Option<String> {
+        self.unavailable.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     /// The message of the first failed evaluation, if any.

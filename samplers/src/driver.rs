@@ -367,6 +367,15 @@ fn read_log<S: Sampler>(
     Ok((diagnostics, draws, hash))
 }
 
+/// A model found unavailable in this step ends the run before the step is kept: its
+/// checkpoint stays at the step before, and the journal keeps the evaluations that succeeded.
+fn stop_if_unavailable(post: &Posterior) -> Result<(), SamplerError> {
+    match post.unavailable() {
+        Some(why) => Err(SamplerError::Unavailable(why)),
+        None => Ok(()),
+    }
+}
+
 /// Run `sampler` to the end: init (or resume), step until finished, observe and
 /// checkpoint after each step, and finish.
 pub fn run<S: Sampler>(
@@ -399,7 +408,9 @@ pub fn run<S: Sampler>(
         }
         None => {
             post.set_counts(EvalCounts::default());
-            let state = sampler.init(post, progress)?;
+            let state = sampler.init(post, progress);
+            stop_if_unavailable(post)?;
+            let state = state?;
             let mut log = None;
             if let Some(cp) = checkpoint {
                 let l = StepLog::create(&cp.dir)?;
@@ -413,7 +424,9 @@ pub fn run<S: Sampler>(
         }
     };
     while !sampler.is_finished(&state) {
-        let (next, diag) = sampler.step(post, state, progress)?;
+        let stepped = sampler.step(post, state, progress);
+        stop_if_unavailable(post)?;
+        let (next, diag) = stepped?;
         state = next;
         let record: StepRecord = diag.clone().into();
         let samples = sampler.step_samples(&state);

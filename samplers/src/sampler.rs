@@ -19,6 +19,10 @@ pub enum SamplerError {
     /// Checkpoint missing, corrupt, or from another configuration.
     #[error("checkpoint {path}: {reason}")]
     Checkpoint { path: String, reason: String },
+    /// The model could not be reached (a server down): the run stopped before keeping the
+    /// step, so that `--resume` redoes it once the model is back.
+    #[error("the run stopped: {0}")]
+    Unavailable(String),
     /// Reading or writing the run directory failed.
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },

@@ -34,6 +34,9 @@ enum Command {
     Plot(super::plot::Args),
     /// Simulation-based calibration: rank statistics of prior draws among posterior samples.
     Sbc(super::sbc::Args),
+    /// Serve the configured problem (forward model, log-posterior, log-likelihood) to
+    /// UM-Bridge clients over HTTP.
+    Serve(super::serve::Args),
 }
 
 /// The `pisces` command line, for a binary of your own that links more models:
@@ -125,6 +128,7 @@ fn run_command(backend: &super::run::Backend) -> u8 {
         Command::Synth(a) => super::synth::run(a),
         Command::Plot(a) => super::plot::run(a),
         Command::Sbc(a) => super::sbc::run(a),
+        Command::Serve(a) => super::serve::run(a),
     };
     match result {
         Ok(()) => 0,

@@ -15,6 +15,7 @@ pub mod plot;
 pub mod progress;
 pub mod run;
 pub mod sbc;
+pub mod serve;
 pub mod simulate;
 pub mod summary;
 pub mod synth;

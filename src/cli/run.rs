@@ -695,10 +695,19 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
             // error is what matters).
             let failures = p.problem.posterior.failures();
             let _ = timing.finish(|t| t.set_failures(&failures));
+            let unavailable = matches!(e, SamplerError::Unavailable(_));
             let err = sampler_error(&args.config, e).context(format!(
                 "the run in {} did not finish (its checkpoint and stage files are kept)",
                 out.display()
             ));
+            if unavailable {
+                // Nothing about the parameters: say how to go on.
+                return Err(anyhow::anyhow!(
+                    "{err:#}\nonce the model is reachable again, continue with `pisces run {} --out {} --resume`",
+                    args.config.display(),
+                    out.display()
+                ));
+            }
             let Some(first) = &failures.first else { return Err(err) };
             // The reasons after the error's own line, keeping its exit code.
             let msg = format!(

@@ -133,6 +133,32 @@ pub fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
     out
 }
 
+/// `tests/data/line.toml` with `edits` (from, to) applied once each, written with its data
+/// (`line.csv`) as `dir/NAME.toml`; returns the file name.
+pub fn line_variant(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
+    if !dir.join("line.csv").exists() {
+        copy_data("line.csv", dir);
+    }
+    let mut text = std::fs::read_to_string(data("line.toml")).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "fixture has no `{from}`");
+        text = text.replacen(from, to, 1);
+    }
+    let file = format!("{name}.toml");
+    std::fs::write(dir.join(&file), text).unwrap();
+    file
+}
+
+/// The `[model]` table of the test program that misbehaves on purpose, chosen by its
+/// parameters (models/tests/programs/misbehave.py; the model of tests/data/line.toml).
+pub fn misbehave_model() -> String {
+    let script = root().join("models/tests/programs/misbehave.py");
+    format!(
+        "[model]\ntype = \"program\"\ncommand = [\"python3\", \"{}\"]\nnames = [\"a\", \"b\"]\noutputs = 6\ntimeout = 20.0\n",
+        script.display()
+    )
+}
+
 /// `tests/data/line.toml` with its `[model]` table replaced by `model`.
 pub fn line_with(model: &str) -> String {
     let text = std::fs::read_to_string(data("line.toml")).unwrap();
