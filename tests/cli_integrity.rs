@@ -45,21 +45,11 @@ fn resume_refuses_stage_files_whose_checksums_are_missing() {
     assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "--resume", "-q"]));
 }
 
-/// The linear-Gaussian toy with σ estimated (as in `tests/cli_sbc.rs`), as `lg.toml`.
-fn write_toy(dir: &Path) {
-    let toy = root().join("examples/toy");
-    std::fs::copy(toy.join("linear_gaussian_2d.json"), dir.join("linear_gaussian_2d.json")).unwrap();
-    let cfg = std::fs::read_to_string(toy.join("linear_gaussian_2d.toml")).unwrap();
-    let cfg = cfg.replace("type = \"gaussian_known\"\nsigma = 0.5", "type = \"gaussian\"");
-    let cfg = cfg.replace("samples = 2000", "samples = 300");
-    std::fs::write(dir.join("lg.toml"), cfg + "\n[prior.sigma]\ntype = \"uniform\"\nlow = 0.2\nhigh = 1.0\n").unwrap();
-}
-
 #[test]
 fn resume_refuses_a_damaged_sbc_replicate() {
     let dir = tempdir();
     let d = dir.path();
-    write_toy(d);
+    write_sbc_toy(d);
     assert_ok(&run_in(d, &["sbc", "lg.toml", "-r", "10", "--out", "s", "-q"]));
     let ranks = std::fs::read(d.join("s/ranks.csv")).unwrap();
     let rep = d.join("s/replicates/rep_000009.json");

@@ -8,16 +8,6 @@ use cli_common::*;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// The linear-Gaussian toy with σ estimated, in `dir` as `lg.toml`.
-fn write_toy(dir: &Path) {
-    let toy = root().join("examples/toy");
-    std::fs::copy(toy.join("linear_gaussian_2d.json"), dir.join("linear_gaussian_2d.json")).unwrap();
-    let cfg = std::fs::read_to_string(toy.join("linear_gaussian_2d.toml")).unwrap();
-    let cfg = cfg.replace("type = \"gaussian_known\"\nsigma = 0.5", "type = \"gaussian\"");
-    let cfg = cfg.replace("samples = 2000", "samples = 300");
-    std::fs::write(dir.join("lg.toml"), cfg + "\n[prior.sigma]\ntype = \"uniform\"\nlow = 0.2\nhigh = 1.0\n").unwrap();
-}
-
 /// The files of an SBC directory that must be reproducible, relative to it, sorted.
 fn sbc_files(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> =
@@ -48,7 +38,7 @@ fn assert_same_sbc(a: &Path, b: &Path) {
 fn sbc_writes_results_and_resumes_to_identical_files() {
     let dir = tempdir();
     let d = dir.path();
-    write_toy(d);
+    write_sbc_toy(d);
     let o = run_in(d, &["sbc", "lg.toml", "--replicates", "30", "--out", "full"]);
     assert_ok(&o);
     let table = stdout(&o);
@@ -131,7 +121,7 @@ fn expect_refused(d: &Path, args: &[&str], needles: &[&str], untouched: Option<&
 fn sbc_refuses_bad_input() {
     let dir = tempdir();
     let d = dir.path();
-    write_toy(d);
+    write_sbc_toy(d);
     expect_refused(d, &["sbc", "lg.toml", "-r", "0", "--out", "x"], &["--replicates", "0"], None);
     expect_refused(d, &["sbc", "lg.toml", "-r", "5", "--bins", "7", "--out", "x"], &["--bins", "divide", "100"], None);
     expect_refused(

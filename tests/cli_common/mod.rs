@@ -149,6 +149,17 @@ pub fn line_variant(dir: &Path, name: &str, edits: &[(&str, &str)]) -> String {
     file
 }
 
+/// The linear-Gaussian toy (examples/toy) with σ estimated and 300 samples, in `dir` as
+/// `lg.toml`: a small problem for `pisces sbc`.
+pub fn write_sbc_toy(dir: &Path) {
+    let toy = root().join("examples/toy");
+    std::fs::copy(toy.join("linear_gaussian_2d.json"), dir.join("linear_gaussian_2d.json")).unwrap();
+    let cfg = std::fs::read_to_string(toy.join("linear_gaussian_2d.toml")).unwrap();
+    let cfg = cfg.replace("type = \"gaussian_known\"\nsigma = 0.5", "type = \"gaussian\"");
+    let cfg = cfg.replace("samples = 2000", "samples = 300");
+    std::fs::write(dir.join("lg.toml"), cfg + "\n[prior.sigma]\ntype = \"uniform\"\nlow = 0.2\nhigh = 1.0\n").unwrap();
+}
+
 /// The `[model]` table of the test program that misbehaves on purpose, chosen by its
 /// parameters (models/tests/programs/misbehave.py; the model of tests/data/line.toml).
 pub fn misbehave_model() -> String {
