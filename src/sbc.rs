@@ -14,8 +14,8 @@
 
 use pisces_core::rng::stream;
 use pisces_core::{
-    BuildContext, DataLikelihood, Dataset, DatasetMeta, EvalCounts, ForwardModel, GaussianNoise, ModelError,
-    NoiseConfig, OutputLayout, Posterior, Prior, ProblemConfig, ProductPrior, Stream, Univariate,
+    BuildContext, DataLikelihood, Dataset, DatasetMeta, EvalCounts, ForwardModel, ModelError, NoiseConfig,
+    NoiseModel, OutputLayout, Posterior, Prior, PriorTable, ProblemConfig, Stream,
 };
 use pisces_samplers::driver::{self, Checkpointing};
 use pisces_samplers::{RunResult, SamplerConfig, SamplerError, Silent};
@@ -55,8 +55,8 @@ pub enum SbcError {
 #[derive(Debug)]
 pub struct Simulator {
     model: Arc<dyn ForwardModel>,
-    noise: GaussianNoise,
-    prior: ProductPrior,
+    noise: Arc<dyn NoiseModel>,
+    prior: Arc<dyn Prior>,
     template: Dataset,
     data_file: PathBuf,
     names: Vec<String>,
@@ -102,20 +102,24 @@ impl Simulator {
     /// Tie the pieces together; `template` (read from `data_file`) must fit the model.
     pub fn new(
         model: Box<dyn ForwardModel>,
-        noise: &NoiseConfig,
+        noise: &dyn NoiseConfig,
         template: Dataset,
         data_file: &Path,
-        priors: &BTreeMap<String, Univariate>,
+        priors: &BTreeMap<String, PriorTable>,
+        ctx: &BuildContext,
     ) -> Result<Self, SbcError> {
         let invalid = |e: pisces_core::Error| SbcError::Invalid(e.to_string());
         template.check_layout(&model.layout(), data_file).map_err(invalid)?;
-        let noise = noise.build(&template).map_err(invalid)?;
+        let noise: Arc<dyn NoiseModel> = Arc::from(noise.build(&template, ctx).map_err(invalid)?);
+        noise
+            .check_data(&template.values)
+            .map_err(|reason| invalid(pisces_core::Error::data(data_file, reason)))?;
         let model: Arc<dyn ForwardModel> = Arc::from(model);
         let likelihood =
             DataLikelihood::new(Box::new(Shared(model.clone())), Box::new(noise.clone()), template.clone(), data_file)
                 .map_err(invalid)?;
         let names = pisces_core::Likelihood::param_names(&likelihood);
-        let prior = ProductPrior::from_tables(priors, &names).map_err(invalid)?;
+        let prior: Arc<dyn Prior> = Arc::from(pisces_core::build_prior(priors, &names, ctx).map_err(invalid)?);
         Ok(Simulator {
             n_model: model.param_names().len(),
             model,
@@ -141,7 +145,7 @@ impl Simulator {
         let model = model.build(ctx).map_err(|e| SbcError::Invalid(e.to_string()))?;
         let file = ctx.resolve(&data.file);
         let template = Dataset::read(&file).map_err(|e| SbcError::Invalid(e.to_string()))?;
-        Self::new(model, noise, template, &file, &pc.prior)
+        Self::new(model, noise.as_ref(), template, &file, &pc.prior, ctx)
     }
 
     /// Parameter names, model parameters then noise parameters.
@@ -156,13 +160,23 @@ impl Simulator {
     }
 
     fn check_draw(&self, theta: &[f64]) -> Result<(), SbcError> {
-        match (0..theta.len()).find(|&i| !self.prior.factors()[i].ln_pdf(theta[i]).is_finite()) {
-            Some(i) => Err(SbcError::Invalid(format!(
+        if self.prior.in_support(theta) && self.prior.ln_pdf(theta).is_finite() && theta.iter().all(|x| x.is_finite())
+        {
+            return Ok(());
+        }
+        Err(SbcError::Invalid(match self.prior.offending(theta) {
+            Some(i) => format!(
                 "prior of `{}`: a draw ({}) is not a finite point of its support, so the prior cannot be sampled",
                 self.names[i], theta[i]
-            ))),
-            None => Ok(()),
-        }
+            ),
+            None => {
+                let shown: Vec<String> = self.names.iter().zip(theta).map(|(n, x)| format!("{n} = {x}")).collect();
+                format!(
+                    "prior: a draw ({}) is not a finite point of its support, so the prior cannot be sampled",
+                    shown.join(", ")
+                )
+            }
+        }))
     }
 
     /// θ from the prior and data from the model and noise at θ, from `rng`; `replicate`
@@ -190,7 +204,9 @@ impl Simulator {
                 }
             };
             let Some(values) = self.noise.simulate(&predictions, rest, rng) else {
-                reason = "the noise σ at the drawn noise parameters is not finite and > 0".into();
+                reason = "the noise model cannot simulate at the drawn noise parameters (outside their range, or a \
+                          non-finite draw)"
+                    .into();
                 continue;
             };
             let meta = DatasetMeta {

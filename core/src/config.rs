@@ -2,7 +2,8 @@
 //! `[prior.*]`), `--set` overrides, and fingerprints for checkpoints.
 
 use crate::likelihood::{DataLikelihood, Likelihood, TargetConfig};
-use crate::{BuildContext, Dataset, Error, ModelConfig, NoiseConfig, Posterior, ProductPrior, Univariate};
+use crate::prior::PriorTable;
+use crate::{BuildContext, Dataset, Error, ModelConfig, NoiseConfig, Posterior};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -23,14 +24,15 @@ pub struct ProblemConfig {
     #[serde(default)]
     pub model: Option<Box<dyn ModelConfig>>,
     #[serde(default)]
-    pub noise: Option<NoiseConfig>,
+    pub noise: Option<Box<dyn NoiseConfig>>,
     #[serde(default)]
     pub data: Option<DataConfig>,
     #[serde(default)]
     pub target: Option<Box<dyn TargetConfig>>,
     /// One table per parameter: `[prior.alpha] type = "uniform", low = 0, high = 2`.
     #[serde(default)]
-    pub prior: BTreeMap<String, Univariate>,
+    /// `[prior.KEY]`: a family for parameter KEY, or a joint prior over the `parameters` it names.
+    pub prior: BTreeMap<String, PriorTable>,
 }
 
 /// A built problem: the posterior, plus the data file it read (if any).
@@ -66,13 +68,14 @@ impl ProblemConfig {
                 let file = ctx.resolve(&data.file);
                 let text = ctx.read_to_string(&file).map_err(|source| Error::Io { path: file.clone(), source })?;
                 let ds = Dataset::parse(&text, &file)?;
-                let noise = noise.build(&ds).map_err(|e| match e {
+                let noise = noise.build(&ds, ctx).map_err(|e| match e {
                     Error::Config { field, reason } => {
                         Error::config(field, format!("{reason} (data file {})", file.display()))
                     }
                     other => other,
                 })?;
-                Ok((Box::new(DataLikelihood::new(model, Box::new(noise), ds, &file)?), Some(file)))
+                noise.check_data(&ds.values).map_err(|reason| Error::data(&file, reason))?;
+                Ok((Box::new(DataLikelihood::new(model, noise, ds, &file)?), Some(file)))
             }
             (None, None) => {
                 Err(Error::config("model", "missing: give a [model] (with [noise] and [data]) or a [target]"))
@@ -83,8 +86,8 @@ impl ProblemConfig {
     /// Build the posterior: likelihood plus one prior per parameter.
     pub fn build(&self, ctx: &BuildContext) -> Result<Problem, Error> {
         let (likelihood, data_file) = self.build_likelihood(ctx)?;
-        let prior = ProductPrior::from_tables(&self.prior, &likelihood.param_names())?;
-        Ok(Problem { posterior: Posterior::new(Box::new(prior), likelihood)?, data_file })
+        let prior = crate::prior::build_prior(&self.prior, &likelihood.param_names(), ctx)?;
+        Ok(Problem { posterior: Posterior::new(prior, likelihood)?, data_file })
     }
 }
 

@@ -8,6 +8,10 @@ use serde::{Deserialize, Serialize};
 use statrs::distribution::{Continuous, ContinuousCDF};
 use std::collections::BTreeMap;
 
+mod joint;
+
+pub use joint::{JointPrior, PriorTable, build_prior};
+
 /// A prior density over named parameters.
 pub trait Prior: Send + Sync + std::fmt::Debug {
     /// Parameter names, in vector order.
@@ -22,6 +26,30 @@ pub trait Prior: Send + Sync + std::fmt::Debug {
     fn sample(&self, rng: &mut Stream) -> Vec<f64>;
     /// Whether `x` lies in the support (proposals outside it are rejected).
     fn in_support(&self, x: &[f64]) -> bool;
+    /// For messages: the first coordinate of `x` that is not finite or whose own factor
+    /// gives no finite density, where the prior can tell (default: a non-finite one only).
+    fn offending(&self, x: &[f64]) -> Option<usize> {
+        x.iter().position(|v| !v.is_finite())
+    }
+}
+
+/// A shared prior is a prior (SBC uses one for every replicate).
+impl<T: Prior + ?Sized> Prior for std::sync::Arc<T> {
+    fn names(&self) -> &[String] {
+        (**self).names()
+    }
+    fn ln_pdf(&self, x: &[f64]) -> f64 {
+        (**self).ln_pdf(x)
+    }
+    fn sample(&self, rng: &mut Stream) -> Vec<f64> {
+        (**self).sample(rng)
+    }
+    fn in_support(&self, x: &[f64]) -> bool {
+        (**self).in_support(x)
+    }
+    fn offending(&self, x: &[f64]) -> Option<usize> {
+        (**self).offending(x)
+    }
 }
 
 /// A one-dimensional prior family, as written in a `[prior.NAME]` table.
@@ -466,6 +494,9 @@ impl Prior for ProductPrior {
     }
     fn in_support(&self, x: &[f64]) -> bool {
         x.len() == self.factors.len() && self.factors.iter().zip(x).all(|(f, &v)| f.in_support(v))
+    }
+    fn offending(&self, x: &[f64]) -> Option<usize> {
+        self.factors.iter().zip(x).position(|(f, &v)| !(v.is_finite() && f.ln_pdf(v).is_finite()))
     }
 }
 

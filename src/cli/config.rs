@@ -10,7 +10,7 @@
 use super::bad_input;
 use pisces_core::config::{apply_overrides, read_table};
 use pisces_core::{
-    BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, Problem, ProblemConfig, TargetConfig, Univariate,
+    BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, Problem, ProblemConfig, TargetConfig, PriorTable,
 };
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -140,7 +140,7 @@ impl LoadedConfig {
     /// messages name it.
     pub fn problem_config(&self) -> anyhow::Result<ProblemConfig> {
         let model: Option<Box<dyn ModelConfig>> = self.section("model")?;
-        let noise: Option<NoiseConfig> = self.section("noise")?;
+        let noise: Option<Box<dyn NoiseConfig>> = self.section("noise")?;
         let data: Option<DataConfig> = self.section("data")?;
         let target: Option<Box<dyn TargetConfig>> = self.section("target")?;
         let mut prior = BTreeMap::new();
@@ -154,7 +154,7 @@ impl LoadedConfig {
                             self.file.display()
                         )));
                     }
-                    let u: Univariate = self.value(&format!("prior.{name}"), v)?;
+                    let u: PriorTable = self.value(&format!("prior.{name}"), v)?;
                     prior.insert(name.clone(), u);
                 }
             }

@@ -21,7 +21,7 @@ use super::summary::{Summary, fmt_g};
 use crate::plot::corner::{self, CornerData, CornerOptions};
 use crate::plot::stages::{self, StagePlot};
 use anyhow::Context as _;
-use pisces_core::{DataConfig, Dataset, NoiseConfig, NoiseParam};
+use pisces_core::{DataConfig, Dataset, NoiseConfig, NoiseParam, NoiseRole};
 use pisces_samplers::SampleSet;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -106,8 +106,8 @@ pub fn parameter_roles(run_dir: &Path, names: &[String]) -> anyhow::Result<(Vec<
         return Ok((vec![None; names.len()], Vec::new()));
     };
     let ds = Dataset::read(&cfg.context().resolve(&data.file))?;
-    let noise = match cfg.section::<NoiseConfig>("noise")? {
-        Some(n) => n.build(&ds)?.params().to_vec(),
+    let noise = match cfg.section::<Box<dyn NoiseConfig>>("noise")? {
+        Some(n) => n.build(&ds, &cfg.context())?.params().to_vec(),
         None => Vec::new(),
     };
     let gamma = ds.meta.noise_level;
@@ -118,10 +118,10 @@ pub fn parameter_roles(run_dir: &Path, names: &[String]) -> anyhow::Result<(Vec<
                 return Some(*v);
             }
             let p = noise.iter().find(|p| &p.name == n)?;
-            if p.relative {
-                gamma
-            } else {
-                Some(gamma? * ds.meta.beta.get(p.group.as_deref().unwrap_or("all")).copied()?)
+            match p.role {
+                NoiseRole::RelativeSigma => gamma,
+                NoiseRole::Sigma => Some(gamma? * ds.meta.beta.get(p.group.as_deref().unwrap_or("all")).copied()?),
+                NoiseRole::Other { .. } => None,
             }
         })
         .collect();
@@ -133,7 +133,11 @@ pub fn parameter_roles(run_dir: &Path, names: &[String]) -> anyhow::Result<(Vec<
 pub fn param_label(name: &str, noise: &[NoiseParam]) -> String {
     match noise.iter().find(|p| p.name == name) {
         Some(p) => {
-            let sym = if p.relative { "σ/β" } else { "σ" };
+            let sym = match &p.role {
+                NoiseRole::RelativeSigma => "σ/β",
+                NoiseRole::Sigma => "σ",
+                NoiseRole::Other { symbol } => symbol.as_str(),
+            };
             match &p.group {
                 Some(g) => format!("{sym} ({g})"),
                 None => sym.to_string(),

@@ -76,7 +76,7 @@ pub fn synthesize(
     if let Some(code) = model_cfg.external_code(&cfg.context()) {
         super::eprint_line(&format!("pisces: {}", code.description));
     }
-    let noise_cfg: Option<NoiseConfig> = cfg.section("noise")?;
+    let noise_cfg: Option<Box<dyn NoiseConfig>> = cfg.section("noise")?;
     let groups = noise_cfg.as_ref().map(|n| n.groups().clone()).unwrap_or_default();
 
     let model: Box<dyn ForwardModel> = model_cfg.build(&cfg.context()).map_err(|e| match e {

@@ -16,7 +16,7 @@ use super::{Analytic, Channels, check_finite, default_names, param_names, sectio
 use faer::linalg::solvers::{DenseSolveCore, Solve};
 use faer::{Mat, Side};
 use pisces_core::{
-    BuildContext, Dataset, ForwardModel, ModelConfig, ModelError, NoiseConfig, OutputLayout, Univariate,
+    BuildContext, Dataset, ForwardModel, ModelConfig, ModelError, OutputLayout, Univariate, noise::GaussianKnown,
 };
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -290,18 +290,10 @@ pub fn analytic_posterior(
 }
 
 /// Known σ of every output, from a `gaussian_known` noise table and the output channels.
-pub fn known_sigmas(noise: &NoiseConfig, channels: &[String]) -> Result<Vec<f64>, ModelError> {
-    let NoiseConfig::GaussianKnown { sigma, groups } = noise else {
-        return Err(ModelError::config("noise", "the analytic posterior needs `type = \"gaussian_known\"` noise"));
-    };
-    let (names, group_of) = groups.assign(channels).map_err(|e| ModelError::config("noise.groups", e.to_string()))?;
-    let per_group: Vec<f64> = match sigma {
-        pisces_core::Sigma::All(v) => vec![*v; names.len()],
-        pisces_core::Sigma::PerGroup(map) => names
-            .iter()
-            .map(|g| map.get(g).copied().ok_or_else(|| ModelError::config(format!("noise.sigma.{g}"), "missing")))
-            .collect::<Result<_, _>>()?,
-    };
+pub fn known_sigmas(noise: &GaussianKnown, channels: &[String]) -> Result<Vec<f64>, ModelError> {
+    let (names, group_of) =
+        noise.groups.assign(channels).map_err(|e| ModelError::config("noise.groups", e.to_string()))?;
+    let per_group = noise.sigma.per_group(&names, "noise.sigma").map_err(|e| ModelError::config("noise", e.to_string()))?;
     Ok(group_of.into_iter().map(|g| per_group[g]).collect())
 }
 
@@ -314,10 +306,11 @@ pub fn analytic_from_config(table: &toml::Table, ctx: &BuildContext) -> Result<s
         "polynomial" => section::<super::polynomial::PolynomialConfig>(table, "model")?.build_linear()?,
         other => return Err(ModelError::config("model.type", format!("`{other}` is not a linear-Gaussian model"))),
     };
-    let noise: NoiseConfig = table
-        .get("noise")
-        .cloned()
-        .ok_or_else(|| ModelError::config("noise", "missing"))?
+    let mut noise = table.get("noise").and_then(|n| n.as_table()).cloned().ok_or_else(|| ModelError::config("noise", "missing"))?;
+    if noise.remove("type").as_ref().and_then(|t| t.as_str()) != Some("gaussian_known") {
+        return Err(ModelError::config("noise", "the analytic posterior needs `type = \"gaussian_known\"` noise"));
+    }
+    let noise: GaussianKnown = toml::Value::Table(noise)
         .try_into()
         .map_err(|e: toml::de::Error| ModelError::config("noise", e.message().to_string()))?;
     let file = table
