@@ -6,7 +6,12 @@
 //! ([`Groups`]); a noise parameter set per group is a [`GroupParam`]. docs/likelihoods.md
 //! gives every built-in model's formula.
 
+mod ar1;
+mod counts;
+mod covariance;
 mod gaussian;
+mod log_normal;
+mod student_t;
 
 pub use gaussian::{Gaussian, GaussianKnown, GaussianNoise, Relative};
 
