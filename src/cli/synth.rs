@@ -6,11 +6,19 @@
 //! ε standard normal draws from the stream `pisces_core::rng::stream(seed, 0, 0)`, in output
 //! order. The data set records β per group, γ, the seed and the nominal parameters, so that
 //! `[noise] type = "relative"` can use β and a reader can tell how the data were made.
+//!
+//! With any other `[noise]` model (Student-t, counts, AR(1), a covariance file, your own),
+//! the data are drawn by that model's own `simulate` around ξ, from the same stream: its
+//! relative scales s are γ, its absolute σ are γ·β of their group, and every other noise
+//! parameter (ν, φ, a dispersion) is given with `--noise-param NAME=VALUE`; the values used
+//! are recorded with the nominal parameters.
 
 use super::bad_input;
 use super::config::LoadedConfig;
 use anyhow::Context;
-use pisces_core::{DataConfig, Dataset, DatasetMeta, ForwardModel, ModelConfig, ModelError, NoiseConfig, Univariate};
+use pisces_core::{
+    DataConfig, Dataset, DatasetMeta, ForwardModel, ModelConfig, ModelError, NoiseConfig, NoiseRole, Univariate,
+};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -20,9 +28,10 @@ pub struct Args {
     /// Configuration file (TOML) with a `[model]` table whose model has nominal values;
     /// its `[noise] groups` (if any) decides the channel groups β is computed for.
     pub config: PathBuf,
-    /// Relative noise level γ (0.01 is 1%): σ_c = γ β_c.
+    /// Relative noise level γ (0.01 is 1%): σ_c = γ β_c. Required but for a `[noise]` model
+    /// whose parameters are all given by --noise-param (or that has none, e.g. Poisson).
     #[arg(long, allow_hyphen_values = true)]
-    pub noise: f64,
+    pub noise: Option<f64>,
     /// Seed of the noise (stream (seed, 0, 0)).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -35,6 +44,11 @@ pub struct Args {
     /// Overwrite an existing output file.
     #[arg(long)]
     pub force: bool,
+    /// The value of a noise parameter of the configuration's `[noise]` model that is not a
+    /// scale, e.g. `--noise-param phi=0.7` for AR(1) errors (repeatable; see the module
+    /// notes: scales follow --noise).
+    #[arg(long = "noise-param", value_name = "NAME=VALUE")]
+    pub noise_params: Vec<String>,
     /// Override a configuration field before building, e.g. `--set model.T=4` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -61,11 +75,12 @@ pub struct Synthetic {
 pub fn synthesize(
     config: &Path,
     sets: &[String],
-    noise: f64,
+    noise: Option<f64>,
     seed: u64,
+    noise_params: &[String],
     description: &str,
 ) -> anyhow::Result<Synthetic> {
-    if !(noise.is_finite() && noise > 0.0) {
+    if let Some(noise) = noise.filter(|g| !(g.is_finite() && *g > 0.0)) {
         return Err(bad_input(format!("--noise must be a finite number > 0 (0.01 is 1%), got {noise}")));
     }
     let cfg = LoadedConfig::load(config, sets)?;
@@ -119,20 +134,40 @@ pub fn synthesize(
     }
 
     let mut rng = pisces_core::rng::stream(seed, 0, 0);
-    let std_normal = Univariate::Normal { mean: 0.0, sd: 1.0 };
-    let values: Vec<f64> =
-        clean.iter().zip(&group_of).map(|(xi, &g)| xi + noise * beta[g] * std_normal.sample(&mut rng)).collect();
-
-    let meta = DatasetMeta {
+    let mut meta = DatasetMeta {
         beta: group_names.iter().cloned().zip(beta.iter().copied()).collect(),
-        noise_level: Some(noise),
+        noise_level: noise,
         seed: Some(seed),
         nominal: names.iter().cloned().zip(nominal.iter().copied()).collect::<BTreeMap<_, _>>(),
         description: description.to_string(),
     };
+    let gaussian = noise_cfg.as_ref().is_none_or(|n| GAUSSIAN.contains(&n.typetag_name()));
+    let values: Vec<f64> = match noise_cfg.as_deref() {
+        Some(n) if !gaussian => {
+            let template = Dataset::new(clean.clone(), layout.channels.clone(), meta.clone())
+                .map_err(|e| anyhow::anyhow!("noise-free outputs: {e}"))?;
+            let (values, params) = simulate_with(n, &template, noise, noise_params, &cfg, config, &mut rng)?;
+            meta.nominal.extend(params);
+            values
+        }
+        _ => {
+            if !noise_params.is_empty() {
+                return Err(bad_input(format!(
+                    "--noise-param: the [noise] model of {} has no parameters beyond its scale (set by --noise)",
+                    config.display()
+                )));
+            }
+            let noise = noise.ok_or_else(|| {
+                bad_input(format!("--noise is required: the [noise] model of {} is Gaussian", config.display()))
+            })?;
+            let std_normal = Univariate::Normal { mean: 0.0, sd: 1.0 };
+            clean.iter().zip(&group_of).map(|(xi, &g)| xi + noise * beta[g] * std_normal.sample(&mut rng)).collect()
+        }
+    };
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
         return Err(bad_input(format!(
-            "--noise {noise:e}: noisy value {} (channel `{}`) is {}; give a smaller noise level",
+            "{}noisy value {} (channel `{}`) is {}; give a smaller noise level",
+            noise.map_or_else(String::new, |g| format!("--noise {g:e}: ")),
             i + 1,
             layout.channels[i],
             values[i]
@@ -140,6 +175,76 @@ pub fn synthesize(
     }
     let dataset = Dataset::new(values, layout.channels, meta).map_err(|e| anyhow::anyhow!("synthetic data: {e}"))?;
     Ok(Synthetic { dataset, clean })
+}
+
+/// The `[noise]` types whose data `synth` draws as ξ + γβε (its original rule, kept so that
+/// committed data sets are remade byte for byte).
+const GAUSSIAN: [&str; 3] = ["gaussian_known", "gaussian", "relative"];
+
+/// Data from the configured noise model's own `simulate` around the noise-free outputs
+/// (`template`), and the noise parameters it was drawn at (name, value).
+fn simulate_with(
+    noise_cfg: &dyn NoiseConfig,
+    template: &Dataset,
+    gamma: Option<f64>,
+    given: &[String],
+    cfg: &LoadedConfig,
+    config: &Path,
+    rng: &mut pisces_core::Stream,
+) -> anyhow::Result<(Vec<f64>, Vec<(String, f64)>)> {
+    let at = |e: &dyn std::fmt::Display| bad_input(format!("{}: {e}", config.display()));
+    let model = noise_cfg.build(template, &cfg.context()).map_err(|e| at(&e))?;
+    let mut values: BTreeMap<String, f64> = BTreeMap::new();
+    for g in given {
+        let (k, v) = g.split_once('=').ok_or_else(|| bad_input(format!("--noise-param {g}: write NAME=VALUE")))?;
+        let v: f64 = v.trim().parse().map_err(|_| bad_input(format!("--noise-param {g}: `{v}` is not a number")))?;
+        values.insert(k.trim().to_string(), v);
+    }
+    let mut params = Vec::new();
+    for p in model.params() {
+        let beta = template.meta.beta.get(p.group.as_deref().unwrap_or("all")).copied().unwrap_or(f64::NAN);
+        let scale = || {
+            gamma.ok_or_else(|| {
+                bad_input(format!(
+                    "{}: the [noise] model's scale `{}` needs --noise γ (or --noise-param {}=VALUE)",
+                    config.display(),
+                    p.name,
+                    p.name
+                ))
+            })
+        };
+        let v = match (values.remove(&p.name), &p.role) {
+            (Some(v), _) => v,
+            (None, NoiseRole::RelativeSigma) => scale()?,
+            (None, NoiseRole::Sigma) => scale()? * beta,
+            (None, NoiseRole::Other { .. }) => {
+                return Err(bad_input(format!(
+                    "{}: the [noise] model's parameter `{}` needs a value: --noise-param {}=VALUE",
+                    config.display(),
+                    p.name,
+                    p.name
+                )));
+            }
+        };
+        params.push((p.name.clone(), v));
+    }
+    if let Some(k) = values.keys().next() {
+        let known: Vec<String> = model.param_names();
+        return Err(bad_input(format!(
+            "--noise-param {k}: the [noise] model of {} has no parameter `{k}` (its parameters: {})",
+            config.display(),
+            if known.is_empty() { "none".to_string() } else { known.join(", ") }
+        )));
+    }
+    let theta: Vec<f64> = params.iter().map(|p| p.1).collect();
+    let data = model.simulate(&template.values, &theta, rng).ok_or_else(|| {
+        bad_input(format!(
+            "{}: the [noise] model cannot simulate at {} (a parameter outside its range, or a non-finite draw)",
+            config.display(),
+            params.iter().map(|(n, v)| format!("{n} = {v}")).collect::<Vec<_>>().join(", ")
+        ))
+    })?;
+    Ok((data, params))
 }
 
 /// Mean absolute value of the outputs in each group.
@@ -169,9 +274,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => data_file_of(&args.config, &args.sets)?,
     };
     let description = args.description.clone().unwrap_or_else(|| {
-        let mut d = format!("pisces synth {} --noise {} --seed {}", args.config.display(), args.noise, args.seed);
+        let mut d = format!("pisces synth {}", args.config.display());
+        if let Some(g) = args.noise {
+            d.push_str(&format!(" --noise {g}"));
+        }
+        d.push_str(&format!(" --seed {}", args.seed));
         for s in &args.sets {
             d.push_str(&format!(" --set {s}"));
+        }
+        for p in &args.noise_params {
+            d.push_str(&format!(" --noise-param {p}"));
         }
         d
     });
@@ -187,7 +299,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         )));
     }
-    let syn = synthesize(&args.config, &args.sets, args.noise, args.seed, &description)?;
+    let syn = synthesize(&args.config, &args.sets, args.noise, args.seed, &args.noise_params, &description)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty() && !stdout) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -203,7 +315,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             syn.dataset.len(),
             nominal.join(", "),
             beta.join(", "),
-            noise_text(args.noise),
+            args.noise.map_or_else(|| "no level".to_string(), noise_text),
             args.seed
         ));
     }
