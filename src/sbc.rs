@@ -56,6 +56,8 @@ pub enum SbcError {
 pub struct Simulator {
     model: Arc<dyn ForwardModel>,
     noise: Arc<dyn NoiseModel>,
+    /// The noise model of the posteriors: `noise` unless [`Simulator::fit_with`] changed it.
+    fit_noise: Arc<dyn NoiseModel>,
     prior: Arc<dyn Prior>,
     template: Dataset,
     data_file: PathBuf,
@@ -123,6 +125,7 @@ impl Simulator {
         Ok(Simulator {
             n_model: model.param_names().len(),
             model,
+            fit_noise: noise.clone(),
             noise,
             prior,
             template,
@@ -146,6 +149,31 @@ impl Simulator {
         let file = ctx.resolve(&data.file);
         let template = Dataset::read(&file).map_err(|e| SbcError::Invalid(e.to_string()))?;
         Self::new(model, noise.as_ref(), template, &file, &pc.prior, ctx)
+    }
+
+    /// The same simulator whose posteriors use the noise model `noise` instead of the one
+    /// the data are drawn with (a misspecified fit: calibration must then fail). Its
+    /// parameters must be named as the simulating model's.
+    pub fn fit_with(&self, noise: &dyn NoiseConfig, ctx: &BuildContext) -> Result<Simulator, SbcError> {
+        let fit: Arc<dyn NoiseModel> =
+            Arc::from(noise.build(&self.template, ctx).map_err(|e| SbcError::Invalid(e.to_string()))?);
+        if fit.param_names() != self.noise.param_names() {
+            return Err(SbcError::Invalid(format!(
+                "the fitted noise model's parameters ({}) differ from the simulating one's ({})",
+                fit.param_names().join(", "),
+                self.noise.param_names().join(", ")
+            )));
+        }
+        Ok(Simulator {
+            model: self.model.clone(),
+            noise: self.noise.clone(),
+            fit_noise: fit,
+            prior: self.prior.clone(),
+            template: self.template.clone(),
+            data_file: self.data_file.clone(),
+            names: self.names.clone(),
+            n_model: self.n_model,
+        })
     }
 
     /// Parameter names, model parameters then noise parameters.
@@ -228,7 +256,7 @@ impl Simulator {
         let invalid = |e: pisces_core::Error| SbcError::Invalid(e.to_string());
         let likelihood = DataLikelihood::new(
             Box::new(Shared(self.model.clone())),
-            Box::new(self.noise.clone()),
+            Box::new(self.fit_noise.clone()),
             data,
             &self.data_file,
         )

@@ -43,8 +43,19 @@ pub struct Setup {
 
 impl Setup {
     /// A configuration given as TOML text, after `--set`-style overrides
-    /// (`"sampler.samples=500"`); relative paths resolve against `base_dir`.
+    /// (`"sampler.samples=500"`); relative paths resolve against `base_dir`. The reference
+    /// is the toy models' exact answer of the same tables.
     pub fn from_toml(label: &str, text: &str, base_dir: &Path, overrides: &[&str]) -> Setup {
+        Setup::build(label, text, base_dir, overrides, None)
+    }
+
+    /// As [`from_toml`](Self::from_toml), checked against `reference`, computed elsewhere
+    /// (a closed form or a quadrature the toy models do not know).
+    pub fn with_reference(label: &str, text: &str, base_dir: &Path, overrides: &[&str], reference: Reference) -> Setup {
+        Setup::build(label, text, base_dir, overrides, Some(reference))
+    }
+
+    fn build(label: &str, text: &str, base_dir: &Path, overrides: &[&str], reference: Option<Reference>) -> Setup {
         let mut table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{label}: not valid TOML: {e}"));
         let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
         apply_overrides(&mut table, &sets).unwrap_or_else(|e| panic!("{label}: overrides: {e}"));
@@ -58,8 +69,9 @@ impl Setup {
             .unwrap_or_else(|e| panic!("{label}: problem tables: {e}"));
         let posterior =
             problem.build(&ctx).unwrap_or_else(|e| panic!("{label}: building the posterior: {e}")).posterior;
-        let reference: Reference =
-            toy::analytic(&problem_table, &ctx).unwrap_or_else(|e| panic!("{label}: analytic reference: {e}")).into();
+        let reference = reference.unwrap_or_else(|| {
+            toy::analytic(&problem_table, &ctx).unwrap_or_else(|e| panic!("{label}: analytic reference: {e}")).into()
+        });
         assert_eq!(reference.names, posterior.names(), "{label}: reference and posterior parameters differ");
         Setup { label: label.to_string(), table, ctx, posterior, sampler, reference }
     }

@@ -1,4 +1,5 @@
-//! A model crate of one's own: logistic growth, registered as `[model] type = "logistic"`.
+//! A model crate of one's own: logistic growth, registered as `[model] type = "logistic"`,
+//! and a noise model of its own, `[noise] type = "laplace"` ([`laplace`]).
 //!
 //! `y(t) = K / (1 + (K/y0 − 1) e^{−r t})` at the configured times; parameters `r` (growth
 //! rate) and `K` (carrying capacity), channel `y`.
@@ -10,6 +11,8 @@
 //! times = [1.0, 2.0, 3.0]
 //! nominal = [0.8, 50.0]   # optional, for `my-pisces synth`
 //! ```
+
+pub mod laplace;
 
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
 use serde::{Deserialize, Serialize};

@@ -60,3 +60,34 @@ fn in_tree_model_types_are_still_registered() {
     .unwrap();
     ok(&my_pisces(dir.path(), &["synth", "lin.toml", "--noise", "0.1", "-q"]));
 }
+
+/// The crate's own noise model: data made with Laplace errors (b = 2) by `synth`, and a
+/// run with `[noise] type = "laplace"` that recovers b (posterior sd about 0.6 with 12
+/// outputs: 2 ± 1.2 is 2 sd) and the growth parameters.
+#[test]
+fn own_noise_model_runs_through_the_pisces_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("logistic.toml"))
+        .unwrap()
+        .replace("type = \"relative\"\ngroups = \"all\"", "type = \"laplace\"")
+        .replace("[prior.s]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5", "[prior.b]\ntype = \"uniform\"\nlow = 0.0\nhigh = 10.0");
+    assert!(text.contains("laplace") && text.contains("prior.b"), "{text}");
+    std::fs::write(dir.path().join("laplace.toml"), text).unwrap();
+    let o = my_pisces(dir.path(), &["synth", "laplace.toml", "--noise-param", "b=2", "--seed", "5", "-q", "--out", "logistic.json"]);
+    ok(&o);
+    ok(&my_pisces(dir.path(), &["run", "laplace.toml", "--out", "run", "--quiet", "--threads", "1"]));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("run/summary.json")).unwrap()).unwrap();
+    let mean = |name: &str| {
+        s["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).and_then(|p| p["mean"].as_f64()).unwrap()
+    };
+    assert!((mean("b") - 2.0).abs() < 1.2, "b: {}", mean("b"));
+    assert!((mean("K") - 50.0).abs() < 5.0, "K: {}", mean("K"));
+    // A bad known scale is bad input naming the field.
+    let bad = std::fs::read_to_string(dir.path().join("laplace.toml")).unwrap().replace("type = \"laplace\"", "type = \"laplace\"\nb = -1.0");
+    std::fs::write(dir.path().join("bad.toml"), bad).unwrap();
+    let o = my_pisces(dir.path(), &["run", "bad.toml", "--out", "bad", "--quiet"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("noise.b"), "{err}");
+}
