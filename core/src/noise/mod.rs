@@ -13,7 +13,10 @@ mod gaussian;
 mod log_normal;
 mod student_t;
 
+pub use counts::{NegativeBinomial, NegativeBinomialNoise, Poisson, PoissonNoise};
 pub use gaussian::{Gaussian, GaussianKnown, GaussianNoise, Relative};
+pub use log_normal::{LogNormal, LogNormalNoise};
+pub use student_t::{StudentT, StudentTNoise};
 
 use crate::{BuildContext, Dataset, Error};
 use serde::{Deserialize, Serialize};
