@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 
 mod joint;
 
-pub use joint::{JointPrior, PriorTable, build_prior};
+pub use joint::{BlockPrior, JointPrior, PriorTable, RunFit, build_prior};
 
 /// A prior density over named parameters.
 pub trait Prior: Send + Sync + std::fmt::Debug {
