@@ -13,6 +13,8 @@ mod gaussian;
 mod log_normal;
 mod student_t;
 
+pub use ar1::{Ar1, Ar1Noise};
+pub use covariance::{CovarianceFiles, CovarianceNoise, Factor, GaussianCovariance};
 pub use gaussian::{Gaussian, GaussianKnown, GaussianNoise, Relative};
 
 use crate::{BuildContext, Dataset, Error};
