@@ -13,7 +13,9 @@ mod gaussian;
 mod log_normal;
 mod student_t;
 
+pub use ar1::{Ar1, Ar1Noise};
 pub use counts::{NegativeBinomial, NegativeBinomialNoise, Poisson, PoissonNoise};
+pub use covariance::{CovarianceFiles, CovarianceNoise, Factor, GaussianCovariance};
 pub use gaussian::{Gaussian, GaussianKnown, GaussianNoise, Relative};
 pub use log_normal::{LogNormal, LogNormalNoise};
 pub use student_t::{StudentT, StudentTNoise};
