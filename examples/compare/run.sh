@@ -12,6 +12,9 @@
 # 2. A plug-in against an in-tree model: the C oscillator plug-in and the in-tree cubic on
 #    the oscillator's data, and (negative control) on data made from the cubic; the
 #    cubic's exact evidence from examples/compare/exact_cubic.py (python3).
+# 3. Noise classes: swimmer data made with AR(1) errors (φ = 0.7 per velocity component),
+#    fitted with independent errors (noise_iid.toml) and with AR(1) errors (noise_ar1.toml,
+#    the true class), each with the surrogate sampler (docs/likelihoods.md).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 out=${1:-runs/compare}
@@ -26,6 +29,9 @@ ex=examples/compare
 cmp "$out/swimmer.json" "$ex/data/swimmer.json"
 "$pisces" synth "$ex/oscillator_polynomial.toml" --noise 0.02 --seed 4 --out "$out/cubic.json" --force -q
 cmp "$out/cubic.json" "$ex/data/cubic.json"
+"$pisces" synth "$ex/noise_ar1.toml" --noise 0.02 --noise-param phi_vx=0.7 --noise-param phi_vy=0.7 --seed 12 \
+  --out "$out/swimmer_ar1.json" --force -q
+cmp "$out/swimmer_ar1.json" "$ex/data/swimmer_ar1.json"
 
 # results/compare/{stokes,brinkman,stiffening} were made before the look-ahead kernel
 # (docs/evidence.md, "Funnels") and when `decorrelation` was 0.2 (0.25 since 2026-12-22); to
@@ -36,6 +42,13 @@ for class in stokes brinkman stiffening; do
 done
 "$pisces" compare "$out/stokes" "$out/brinkman" "$out/stiffening" --json "$out/swimmer_compare.json" \
   | tee "$out/swimmer_compare.txt"
+
+# Noise classes on the AR(1) data.
+for class in iid ar1; do
+  "$pisces" run "$ex/noise_$class.toml" --out "$out/noise_$class" --resume
+done
+"$pisces" compare "$out/noise_iid" "$out/noise_ar1" --names iid,ar1 --json "$out/noise_compare.json" \
+  | tee "$out/noise_compare.txt"
 
 # Plain TMCMC, with bridge sampling as a second estimate (cheap here), both compared.
 for class in plugin polynomial; do
