@@ -1,5 +1,6 @@
 //! Likelihoods: a forward model with a noise model and data, or an analytic target.
 
+use crate::model::ExternalCode;
 use crate::{BuildContext, Dataset, Error, ForwardModel, ModelError, NoiseModel};
 use std::path::Path;
 
@@ -43,6 +44,11 @@ pub trait Factored: Send + Sync {
 #[typetag::serde(tag = "type")]
 pub trait TargetConfig: std::fmt::Debug + Send + Sync {
     fn build(&self, ctx: &BuildContext) -> Result<Box<dyn Likelihood>, ModelError>;
+    /// Code from outside Pisces that this target runs (a plug-in library, a program), as
+    /// [`ModelConfig::external_code`](crate::ModelConfig::external_code); `None` by default.
+    fn external_code(&self, _ctx: &BuildContext) -> Option<ExternalCode> {
+        None
+    }
 }
 
 /// Model + noise + data: the parameter vector is the model's parameters followed by the

@@ -13,10 +13,11 @@ use std::path::Path;
 /// Starts every line of the record in `config.toml`.
 const PREFIX: &str = "# code: ";
 
-/// The external code of the configuration's model, announced on stderr (even with
+/// The external code of the configuration's model or target, announced on stderr (even with
 /// `--quiet`: a configuration that runs code must never do it silently); `None` when none.
 pub fn announce(cfg: &LoadedConfig, ctx: &BuildContext) -> anyhow::Result<Option<ExternalCode>> {
-    let code = cfg.problem_config()?.model.and_then(|m| m.external_code(ctx));
+    let pc = cfg.problem_config()?;
+    let code = pc.model.and_then(|m| m.external_code(ctx)).or_else(|| pc.target.and_then(|t| t.external_code(ctx)));
     if let Some(c) = &code {
         super::eprint_line(&format!("pisces: {}", c.description));
     }

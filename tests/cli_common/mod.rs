@@ -122,12 +122,15 @@ pub fn read_json(path: &Path) -> serde_json::Value {
 
 /// Compile a C plug-in (relative to the repository root) into `dir/lib{name}.so`.
 pub fn cc(dir: &Path, src: &str, name: &str, defines: &[&str]) -> PathBuf {
+    let flags: Vec<String> = defines.iter().map(|d| format!("-D{d}")).collect();
+    cc_with(dir, src, name, &flags)
+}
+
+/// [`cc`] with compiler flags of one's own (`-DNAME`, `-ffp-contract=off`).
+pub fn cc_with(dir: &Path, src: &str, name: &str, flags: &[String]) -> PathBuf {
     let out = dir.join(format!("lib{name}.so"));
     let mut c = Command::new("cc");
-    c.args(["-O2", "-shared", "-fPIC", "-I"]).arg(root().join("include")).arg(root().join(src));
-    for d in defines {
-        c.arg(format!("-D{d}"));
-    }
+    c.args(["-O2", "-shared", "-fPIC", "-I"]).arg(root().join("include")).arg(root().join(src)).args(flags);
     let o = c.arg("-o").arg(&out).arg("-lm").output().expect("the system C compiler `cc` runs");
     assert!(o.status.success(), "cc failed: {}", String::from_utf8_lossy(&o.stderr));
     out

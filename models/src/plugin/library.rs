@@ -12,6 +12,9 @@
 //!
 //! A crash inside the library cannot be contained (it ends the process); use
 //! `type = "program"` ([`super::program`]) for codes that may crash or hang.
+//!
+//! The loading, version check, state pool and error rules here (`Loaded`, `Instance`) are
+//! shared with the log-likelihood plug-ins of `include/pisces_likelihood.h` ([`super::target`]).
 
 use super::Settings;
 use pisces_core::model::{CodeFile, ExternalCode};
@@ -51,82 +54,136 @@ impl ModelConfig for PluginConfig {
     }
 
     fn external_code(&self, ctx: &BuildContext) -> Option<ExternalCode> {
-        let path = ctx.resolve(&self.library);
-        let shown = std::path::absolute(&path).unwrap_or_else(|_| path.clone());
-        Some(ExternalCode {
-            description: format!("loading plug-in library {}", shown.display()),
-            files: vec![CodeFile { role: "library".into(), name: self.library.display().to_string(), path }],
-        })
+        Some(library_code(&self.library, ctx, "plug-in library"))
+    }
+}
+
+/// The external code of a plug-in library: the notice (`loading WHAT /abs/path`) and its file.
+pub(crate) fn library_code(library: &Path, ctx: &BuildContext, what: &str) -> ExternalCode {
+    let path = ctx.resolve(library);
+    let shown = std::path::absolute(&path).unwrap_or_else(|_| path.clone());
+    ExternalCode {
+        description: format!("loading {what} {}", shown.display()),
+        files: vec![CodeFile { role: "library".into(), name: library.display().to_string(), path }],
     }
 }
 
 type AbiVersionFn = unsafe extern "C" fn() -> u32;
-type ModelCreateFn = unsafe extern "C" fn(*const c_char, *mut c_char, usize) -> *mut c_void;
-type CountFn = unsafe extern "C" fn(*const c_void) -> usize;
-type NameFn = unsafe extern "C" fn(*const c_void, usize) -> *const c_char;
-type StateCreateFn = unsafe extern "C" fn(*const c_void, *mut c_char, usize) -> *mut c_void;
+/// `*_create(settings, msg, msg_len)`: the same signature in both ABIs.
+pub(crate) type CreateFn = unsafe extern "C" fn(*const c_char, *mut c_char, usize) -> *mut c_void;
+pub(crate) type CountFn = unsafe extern "C" fn(*const c_void) -> usize;
+pub(crate) type NameFn = unsafe extern "C" fn(*const c_void, usize) -> *const c_char;
+pub(crate) type StateCreateFn = unsafe extern "C" fn(*const c_void, *mut c_char, usize) -> *mut c_void;
 type EvaluateFn =
     unsafe extern "C" fn(*const c_void, *mut c_void, *const f64, usize, *mut f64, usize, *mut c_char, usize) -> i32;
-type StateDestroyFn = unsafe extern "C" fn(*const c_void, *mut c_void);
-type ModelDestroyFn = unsafe extern "C" fn(*mut c_void);
+pub(crate) type StateDestroyFn = unsafe extern "C" fn(*const c_void, *mut c_void);
+pub(crate) type DestroyFn = unsafe extern "C" fn(*mut c_void);
 
-/// The library's entry points (plain function pointers, valid while the library is loaded).
+/// One C ABI of Pisces plug-ins: what its header is and how a library tells its version.
 #[derive(Debug, Clone, Copy)]
-struct Api {
-    param_count: CountFn,
-    param_name: NameFn,
-    output_count: CountFn,
-    channel_name: NameFn,
-    state_create: StateCreateFn,
-    evaluate: EvaluateFn,
-    state_destroy: StateDestroyFn,
-    model_destroy: ModelDestroyFn,
+pub(crate) struct Abi {
+    /// What such a library is, in messages.
+    pub kind: &'static str,
+    pub header: &'static str,
+    pub version_symbol: &'static str,
+    pub version: u32,
+    /// The other ABI's version symbol, what such a library is and where it belongs: to name
+    /// a library configured in the wrong place.
+    pub other: (&'static str, &'static str, &'static str),
+}
+
+/// The model ABI of `include/pisces_model.h`.
+pub(crate) const MODEL_ABI: Abi = Abi {
+    kind: "model plug-in",
+    header: "include/pisces_model.h",
+    version_symbol: "pisces_abi_version",
+    version: ABI_VERSION,
+    other: (
+        "pisces_likelihood_abi_version",
+        "a log-likelihood plug-in (include/pisces_likelihood.h)",
+        "use it as [target] type = \"plugin\"",
+    ),
+};
+
+/// The entry points that create, use and destroy an instance and its states.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Lifecycle {
+    pub create: CreateFn,
+    pub state_create: StateCreateFn,
+    pub state_destroy: StateDestroyFn,
+    pub destroy: DestroyFn,
 }
 
 /// A per-thread state handle of the plug-in.
 #[derive(Debug)]
 struct StatePtr(*mut c_void);
 
-// SAFETY: the ABI lets a state move between threads as long as one thread uses it at a
+// SAFETY: the ABIs let a state move between threads as long as one thread uses it at a
 // time; the pool hands each state to one evaluation at a time.
 unsafe impl Send for StatePtr {}
-
-/// A model loaded from a shared library (C ABI version [`ABI_VERSION`]).
-#[derive(Debug)]
-pub struct PluginModel {
-    path: PathBuf,
-    api: Api,
-    handle: *mut c_void,
-    names: Vec<String>,
-    channels: Vec<String>,
-    nominal: Option<Vec<f64>>,
-    /// Idle states; an evaluation takes one (or creates one) and gives it back.
-    states: Mutex<Vec<StatePtr>>,
-    /// Held around every call when the configuration says `serial = true`.
-    serial: Option<Mutex<()>>,
-    /// Declared last: dropped after the model and its states are destroyed.
-    _library: libloading::Library,
-}
-
-// SAFETY: by the ABI the model handle is only read after creation (shared by all threads),
-// and states are used by one thread at a time (the pool); `serial` serialises all calls
-// for libraries that cannot even do that.
-unsafe impl Send for PluginModel {}
-// SAFETY: as for Send: `&PluginModel` only reads the handle and takes states from a mutex.
-unsafe impl Sync for PluginModel {}
 
 fn message(buf: &[u8]) -> String {
     let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
     String::from_utf8_lossy(&buf[..end]).trim().to_string()
 }
 
-fn symbol<T: Copy>(lib: &libloading::Library, path: &Path, name: &str) -> Result<T, ModelError> {
-    // SAFETY: the type T of each symbol is the signature declared in include/pisces_model.h;
-    // a library that exports the name with another signature breaks the ABI contract.
-    let sym = unsafe { lib.get::<T>(name) }.map_err(|e| {
-        ModelError::config("library", format!("{}: missing symbol `{name}` of the plug-in ABI: {e}", path.display()))
-    })?;
-    Ok(*sym)
+/// A shared library of one of the plug-in ABIs, its version checked.
+#[derive(Debug)]
+pub(crate) struct Loaded {
+    path: PathBuf,
+    library: libloading::Library,
+}
+
+impl Loaded {
+    /// Load `path` (resolved) and check that it speaks `abi`; errors are configuration
+    /// errors on `library`, naming the file.
+    pub fn open(path: PathBuf, abi: &Abi) -> Result<Self, ModelError> {
+        if !path.is_file() {
+            return Err(ModelError::config("library", format!("{}: no such file", path.display())));
+        }
+        // SAFETY: loading runs the library's initialisers; the configuration names the
+        // library, and running its code is what a plug-in is for.
+        let library = unsafe { libloading::Library::new(&path) }
+            .map_err(|e| ModelError::config("library", format!("cannot load {}: {e}", path.display())))?;
+        let loaded = Loaded { path, library };
+        let abi_version: AbiVersionFn = match loaded.symbol(abi.version_symbol) {
+            Ok(f) => f,
+            Err(_) if loaded.symbol::<AbiVersionFn>(abi.other.0).is_ok() => {
+                let (p, (other, what, fix)) = (loaded.path.display(), abi.other);
+                let (kind, own) = (abi.kind, abi.version_symbol);
+                let why = format!("{p}: {what}, exporting `{other}`, not a {kind} (no `{own}`): {fix}");
+                return Err(ModelError::config("library", why));
+            }
+            Err(e) => return Err(e),
+        };
+        // SAFETY: a function of no arguments, declared in the header.
+        let version = unsafe { abi_version() };
+        if version != abi.version {
+            return Err(ModelError::config(
+                "library",
+                format!(
+                    "{}: {} ABI version {version}, but this Pisces speaks version {} (rebuild the plug-in \
+                     against {})",
+                    loaded.path.display(),
+                    abi.kind,
+                    abi.version,
+                    abi.header
+                ),
+            ));
+        }
+        Ok(loaded)
+    }
+
+    /// The entry point `name`, of the signature `T` the header declares.
+    pub fn symbol<T: Copy>(&self, name: &str) -> Result<T, ModelError> {
+        // SAFETY: the type T of each symbol is the signature declared in the ABI's header;
+        // a library that exports the name with another signature breaks the ABI contract.
+        let sym = unsafe { self.library.get::<T>(name) }.map_err(|e| {
+            let p = self.path.display();
+            ModelError::config("library", format!("{p}: missing symbol `{name}` of the plug-in ABI: {e}"))
+        })?;
+        Ok(*sym)
+    }
 }
 
 /// Read a name returned by the plug-in; `what` names it in messages.
@@ -134,8 +191,8 @@ fn read_name(p: *const c_char, path: &Path, what: &str) -> Result<String, ModelE
     if p.is_null() {
         return Err(ModelError::config("library", format!("{}: {what} is NULL", path.display())));
     }
-    // SAFETY: the ABI requires a NUL-terminated string valid until the model is destroyed;
-    // it is copied at once.
+    // SAFETY: the ABI requires a NUL-terminated string valid until the instance is
+    // destroyed; it is copied at once.
     let s = unsafe { CStr::from_ptr(p) };
     let s =
         s.to_str().map_err(|_| ModelError::config("library", format!("{}: {what} is not UTF-8", path.display())))?;
@@ -145,106 +202,50 @@ fn read_name(p: *const c_char, path: &Path, what: &str) -> Result<String, ModelE
     Ok(s.to_string())
 }
 
-impl PluginModel {
-    /// Load the library, check its ABI version, create the model from the settings and
-    /// read its parameter and channel names; errors name the configuration field.
-    pub fn load(c: &PluginConfig, ctx: &BuildContext) -> Result<Self, ModelError> {
-        let path = ctx.resolve(&c.library);
-        if !path.is_file() {
-            return Err(ModelError::config("library", format!("{}: no such file", path.display())));
-        }
-        // SAFETY: loading runs the library's initialisers; the configuration names the
-        // library, and running its code is what a plug-in is for.
-        let library = unsafe { libloading::Library::new(&path) }
-            .map_err(|e| ModelError::config("library", format!("cannot load {}: {e}", path.display())))?;
-        let abi_version: AbiVersionFn = symbol(&library, &path, "pisces_abi_version")?;
-        // SAFETY: a function of no arguments, declared in the header.
-        let version = unsafe { abi_version() };
-        if version != ABI_VERSION {
-            return Err(ModelError::config(
-                "library",
-                format!(
-                    "{}: plug-in ABI version {version}, but this Pisces speaks version {ABI_VERSION} \
-                     (rebuild the plug-in against include/pisces_model.h)",
-                    path.display()
-                ),
-            ));
-        }
-        let model_create: ModelCreateFn = symbol(&library, &path, "pisces_model_create")?;
-        let api = Api {
-            param_count: symbol(&library, &path, "pisces_model_param_count")?,
-            param_name: symbol(&library, &path, "pisces_model_param_name")?,
-            output_count: symbol(&library, &path, "pisces_model_output_count")?,
-            channel_name: symbol(&library, &path, "pisces_model_channel_name")?,
-            state_create: symbol(&library, &path, "pisces_state_create")?,
-            evaluate: symbol(&library, &path, "pisces_evaluate")?,
-            state_destroy: symbol(&library, &path, "pisces_state_destroy")?,
-            model_destroy: symbol(&library, &path, "pisces_model_destroy")?,
-        };
+/// A model or likelihood created by a plug-in library, with a pool of per-thread states:
+/// the ownership, threading and error rules both ABIs share.
+#[derive(Debug)]
+pub(crate) struct Instance {
+    path: PathBuf,
+    handle: *mut c_void,
+    life: Lifecycle,
+    /// Idle states; an evaluation takes one (or creates one) and gives it back.
+    states: Mutex<Vec<StatePtr>>,
+    /// Held around every call when the configuration says `serial = true`.
+    serial: Option<Mutex<()>>,
+    /// Declared last: dropped after the instance and its states are destroyed.
+    _library: libloading::Library,
+}
+
+// SAFETY: by the ABIs the handle is only read after creation (shared by all threads), and
+// states are used by one thread at a time (the pool); `serial` serialises all calls for
+// libraries that cannot even do that.
+unsafe impl Send for Instance {}
+// SAFETY: as for Send: `&Instance` only reads the handle and takes states from a mutex.
+unsafe impl Sync for Instance {}
+
+impl Instance {
+    /// Create the instance from the settings (`NULL` is a configuration error on `settings`).
+    pub fn create(loaded: Loaded, life: Lifecycle, settings: &Settings, serial: bool) -> Result<Self, ModelError> {
         let settings =
-            CString::new(c.settings.text()).map_err(|_| ModelError::config("settings", "contains a NUL character"))?;
+            CString::new(settings.text()).map_err(|_| ModelError::config("settings", "contains a NUL character"))?;
         let mut msg = [0u8; MSG_LEN];
         // SAFETY: settings is NUL-terminated; msg is a writable buffer of MSG_LEN bytes.
-        let handle = unsafe { model_create(settings.as_ptr(), msg.as_mut_ptr().cast(), MSG_LEN) };
+        let handle = unsafe { (life.create)(settings.as_ptr(), msg.as_mut_ptr().cast(), MSG_LEN) };
         if handle.is_null() {
             return Err(ModelError::config(
                 "settings",
-                format!("the plug-in {} rejected its settings: {}", path.display(), message(&msg)),
+                format!("the plug-in {} rejected its settings: {}", loaded.path.display(), message(&msg)),
             ));
         }
-        // From here on `model` owns the handle: its Drop destroys it.
-        let mut model = PluginModel {
-            path,
-            api,
+        Ok(Instance {
+            path: loaded.path,
             handle,
-            names: Vec::new(),
-            channels: Vec::new(),
-            nominal: None,
+            life,
             states: Mutex::new(Vec::new()),
-            serial: c.serial.then(|| Mutex::new(())),
-            _library: library,
-        };
-        let p = &model.path;
-        // SAFETY: handle is a live model of this library.
-        let n_params = unsafe { (api.param_count)(handle) };
-        // SAFETY: as above.
-        let n_out = unsafe { (api.output_count)(handle) };
-        if n_params == 0 || n_params > 10_000 {
-            return Err(ModelError::config("library", format!("{}: reports {n_params} parameters", p.display())));
-        }
-        if n_out == 0 {
-            return Err(ModelError::config("library", format!("{}: reports {n_out} outputs", p.display())));
-        }
-        super::check_output_count("library", &format!("{}: reports", p.display()), n_out)?;
-        let mut names = Vec::with_capacity(n_params);
-        for i in 0..n_params {
-            // SAFETY: i < param count, as the ABI requires.
-            let s = read_name(unsafe { (api.param_name)(handle, i) }, p, &format!("the name of parameter {i}"))?;
-            if names.contains(&s) {
-                return Err(ModelError::config("library", format!("{}: parameter `{s}` is named twice", p.display())));
-            }
-            names.push(s);
-        }
-        let mut channels = Vec::with_capacity(n_out);
-        for i in 0..n_out {
-            // SAFETY: i < output count, as the ABI requires.
-            channels.push(read_name(unsafe { (api.channel_name)(handle, i) }, p, &format!("channel of output {i}"))?);
-        }
-        if let Some(nom) = &c.nominal
-            && nom.len() != n_params
-        {
-            return Err(ModelError::config(
-                "nominal",
-                format!("{} values, but the plug-in has {n_params} parameters ({})", nom.len(), names.join(", ")),
-            ));
-        }
-        model.names = names;
-        model.channels = channels;
-        model.nominal = c.nominal.clone();
-        // Create one state now: a plug-in that cannot make one is a configuration problem.
-        let state = model.new_state().map_err(|e| ModelError::config("settings", e.to_string()))?;
-        model.give_back(state);
-        Ok(model)
+            serial: serial.then(|| Mutex::new(())),
+            _library: loaded.library,
+        })
     }
 
     /// The library's path.
@@ -252,10 +253,71 @@ impl PluginModel {
         &self.path
     }
 
+    /// `count()` names from `name(i)`: `what(i)` in messages; `unique` refuses repeats.
+    fn names(&self, count: usize, name: NameFn, what: &str, unique: bool) -> Result<Vec<String>, ModelError> {
+        let mut names = Vec::with_capacity(count);
+        for i in 0..count {
+            // SAFETY: the handle is live and i < the count the library reported.
+            let s = read_name(unsafe { name(self.handle, i) }, &self.path, &format!("{what} {i}"))?;
+            if unique && names.contains(&s) {
+                return Err(ModelError::config(
+                    "library",
+                    format!("{}: parameter `{s}` is named twice", self.path.display()),
+                ));
+            }
+            names.push(s);
+        }
+        Ok(names)
+    }
+
+    /// A count the library reports (`count(handle)`).
+    pub fn count(&self, count: CountFn) -> usize {
+        // SAFETY: the handle is a live instance of this library.
+        unsafe { count(self.handle) }
+    }
+
+    /// The parameter names: between 1 and 10 000 of them, each named once.
+    pub fn param_names(&self, count: CountFn, name: NameFn) -> Result<Vec<String>, ModelError> {
+        let n = self.count(count);
+        if n == 0 || n > 10_000 {
+            return Err(ModelError::config("library", format!("{}: reports {n} parameters", self.path.display())));
+        }
+        self.names(n, name, "the name of parameter", true)
+    }
+
+    /// Create one state now: a plug-in that cannot make one is a configuration problem.
+    pub fn check_state(&self) -> Result<(), ModelError> {
+        let state = self.new_state().map_err(|e| ModelError::config("settings", e.to_string()))?;
+        self.give_back(state);
+        Ok(())
+    }
+
+    /// One evaluation: `f(handle, state, msg, msg_len)` with a state of the pool, under the
+    /// serial lock where configured; a non-zero status is a failed evaluation.
+    pub fn call(
+        &self,
+        f: impl FnOnce(*const c_void, *mut c_void, *mut c_char, usize) -> i32,
+    ) -> Result<(), ModelError> {
+        let _guard = match &self.serial {
+            Some(m) => Some(m.lock().map_err(|_| ModelError::Evaluation("plug-in lock poisoned".into()))?),
+            None => None,
+        };
+        let state = self.take_state()?;
+        let mut msg = [0u8; MSG_LEN];
+        let status = f(self.handle, state.0, msg.as_mut_ptr().cast(), MSG_LEN);
+        self.give_back(state);
+        if status != 0 {
+            let m = message(&msg);
+            let m = if m.is_empty() { "no message".to_string() } else { m };
+            return Err(ModelError::Evaluation(format!("plug-in {}: status {status}: {m}", self.path.display())));
+        }
+        Ok(())
+    }
+
     fn new_state(&self) -> Result<StatePtr, ModelError> {
         let mut msg = [0u8; MSG_LEN];
         // SAFETY: handle is live; msg is a writable buffer of MSG_LEN bytes.
-        let s = unsafe { (self.api.state_create)(self.handle, msg.as_mut_ptr().cast(), MSG_LEN) };
+        let s = unsafe { (self.life.state_create)(self.handle, msg.as_mut_ptr().cast(), MSG_LEN) };
         if s.is_null() {
             return Err(ModelError::Evaluation(format!(
                 "plug-in {}: cannot create a state: {}",
@@ -277,24 +339,79 @@ impl PluginModel {
     fn give_back(&self, s: StatePtr) {
         match self.states.lock() {
             Ok(mut v) => v.push(s),
-            // SAFETY: a state of this model, no longer used by anyone.
-            Err(_) => unsafe { (self.api.state_destroy)(self.handle, s.0) },
+            // SAFETY: a state of this instance, no longer used by anyone.
+            Err(_) => unsafe { (self.life.state_destroy)(self.handle, s.0) },
         }
     }
 }
 
-impl Drop for PluginModel {
+impl Drop for Instance {
     fn drop(&mut self) {
         let states = match self.states.get_mut() {
             Ok(v) => std::mem::take(v),
             Err(p) => std::mem::take(p.into_inner()),
         };
         for s in states {
-            // SAFETY: every pooled state was made by this model and is idle (we are in drop).
-            unsafe { (self.api.state_destroy)(self.handle, s.0) };
+            // SAFETY: every pooled state was made by this instance and is idle (we are in drop).
+            unsafe { (self.life.state_destroy)(self.handle, s.0) };
         }
-        // SAFETY: the handle came from pisces_model_create and all its states are gone.
-        unsafe { (self.api.model_destroy)(self.handle) };
+        // SAFETY: the handle came from the ABI's create function and all its states are gone.
+        unsafe { (self.life.destroy)(self.handle) };
+    }
+}
+
+/// A model loaded from a shared library (C ABI version [`ABI_VERSION`]).
+#[derive(Debug)]
+pub struct PluginModel {
+    inst: Instance,
+    evaluate: EvaluateFn,
+    names: Vec<String>,
+    channels: Vec<String>,
+    nominal: Option<Vec<f64>>,
+}
+
+impl PluginModel {
+    /// Load the library, check its ABI version, create the model from the settings and
+    /// read its parameter and channel names; errors name the configuration field.
+    pub fn load(c: &PluginConfig, ctx: &BuildContext) -> Result<Self, ModelError> {
+        let lib = Loaded::open(ctx.resolve(&c.library), &MODEL_ABI)?;
+        let life = Lifecycle {
+            create: lib.symbol("pisces_model_create")?,
+            state_create: lib.symbol("pisces_state_create")?,
+            state_destroy: lib.symbol("pisces_state_destroy")?,
+            destroy: lib.symbol("pisces_model_destroy")?,
+        };
+        let param_count: CountFn = lib.symbol("pisces_model_param_count")?;
+        let param_name: NameFn = lib.symbol("pisces_model_param_name")?;
+        let output_count: CountFn = lib.symbol("pisces_model_output_count")?;
+        let channel_name: NameFn = lib.symbol("pisces_model_channel_name")?;
+        let evaluate: EvaluateFn = lib.symbol("pisces_evaluate")?;
+        // From here on `inst` owns the handle: its Drop destroys it.
+        let inst = Instance::create(lib, life, &c.settings, c.serial)?;
+        let names = inst.param_names(param_count, param_name)?;
+        let p = inst.path();
+        let n_out = inst.count(output_count);
+        if n_out == 0 {
+            return Err(ModelError::config("library", format!("{}: reports {n_out} outputs", p.display())));
+        }
+        super::check_output_count("library", &format!("{}: reports", p.display()), n_out)?;
+        let channels = inst.names(n_out, channel_name, "channel of output", false)?;
+        if let Some(nom) = &c.nominal
+            && nom.len() != names.len()
+        {
+            let (n, all) = (names.len(), names.join(", "));
+            return Err(ModelError::config(
+                "nominal",
+                format!("{} values, but the plug-in has {n} parameters ({all})", nom.len()),
+            ));
+        }
+        inst.check_state()?;
+        Ok(PluginModel { inst, evaluate, names, channels, nominal: c.nominal.clone() })
+    }
+
+    /// The library's path.
+    pub fn path(&self) -> &Path {
+        self.inst.path()
     }
 }
 
@@ -311,34 +428,13 @@ impl ForwardModel for PluginModel {
         if params.len() != self.names.len() {
             return Err(ModelError::Dimension { expected: self.names.len(), got: params.len() });
         }
-        let _guard = match &self.serial {
-            Some(m) => Some(m.lock().map_err(|_| ModelError::Evaluation("plug-in lock poisoned".into()))?),
-            None => None,
-        };
-        let state = self.take_state()?;
-        let n_out = self.channels.len();
-        let mut out = vec![f64::NAN; n_out];
-        let mut msg = [0u8; MSG_LEN];
-        // SAFETY: handle is live, `state` is used by this thread alone, params holds
-        // n_params values and out n_out writable values, msg MSG_LEN writable bytes.
-        let status = unsafe {
-            (self.api.evaluate)(
-                self.handle,
-                state.0,
-                params.as_ptr(),
-                params.len(),
-                out.as_mut_ptr(),
-                n_out,
-                msg.as_mut_ptr().cast(),
-                MSG_LEN,
-            )
-        };
-        self.give_back(state);
-        if status != 0 {
-            let m = message(&msg);
-            let m = if m.is_empty() { "no message".to_string() } else { m };
-            return Err(ModelError::Evaluation(format!("plug-in {}: status {status}: {m}", self.path.display())));
-        }
+        let mut out = vec![f64::NAN; self.channels.len()];
+        let (evaluate, n_out) = (self.evaluate, out.len());
+        self.inst.call(|handle, state, msg, msg_len| {
+            // SAFETY: handle is live, `state` is used by this thread alone, params holds
+            // n_params values and out n_out writable values, msg msg_len writable bytes.
+            unsafe { evaluate(handle, state, params.as_ptr(), params.len(), out.as_mut_ptr(), n_out, msg, msg_len) }
+        })?;
         Ok(out)
     }
 

@@ -1,12 +1,16 @@
-//! Models from outside the binary: shared libraries speaking the C ABI of
-//! `include/pisces_model.h` ([`library`], `type = "plugin"`) and external programs
-//! speaking newline-delimited JSON ([`program`], `type = "program"`). See `docs/plugins.md`.
+//! Models and log-likelihoods from outside the binary: shared libraries speaking the C ABI
+//! of `include/pisces_model.h` ([`library`], `[model] type = "plugin"`) and external programs
+//! speaking newline-delimited JSON ([`program`], `[model] type = "program"`); the same two
+//! ways for a log-likelihood ([`target`], `[target] type = "plugin"` with
+//! `include/pisces_likelihood.h`, and `[target] type = "program"`). See `docs/plugins.md`.
 
 pub mod library;
 pub mod program;
+pub mod target;
 
 pub use library::{PluginConfig, PluginModel};
 pub use program::{FailureCounts, ProgramConfig, ProgramMode, ProgramModel};
+pub use target::{PluginTarget, PluginTargetConfig, ProgramTarget, ProgramTargetConfig};
 
 use serde::{Deserialize, Serialize};
 

@@ -25,6 +25,9 @@
 //!
 //! On Linux every process runs in a process group of its own, which is killed (grandchildren
 //! included) when the process is given up, and gets SIGKILL when Pisces dies, however it dies.
+//!
+//! The processes and the protocol (`Program`) are shared with `[target] type = "program"`
+//! ([`super::target`]), whose reply carries `"ln_likelihood": -3.2` instead of `outputs`.
 
 use super::super::toy::Channels;
 use pisces_core::model::{CodeFile, ExternalCode};
@@ -56,7 +59,7 @@ pub enum ProgramMode {
     PerEvaluation,
 }
 
-fn default_timeout() -> f64 {
+pub(crate) fn default_timeout() -> f64 {
     60.0
 }
 
@@ -91,37 +94,38 @@ impl ModelConfig for ProgramConfig {
         Ok(Box::new(ProgramModel::new(self, ctx)?))
     }
 
-    /// The command; its program where given as a path, and every argument naming a file
-    /// relative to the configuration's directory (a script, an input of the program).
     fn external_code(&self, ctx: &BuildContext) -> Option<ExternalCode> {
-        let first = self.command.first()?;
-        let mut files = Vec::new();
-        if first.contains('/') {
-            files.push(CodeFile { role: "program".into(), name: first.clone(), path: ctx.resolve(first.as_ref()) });
-        }
-        for a in &self.command[1..] {
-            let path = ctx.resolve(a.as_ref());
-            if !a.is_empty() && path.is_file() {
-                files.push(CodeFile { role: "argument".into(), name: a.clone(), path });
-            }
-        }
-        let dir = std::path::absolute(&ctx.base_dir).unwrap_or_else(|_| ctx.base_dir.clone());
-        Some(ExternalCode {
-            description: format!("running program model: {} (in {})", self.command.join(" "), dir.display()),
-            files,
-        })
+        program_code(&self.command, ctx, "program model")
     }
 }
 
-/// Failed evaluations of a program model, by reason.
+/// The external code of a command: its program where given as a path, and every argument
+/// naming a file relative to the configuration's directory (a script, an input of the program).
+pub(crate) fn program_code(command: &[String], ctx: &BuildContext, what: &str) -> Option<ExternalCode> {
+    let first = command.first()?;
+    let mut files = Vec::new();
+    if first.contains('/') {
+        files.push(CodeFile { role: "program".into(), name: first.clone(), path: ctx.resolve(first.as_ref()) });
+    }
+    for a in &command[1..] {
+        let path = ctx.resolve(a.as_ref());
+        if !a.is_empty() && path.is_file() {
+            files.push(CodeFile { role: "argument".into(), name: a.clone(), path });
+        }
+    }
+    let dir = std::path::absolute(&ctx.base_dir).unwrap_or_else(|_| ctx.base_dir.clone());
+    Some(ExternalCode { description: format!("running {what}: {} (in {})", command.join(" "), dir.display()), files })
+}
+
+/// Failed evaluations of a program model or target, by reason.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FailureCounts {
     /// No reply within the timeout (the process was killed).
     pub timeout: u64,
     /// The process exited or closed its stdout before replying.
     pub crash: u64,
-    /// The reply was not a JSON object with `outputs` or `error`, or did not echo the
-    /// request's `id` (an extra or missing reply line).
+    /// The reply was not a JSON object with `outputs` (a model), `ln_likelihood` (a target)
+    /// or `error`, or did not echo the request's `id` (an extra or missing reply line).
     pub malformed: u64,
     /// The reply had the wrong number of outputs.
     pub wrong_count: u64,
@@ -146,8 +150,9 @@ impl std::fmt::Display for FailureCounts {
     }
 }
 
+/// Why an evaluation failed (the counter it adds to).
 #[derive(Debug, Clone, Copy)]
-enum Reason {
+pub(crate) enum Reason {
     Timeout,
     Crash,
     Malformed,
@@ -177,48 +182,21 @@ impl Counters {
 /// A model evaluated by an external program.
 #[derive(Debug)]
 pub struct ProgramModel {
-    program: PathBuf,
-    args: Vec<String>,
-    dir: PathBuf,
-    /// The command as written, for messages.
-    display: String,
+    program: Program,
     names: Vec<String>,
     channels: Vec<String>,
-    mode: ProgramMode,
-    timeout: Duration,
     nominal: Option<Vec<f64>>,
-    idle: Mutex<Vec<Worker>>,
-    counters: Counters,
-    /// The `id` of the next request (unique within the model).
-    next_id: AtomicU64,
 }
 
 impl ProgramModel {
     /// Validate the configuration and start one process (which checks the command runs).
     pub fn new(c: &ProgramConfig, ctx: &BuildContext) -> Result<Self, ModelError> {
-        let Some(first) = c.command.first() else {
-            return Err(ModelError::config("command", "empty: give the program and its arguments"));
-        };
-        if first.trim().is_empty() {
-            return Err(ModelError::config("command", "the program name is empty"));
-        }
-        let program = if first.contains('/') { ctx.resolve(first.as_ref()) } else { PathBuf::from(first) };
-        if c.names.is_empty() {
-            return Err(ModelError::config("names", "the model needs at least one parameter"));
-        }
-        for (i, n) in c.names.iter().enumerate() {
-            if n.trim().is_empty() || c.names[..i].contains(n) {
-                return Err(ModelError::config("names", format!("name {} is empty or repeated", i + 1)));
-            }
-        }
+        check_names(&c.names, "the model")?;
         if c.outputs == 0 {
             return Err(ModelError::config("outputs", "must be at least 1"));
         }
         super::check_output_count("outputs", "asks for", c.outputs)?;
         let channels = Channels::expand(c.channels.as_ref(), "channels", c.outputs)?;
-        if !(c.timeout.is_finite() && c.timeout > 0.0 && c.timeout <= 1e6) {
-            return Err(ModelError::config("timeout", format!("must be in (0, 1e6] seconds, got {}", c.timeout)));
-        }
         if let Some(nom) = &c.nominal
             && nom.len() != c.names.len()
         {
@@ -227,26 +205,112 @@ impl ProgramModel {
                 format!("{} values for {} parameters", nom.len(), c.names.len()),
             ));
         }
+        let program = Program::start(&c.command, c.mode, c.timeout, ctx)?;
+        Ok(ProgramModel { program, names: c.names.clone(), channels, nominal: c.nominal.clone() })
+    }
+
+    /// Failed evaluations so far, by reason.
+    pub fn failures(&self) -> FailureCounts {
+        self.program.failures()
+    }
+
+    /// The outputs of a reply: `outputs`, of the model's length, numbers or `null` (NaN).
+    fn read_outputs(&self, reply: &serde_json::Value, short: &str) -> Result<Vec<f64>, (Reason, String)> {
+        let Some(arr) = reply.get("outputs").and_then(|v| v.as_array()) else {
+            let what = format!("malformed reply `{short}`: expected {{\"outputs\": [...]}} or {{\"error\": \"...\"}}");
+            return Err((Reason::Malformed, what));
+        };
+        if arr.len() != self.channels.len() {
+            return Err((
+                Reason::WrongCount,
+                format!("replied {} outputs, expected {}", arr.len(), self.channels.len()),
+            ));
+        }
+        let mut out = Vec::with_capacity(arr.len());
+        for (i, v) in arr.iter().enumerate() {
+            match v {
+                serde_json::Value::Null => out.push(f64::NAN),
+                v => match v.as_f64() {
+                    Some(x) => out.push(x),
+                    None => return Err((Reason::Malformed, format!("output {} is `{v}`, not a number", i + 1))),
+                },
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Error unless `names` has at least one name and none empty or repeated (`who`: "the model").
+pub(crate) fn check_names(names: &[String], who: &str) -> Result<(), ModelError> {
+    if names.is_empty() {
+        return Err(ModelError::config("names", format!("{who} needs at least one parameter")));
+    }
+    for (i, n) in names.iter().enumerate() {
+        if n.trim().is_empty() || names[..i].contains(n) {
+            return Err(ModelError::config("names", format!("name {} is empty or repeated", i + 1)));
+        }
+    }
+    Ok(())
+}
+
+/// An external program and its processes, speaking the request/reply protocol: what a
+/// program model and a program target share (the reply's payload is theirs to read).
+#[derive(Debug)]
+pub(crate) struct Program {
+    program: PathBuf,
+    args: Vec<String>,
+    dir: PathBuf,
+    /// The command as written, for messages.
+    display: String,
+    mode: ProgramMode,
+    timeout: Duration,
+    idle: Mutex<Vec<Worker>>,
+    counters: Counters,
+    /// The `id` of the next request (unique within the program).
+    next_id: AtomicU64,
+}
+
+impl Program {
+    /// Check `command` and `timeout` and start one process (which checks the command runs);
+    /// errors are configuration errors naming those fields.
+    pub fn start(command: &[String], mode: ProgramMode, timeout: f64, ctx: &BuildContext) -> Result<Self, ModelError> {
+        let Some(first) = command.first() else {
+            return Err(ModelError::config("command", "empty: give the program and its arguments"));
+        };
+        if first.trim().is_empty() {
+            return Err(ModelError::config("command", "the program name is empty"));
+        }
+        if !(timeout.is_finite() && timeout > 0.0 && timeout <= 1e6) {
+            return Err(ModelError::config("timeout", format!("must be in (0, 1e6] seconds, got {timeout}")));
+        }
+        let program = if first.contains('/') { ctx.resolve(first.as_ref()) } else { PathBuf::from(first) };
         if first.contains('/') {
             check_executable(&program)?;
         }
-        let model = ProgramModel {
+        let p = Program {
             program,
-            args: c.command[1..].to_vec(),
+            args: command[1..].to_vec(),
             dir: ctx.base_dir.clone(),
-            display: c.command.join(" "),
-            names: c.names.clone(),
-            channels,
-            mode: c.mode,
-            timeout: Duration::from_secs_f64(c.timeout),
-            nominal: c.nominal.clone(),
+            display: command.join(" "),
+            mode,
+            timeout: Duration::from_secs_f64(timeout),
             idle: Mutex::new(Vec::new()),
             counters: Counters::default(),
             next_id: AtomicU64::new(1),
         };
-        let mut w = model.spawn().map_err(|e| ModelError::config("command", e))?;
-        // A program that exits before its first request (a missing script, bad arguments)
-        // would fail every evaluation: catch it here, as a configuration error.
+        let w = p.spawn().map_err(|e| ModelError::config("command", e))?;
+        let w = p.watch_startup(w)?;
+        if p.mode == ProgramMode::Persistent
+            && let Ok(mut v) = p.idle.lock()
+        {
+            v.push(w);
+        }
+        Ok(p)
+    }
+
+    /// A program that exits before its first request (a missing script, bad arguments)
+    /// would fail every evaluation: catch it here, as a configuration error.
+    fn watch_startup(&self, mut w: Worker) -> Result<Worker, ModelError> {
         let end = Instant::now() + STARTUP_CHECK;
         while Instant::now() < end {
             if let Ok(Some(status)) = w.child.try_wait() {
@@ -254,22 +318,51 @@ impl ProgramModel {
                 let stderr = if tail.is_empty() { String::new() } else { format!("; its stderr: {tail}") };
                 return Err(ModelError::config(
                     "command",
-                    format!("`{}` exited ({status}) before its first request{stderr}", model.display),
+                    format!("`{}` exited ({status}) before its first request{stderr}", self.display),
                 ));
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        if model.mode == ProgramMode::Persistent
-            && let Ok(mut v) = model.idle.lock()
-        {
-            v.push(w);
-        }
-        Ok(model)
+        Ok(w)
     }
 
     /// Failed evaluations so far, by reason.
     pub fn failures(&self) -> FailureCounts {
         self.counters.get()
+    }
+
+    /// One evaluation at `params`: `read(reply, short)` takes the payload from the reply
+    /// (its `id` and `error` checked); its `Err` fails the evaluation and restarts the process.
+    pub fn evaluate<T>(
+        &self,
+        params: &[f64],
+        read: impl FnOnce(&serde_json::Value, &str) -> Result<T, (Reason, String)>,
+    ) -> Result<T, ModelError> {
+        let pooled = match self.mode {
+            ProgramMode::Persistent => self.idle.lock().ok().and_then(|mut v| v.pop()),
+            ProgramMode::PerEvaluation => None,
+        };
+        let mut w = match pooled {
+            Some(w) => w,
+            None => self.spawn().map_err(|e| {
+                self.counters.add(Reason::Crash);
+                ModelError::Evaluation(e)
+            })?,
+        };
+        let result = self.exchange(&mut w, params).and_then(|(reply, short)| {
+            read(&reply, &short).map_err(|(reason, what)| (false, self.fail(reason, what, &w)))
+        });
+        let keep = match &result {
+            Ok(_) => true,
+            Err((keep, _)) => *keep,
+        };
+        if keep
+            && self.mode == ProgramMode::Persistent
+            && let Ok(mut v) = self.idle.lock()
+        {
+            v.push(w); // otherwise dropped: killed, and a new one starts next time
+        }
+        result.map_err(|(_, e)| e)
     }
 
     fn spawn(&self) -> Result<Worker, String> {
@@ -342,8 +435,9 @@ impl ProgramModel {
         ))
     }
 
-    /// One request and its reply on `w`; `Err((keep, error))`, `keep` = the process is sound.
-    fn exchange(&self, w: &mut Worker, params: &[f64]) -> Result<Vec<f64>, (bool, ModelError)> {
+    /// One request and its reply on `w`, its `id` and `error` checked: the reply and its
+    /// first 200 characters; `Err((keep, error))`, `keep` = the process is sound.
+    fn exchange(&self, w: &mut Worker, params: &[f64]) -> Result<(serde_json::Value, String), (bool, ModelError)> {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let request = format!("{}\n", serde_json::json!({ "id": id, "params": params }));
         let deadline = Instant::now() + self.timeout;
@@ -411,28 +505,7 @@ impl ProgramModel {
             let m = err.as_str().map(str::to_string).unwrap_or_else(|| err.to_string());
             return Err((true, self.fail(Reason::Reported, format!("reported an error: {m}"), w)));
         }
-        let Some(arr) = reply.get("outputs").and_then(|v| v.as_array()) else {
-            let what = format!("malformed reply `{short}`: expected {{\"outputs\": [...]}} or {{\"error\": \"...\"}}");
-            return Err((false, self.fail(Reason::Malformed, what, w)));
-        };
-        if arr.len() != self.channels.len() {
-            let what = format!("replied {} outputs, expected {}", arr.len(), self.channels.len());
-            return Err((false, self.fail(Reason::WrongCount, what, w)));
-        }
-        let mut out = Vec::with_capacity(arr.len());
-        for (i, v) in arr.iter().enumerate() {
-            match v {
-                serde_json::Value::Null => out.push(f64::NAN),
-                v => match v.as_f64() {
-                    Some(x) => out.push(x),
-                    None => {
-                        let what = format!("output {} is `{v}`, not a number", i + 1);
-                        return Err((false, self.fail(Reason::Malformed, what, w)));
-                    }
-                },
-            }
-        }
-        Ok(out)
+        Ok((reply, short))
     }
 }
 
@@ -449,29 +522,7 @@ impl ForwardModel for ProgramModel {
         if params.len() != self.names.len() {
             return Err(ModelError::Dimension { expected: self.names.len(), got: params.len() });
         }
-        let pooled = match self.mode {
-            ProgramMode::Persistent => self.idle.lock().ok().and_then(|mut v| v.pop()),
-            ProgramMode::PerEvaluation => None,
-        };
-        let mut w = match pooled {
-            Some(w) => w,
-            None => self.spawn().map_err(|e| {
-                self.counters.add(Reason::Crash);
-                ModelError::Evaluation(e)
-            })?,
-        };
-        let result = self.exchange(&mut w, params);
-        let keep = match &result {
-            Ok(_) => true,
-            Err((keep, _)) => *keep,
-        };
-        if keep
-            && self.mode == ProgramMode::Persistent
-            && let Ok(mut v) = self.idle.lock()
-        {
-            v.push(w); // otherwise dropped: killed, and a new one starts next time
-        }
-        result.map_err(|(_, e)| e)
+        self.program.evaluate(params, |reply, short| self.read_outputs(reply, short))
     }
 
     fn nominal(&self) -> Option<Vec<f64>> {
