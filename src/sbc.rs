@@ -14,8 +14,8 @@
 
 use pisces_core::rng::stream;
 use pisces_core::{
-    BuildContext, DataLikelihood, Dataset, DatasetMeta, EvalCounts, ForwardModel, ModelError, NoiseConfig,
-    NoiseModel, OutputLayout, Posterior, Prior, PriorTable, ProblemConfig, Stream,
+    BuildContext, DataLikelihood, Dataset, DatasetMeta, EvalCounts, ForwardModel, ModelError, NoiseConfig, NoiseModel,
+    OutputLayout, Posterior, Prior, PriorTable, ProblemConfig, Stream,
 };
 use pisces_samplers::driver::{self, Checkpointing};
 use pisces_samplers::{RunResult, SamplerConfig, SamplerError, Silent};
@@ -113,9 +113,7 @@ impl Simulator {
         let invalid = |e: pisces_core::Error| SbcError::Invalid(e.to_string());
         template.check_layout(&model.layout(), data_file).map_err(invalid)?;
         let noise: Arc<dyn NoiseModel> = Arc::from(noise.build(&template, ctx).map_err(invalid)?);
-        noise
-            .check_data(&template.values)
-            .map_err(|reason| invalid(pisces_core::Error::data(data_file, reason)))?;
+        noise.check_data(&template.values).map_err(|reason| invalid(pisces_core::Error::data(data_file, reason)))?;
         let model: Arc<dyn ForwardModel> = Arc::from(model);
         let likelihood =
             DataLikelihood::new(Box::new(Shared(model.clone())), Box::new(noise.clone()), template.clone(), data_file)
@@ -188,8 +186,7 @@ impl Simulator {
     }
 
     fn check_draw(&self, theta: &[f64]) -> Result<(), SbcError> {
-        if self.prior.in_support(theta) && self.prior.ln_pdf(theta).is_finite() && theta.iter().all(|x| x.is_finite())
-        {
+        if self.prior.in_support(theta) && self.prior.ln_pdf(theta).is_finite() && theta.iter().all(|x| x.is_finite()) {
             return Ok(());
         }
         Err(SbcError::Invalid(match self.prior.offending(theta) {

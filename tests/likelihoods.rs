@@ -52,8 +52,10 @@ fn write_data(dir: &Path, name: &str, values: &[f64]) {
 }
 
 fn design_toml(rows: &[Vec<f64>]) -> String {
-    let rows: Vec<String> =
-        rows.iter().map(|r| format!("[{}]", r.iter().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(", "))).collect();
+    let rows: Vec<String> = rows
+        .iter()
+        .map(|r| format!("[{}]", r.iter().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(", ")))
+        .collect();
     format!("[{}]", rows.join(", "))
 }
 
@@ -113,8 +115,7 @@ fn poisson_with_gamma_prior_is_conjugate() {
     write_data(dir.path(), "counts.json", &COUNTS);
     let (a, b) = (2.0, 1.0);
     let (a1, b1) = (a + COUNTS.iter().sum::<f64>(), b + EXPOSURE.iter().sum::<f64>());
-    let ln_z = COUNTS.iter().zip(&EXPOSURE).map(|(y, e)| y * e.ln() - ln_gamma(y + 1.0)).sum::<f64>()
-        + a * f64::ln(b)
+    let ln_z = COUNTS.iter().zip(&EXPOSURE).map(|(y, e)| y * e.ln() - ln_gamma(y + 1.0)).sum::<f64>() + a * f64::ln(b)
         - ln_gamma(a)
         + ln_gamma(a1)
         - a1 * b1.ln();
@@ -244,7 +245,8 @@ mod dense {
     pub fn inverse(a: &[Vec<f64>]) -> Vec<Vec<f64>> {
         let l = cholesky(a);
         let n = a.len();
-        let cols: Vec<Vec<f64>> = (0..n).map(|j| solve(&l, &(0..n).map(|i| f64::from(i == j)).collect::<Vec<_>>())).collect();
+        let cols: Vec<Vec<f64>> =
+            (0..n).map(|j| solve(&l, &(0..n).map(|i| f64::from(i == j)).collect::<Vec<_>>())).collect();
         (0..n).map(|i| (0..n).map(|j| cols[j][i]).collect()).collect()
     }
 
@@ -254,7 +256,14 @@ mod dense {
 }
 
 /// The exact posterior and evidence of y = Xθ + e, e ~ N(0, Σ), θ ~ N(m, S).
-fn gaussian_linear_reference(names: &[&str], x: &[Vec<f64>], y: &[f64], sigma: &[Vec<f64>], m: &[f64], s: &[Vec<f64>]) -> Reference {
+fn gaussian_linear_reference(
+    names: &[&str],
+    x: &[Vec<f64>],
+    y: &[f64],
+    sigma: &[Vec<f64>],
+    m: &[f64],
+    s: &[Vec<f64>],
+) -> Reference {
     let (n, p) = (x.len(), m.len());
     let si = dense::inverse(sigma);
     let s_inv = dense::inverse(s);
@@ -277,7 +286,9 @@ fn gaussian_linear_reference(names: &[&str], x: &[Vec<f64>], y: &[f64], sigma: &
     let marg: Vec<Vec<f64>> = (0..n)
         .map(|i| {
             (0..n)
-                .map(|j| sigma[i][j] + (0..p).map(|k| (0..p).map(|l| x[i][k] * s[k][l] * x[j][l]).sum::<f64>()).sum::<f64>())
+                .map(|j| {
+                    sigma[i][j] + (0..p).map(|k| (0..p).map(|l| x[i][k] * s[k][l] * x[j][l]).sum::<f64>()).sum::<f64>()
+                })
                 .collect()
         })
         .collect();

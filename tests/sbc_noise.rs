@@ -88,8 +88,11 @@ fn poisson_counts_are_calibrated() {
     let rows: Vec<String> = exposure.iter().map(|e| format!("[{e:?}]")).collect();
     let channels = vec!["y"; 8];
     let counts = [3.0, 5.0, 1.0, 7.0, 4.0, 6.0, 2.0, 5.0];
-    std::fs::write(dir.path().join("counts.json"), serde_json::json!({ "values": counts, "channels": channels }).to_string())
-        .unwrap();
+    std::fs::write(
+        dir.path().join("counts.json"),
+        serde_json::json!({ "values": counts, "channels": channels }).to_string(),
+    )
+    .unwrap();
     let text = format!(
         "[model]\ntype = \"linear_gaussian\"\nnames = [\"lambda\"]\ndesign = [{}]\n\n[noise]\ntype = \"poisson\"\n\n\
          [data]\nfile = \"counts.json\"\n\n[prior.lambda]\ntype = \"gamma\"\nshape = 2.0\nrate = 1.0\n\n{SAMPLER}",

@@ -9,8 +9,8 @@
 //! `cargo test --release --test surrogate -- --nocapture` prints the reports and ratios.
 
 use pisces_core::{
-    DataLikelihood, Dataset, DatasetMeta, ForwardModel, ModelError, GaussianNoise, OutputLayout, Posterior, ProductPrior,
-    Sigma, Univariate,
+    DataLikelihood, Dataset, DatasetMeta, ForwardModel, GaussianNoise, GroupValue, ModelError, OutputLayout, Posterior,
+    ProductPrior, Univariate,
 };
 use pisces_harness::{Reference, Setup, Tolerances, check};
 use pisces_models as _;
@@ -145,7 +145,7 @@ const NOISE: [f64; 10] = [0.21, -0.35, 0.08, 0.44, -0.12, -0.27, 0.05, 0.31, -0.
 fn jump_posterior() -> Posterior {
     let values: Vec<f64> = NOISE.iter().map(|e| jump_model(THETA0) - JUMP + e).collect();
     let data = Dataset::new(values, vec!["y".into(); 10], DatasetMeta::default()).unwrap();
-    let noise = GaussianNoise::known(&Sigma::All(SIGMA), &Default::default(), &data).unwrap();
+    let noise = GaussianNoise::known(&GroupValue::All(SIGMA), &Default::default(), &data).unwrap();
     let lik = DataLikelihood::new(Box::new(Jump), Box::new(noise), data, std::path::Path::new("jump")).unwrap();
     let mut tables = BTreeMap::new();
     tables.insert("theta".to_string(), Univariate::Uniform { low: -2.0, high: 2.0 });

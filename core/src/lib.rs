@@ -27,7 +27,9 @@ pub use failures::Failures;
 pub use journal::Journal;
 pub use likelihood::{DataLikelihood, Factored, Likelihood, TargetConfig};
 pub use model::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
-pub use noise::{GaussianNoise, GroupIndex, GroupParam, Groups, NoiseConfig, NoiseModel, NoiseParam, NoiseRole, Sigma};
+pub use noise::{
+    GaussianNoise, GroupIndex, GroupParam, GroupValue, Groups, NoiseConfig, NoiseModel, NoiseParam, NoiseRole,
+};
 pub use posterior::{EvalCounts, Posterior};
 pub use prior::{JointPrior, Prior, PriorTable, ProductPrior, Univariate, build_prior};
 pub use rng::Stream;

@@ -10,7 +10,7 @@
 use super::bad_input;
 use pisces_core::config::{apply_overrides, read_table};
 use pisces_core::{
-    BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, Problem, ProblemConfig, TargetConfig, PriorTable,
+    BuildContext, DataConfig, Error, ModelConfig, NoiseConfig, PriorTable, Problem, ProblemConfig, TargetConfig,
 };
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};

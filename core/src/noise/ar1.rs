@@ -1,7 +1,7 @@
 //! Stationary AR(1) Gaussian errors per group (`ar1`): each group's residuals r = d − g, in
 //! data order, follow r_1 ~ N(0, σ²), r_t | r_{t−1} ~ N(φ r_{t−1}, σ²(1 − φ²)).
 
-use super::{GroupIndex, GroupParam, Groups, NoiseConfig, NoiseModel, NoiseParam, NoiseRole, Sigma};
+use super::{GroupIndex, GroupParam, GroupValue, Groups, NoiseConfig, NoiseModel, NoiseParam, NoiseRole};
 use crate::{BuildContext, Dataset, Error};
 use serde::{Deserialize, Serialize};
 
@@ -15,11 +15,11 @@ pub struct Ar1 {
     #[serde(default)]
     pub groups: Groups,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sigma: Option<Sigma>,
+    pub sigma: Option<GroupValue>,
     #[serde(default)]
     pub relative: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub phi: Option<Sigma>,
+    pub phi: Option<GroupValue>,
 }
 
 #[typetag::serde(name = "ar1")]
@@ -68,7 +68,7 @@ impl Ar1Noise {
 }
 
 /// Known φ per group, each in (−1, 1).
-fn known_phi(phi: &Sigma, groups: &GroupIndex) -> Result<Vec<f64>, Error> {
+fn known_phi(phi: &GroupValue, groups: &GroupIndex) -> Result<Vec<f64>, Error> {
     let v = phi.per_group(&groups.names, "noise.phi")?;
     match v.iter().find(|p| p.is_nan() || p.abs() >= 1.0) {
         Some(p) => Err(Error::config("noise.phi", format!("must be in (−1, 1), got {p}"))),
@@ -188,7 +188,7 @@ mod tests {
     }
 
     fn ar1(groups: &str, phi: Option<f64>) -> Ar1 {
-        Ar1 { groups: Groups::Named(groups.into()), phi: phi.map(Sigma::All), ..Default::default() }
+        Ar1 { groups: Groups::Named(groups.into()), phi: phi.map(GroupValue::All), ..Default::default() }
     }
 
     /// Naive Gauss–Jordan inverse and ln det of a row-major SPD matrix (no pivoting needed).
@@ -274,7 +274,7 @@ mod tests {
         let n = cfg.build(&d, &ctx()).unwrap();
         assert_eq!(n.param_names(), ["s_b", "s_a"]);
         assert_eq!(n.params()[0].role, NoiseRole::RelativeSigma);
-        let known = Ar1 { sigma: Some(Sigma::All(0.5)), ..ar1("all", None) }.build(&d, &ctx()).unwrap();
+        let known = Ar1 { sigma: Some(GroupValue::All(0.5)), ..ar1("all", None) }.build(&d, &ctx()).unwrap();
         assert_eq!(known.param_names(), ["phi"]);
         assert_eq!(known.params()[0].group, None);
     }
@@ -289,7 +289,7 @@ mod tests {
         assert!(n.ln_likelihood(&d.values, &pred, &[1.0, 0.99]).is_finite());
         let e = ar1("all", Some(1.5)).build(&d, &ctx()).unwrap_err().to_string();
         assert!(e.contains("noise.phi") && e.contains("must be in (−1, 1), got 1.5"), "{e}");
-        let both = Ar1 { sigma: Some(Sigma::All(1.0)), relative: true, ..ar1("all", None) };
+        let both = Ar1 { sigma: Some(GroupValue::All(1.0)), relative: true, ..ar1("all", None) };
         assert!(both.build(&d, &ctx()).unwrap_err().to_string().contains("noise.sigma"));
     }
 

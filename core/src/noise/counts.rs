@@ -2,7 +2,7 @@
 //! μ + μ²/r), the prediction being the mean count of each output.
 
 use super::student_t::{is_positive, positive_param};
-use super::{GroupIndex, GroupParam, Groups, NoiseConfig, NoiseModel, NoiseParam, Sigma};
+use super::{GroupIndex, GroupParam, GroupValue, Groups, NoiseConfig, NoiseModel, NoiseParam};
 use crate::{BuildContext, Dataset, Error};
 use serde::{Deserialize, Serialize};
 use statrs::function::gamma::ln_gamma;
@@ -24,7 +24,7 @@ pub struct NegativeBinomial {
     #[serde(default)]
     pub groups: Groups,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dispersion: Option<Sigma>,
+    pub dispersion: Option<GroupValue>,
 }
 
 /// The grouping of Poisson noise: all outputs alike, there being nothing to group.

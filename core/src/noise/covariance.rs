@@ -314,7 +314,7 @@ impl NoiseModel for CovarianceNoise {
 mod tests {
     use super::*;
     use crate::DatasetMeta;
-    use crate::noise::{Ar1, Sigma};
+    use crate::noise::{Ar1, GroupValue};
     use rand_distr::{Distribution, StandardNormal};
 
     /// 3n outputs, channels b, a, a, b, a, a, ...; values and predictions from `seed`.
@@ -354,7 +354,7 @@ mod tests {
         ]);
         let cov = build(CovarianceFiles::PerGroup(files), "per_channel", false, &d).unwrap();
         assert!(cov.param_names().is_empty());
-        let known = |b: f64, a: f64| Some(Sigma::PerGroup(BTreeMap::from([("a".into(), a), ("b".into(), b)])));
+        let known = |b: f64, a: f64| Some(GroupValue::PerGroup(BTreeMap::from([("a".into(), a), ("b".into(), b)])));
         let cfg = Ar1 {
             groups: Groups::Named("per_channel".into()),
             sigma: known(0.7, 1.3),

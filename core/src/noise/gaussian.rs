@@ -1,7 +1,7 @@
 //! Independent Gaussian errors with σ per group: known (`gaussian_known`), estimated
 //! (`gaussian`) or relative to the group's β (`relative`).
 
-use super::{GroupIndex, GroupParam, Groups, NoiseConfig, NoiseModel, NoiseParam, Sigma};
+use super::{GroupIndex, GroupParam, GroupValue, Groups, NoiseConfig, NoiseModel, NoiseParam};
 use crate::{BuildContext, Dataset, Error};
 use serde::{Deserialize, Serialize};
 
@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GaussianKnown {
-    pub sigma: Sigma,
+    pub sigma: GroupValue,
     #[serde(default)]
     pub groups: Groups,
 }
@@ -73,7 +73,7 @@ pub struct GaussianNoise {
 
 impl GaussianNoise {
     /// Known σ per group.
-    pub fn known(sigma: &Sigma, groups: &Groups, data: &Dataset) -> Result<Self, Error> {
+    pub fn known(sigma: &GroupValue, groups: &Groups, data: &Dataset) -> Result<Self, Error> {
         let g = GroupIndex::new(groups, &data.channels)?;
         let sigma = GroupParam::scale(Some(sigma), false, &g, data)?;
         Ok(GaussianNoise { n_groups: g.names.len(), group_of: g.group_of, sigma })
@@ -189,7 +189,10 @@ mod tests {
         let cfg = Relative { groups: Groups::Named("per_channel".into()) };
         let n = cfg.build(&d, &ctx()).unwrap();
         assert_eq!(n.param_names(), vec!["s_tail", "s_head"]);
-        assert_eq!(n.params()[1], NoiseParam { name: "s_head".into(), group: Some("head".into()), role: NoiseRole::RelativeSigma });
+        assert_eq!(
+            n.params()[1],
+            NoiseParam { name: "s_head".into(), group: Some("head".into()), role: NoiseRole::RelativeSigma }
+        );
         let one = Gaussian { groups: Groups::default() }.build(&d, &ctx()).unwrap();
         assert_eq!(one.params(), &[NoiseParam { name: "sigma".into(), group: None, role: NoiseRole::Sigma }]);
         let pred = [0.5, 0.5, 2.5, 0.0];
@@ -237,7 +240,7 @@ mod tests {
         map.insert("t".to_string(), vec!["tail".to_string()]);
         let e = Gaussian { groups: Groups::Explicit(map) }.build(&d, &ctx()).unwrap_err().to_string();
         assert!(e.contains("`head` is in no group"), "{e}");
-        let known = GaussianKnown { sigma: Sigma::All(0.5), groups: Groups::default() }.build(&d, &ctx()).unwrap();
+        let known = GaussianKnown { sigma: GroupValue::All(0.5), groups: Groups::default() }.build(&d, &ctx()).unwrap();
         assert!(known.param_names().is_empty());
     }
 }

@@ -2,7 +2,7 @@
 //! scatter grows with their size (concentrations, rates).
 
 use super::student_t::is_positive as positive;
-use super::{GroupIndex, GroupParam, Groups, NoiseConfig, NoiseModel, NoiseParam, Sigma};
+use super::{GroupIndex, GroupParam, GroupValue, Groups, NoiseConfig, NoiseModel, NoiseParam};
 use crate::{BuildContext, Dataset, Error};
 use serde::{Deserialize, Serialize};
 
@@ -14,7 +14,7 @@ pub struct LogNormal {
     #[serde(default)]
     pub groups: Groups,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sigma: Option<Sigma>,
+    pub sigma: Option<GroupValue>,
 }
 
 #[typetag::serde(name = "log_normal")]

@@ -191,22 +191,22 @@ impl Groups {
     }
 }
 
-/// A known value: one for every group, or one per group (`sigma = 0.1` or
-/// `sigma = { vx = 0.1, vy = 0.2 }`).
+/// A known value of a noise quantity (σ, ν, φ, a dispersion): one for every group, or one
+/// per group (`sigma = 0.1` or `sigma = { vx = 0.1, vy = 0.2 }`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
-pub enum Sigma {
+pub enum GroupValue {
     All(f64),
     PerGroup(BTreeMap<String, f64>),
 }
 
-impl Sigma {
+impl GroupValue {
     /// The value of every group, in `groups` order; `field` (e.g. `noise.sigma`) names a
     /// missing group in the message.
     pub fn per_group(&self, groups: &[String], field: &str) -> Result<Vec<f64>, Error> {
         match self {
-            Sigma::All(v) => Ok(vec![*v; groups.len()]),
-            Sigma::PerGroup(map) => {
+            GroupValue::All(v) => Ok(vec![*v; groups.len()]),
+            GroupValue::PerGroup(map) => {
                 if let Some(extra) = map.keys().find(|k| !groups.contains(k)) {
                     return Err(Error::config(
                         format!("{field}.{extra}"),
@@ -282,7 +282,12 @@ impl GroupParam {
 
     /// A scale σ: known (`sigma` given, each finite and > 0), estimated as `sigma`, or with
     /// `relative` estimated as `s` with σ = s·β, β from the data set's `meta.beta`.
-    pub fn scale(sigma: Option<&Sigma>, relative: bool, groups: &GroupIndex, data: &Dataset) -> Result<Self, Error> {
+    pub fn scale(
+        sigma: Option<&GroupValue>,
+        relative: bool,
+        groups: &GroupIndex,
+        data: &Dataset,
+    ) -> Result<Self, Error> {
         match (sigma, relative) {
             (Some(_), true) => Err(Error::config(
                 "noise.sigma",

@@ -1,7 +1,7 @@
 //! Independent Student-t errors with scale σ and degrees of freedom ν per group: heavy
 //! tails, so that a few outliers do not drag the fit (ν → ∞ is the Gaussian).
 
-use super::{GroupIndex, GroupParam, Groups, NoiseConfig, NoiseModel, NoiseParam, NoiseRole, Sigma};
+use super::{GroupIndex, GroupParam, GroupValue, Groups, NoiseConfig, NoiseModel, NoiseParam, NoiseRole};
 use crate::{BuildContext, Dataset, Error};
 use serde::{Deserialize, Serialize};
 use statrs::function::gamma::ln_gamma;
@@ -15,11 +15,11 @@ pub struct StudentT {
     #[serde(default)]
     pub groups: Groups,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sigma: Option<Sigma>,
+    pub sigma: Option<GroupValue>,
     #[serde(default)]
     pub relative: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub nu: Option<Sigma>,
+    pub nu: Option<GroupValue>,
 }
 
 #[typetag::serde(name = "student_t")]
@@ -35,7 +35,7 @@ impl NoiseConfig for StudentT {
 /// A positive per-group quantity (ν, a dispersion): known from `value`, each finite and
 /// > 0 (else an error on `noise.BASE`), or estimated as `BASE`/`BASE_GROUP`, shown as `symbol`.
 pub(super) fn positive_param(
-    value: Option<&Sigma>,
+    value: Option<&GroupValue>,
     base: &str,
     symbol: &str,
     groups: &GroupIndex,

@@ -70,10 +70,16 @@ fn own_noise_model_runs_through_the_pisces_command_line() {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("logistic.toml"))
         .unwrap()
         .replace("type = \"relative\"\ngroups = \"all\"", "type = \"laplace\"")
-        .replace("[prior.s]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5", "[prior.b]\ntype = \"uniform\"\nlow = 0.0\nhigh = 10.0");
+        .replace(
+            "[prior.s]\ntype = \"uniform\"\nlow = 0.0\nhigh = 0.5",
+            "[prior.b]\ntype = \"uniform\"\nlow = 0.0\nhigh = 10.0",
+        );
     assert!(text.contains("laplace") && text.contains("prior.b"), "{text}");
     std::fs::write(dir.path().join("laplace.toml"), text).unwrap();
-    let o = my_pisces(dir.path(), &["synth", "laplace.toml", "--noise-param", "b=2", "--seed", "5", "-q", "--out", "logistic.json"]);
+    let o = my_pisces(
+        dir.path(),
+        &["synth", "laplace.toml", "--noise-param", "b=2", "--seed", "5", "-q", "--out", "logistic.json"],
+    );
     ok(&o);
     ok(&my_pisces(dir.path(), &["run", "laplace.toml", "--out", "run", "--quiet", "--threads", "1"]));
     let s: serde_json::Value =
@@ -84,7 +90,9 @@ fn own_noise_model_runs_through_the_pisces_command_line() {
     assert!((mean("b") - 2.0).abs() < 1.2, "b: {}", mean("b"));
     assert!((mean("K") - 50.0).abs() < 5.0, "K: {}", mean("K"));
     // A bad known scale is bad input naming the field.
-    let bad = std::fs::read_to_string(dir.path().join("laplace.toml")).unwrap().replace("type = \"laplace\"", "type = \"laplace\"\nb = -1.0");
+    let bad = std::fs::read_to_string(dir.path().join("laplace.toml"))
+        .unwrap()
+        .replace("type = \"laplace\"", "type = \"laplace\"\nb = -1.0");
     std::fs::write(dir.path().join("bad.toml"), bad).unwrap();
     let o = my_pisces(dir.path(), &["run", "bad.toml", "--out", "bad", "--quiet"]);
     let err = String::from_utf8_lossy(&o.stderr);

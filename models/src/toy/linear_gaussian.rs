@@ -293,7 +293,8 @@ pub fn analytic_posterior(
 pub fn known_sigmas(noise: &GaussianKnown, channels: &[String]) -> Result<Vec<f64>, ModelError> {
     let (names, group_of) =
         noise.groups.assign(channels).map_err(|e| ModelError::config("noise.groups", e.to_string()))?;
-    let per_group = noise.sigma.per_group(&names, "noise.sigma").map_err(|e| ModelError::config("noise", e.to_string()))?;
+    let per_group =
+        noise.sigma.per_group(&names, "noise.sigma").map_err(|e| ModelError::config("noise", e.to_string()))?;
     Ok(group_of.into_iter().map(|g| per_group[g]).collect())
 }
 
@@ -306,7 +307,8 @@ pub fn analytic_from_config(table: &toml::Table, ctx: &BuildContext) -> Result<s
         "polynomial" => section::<super::polynomial::PolynomialConfig>(table, "model")?.build_linear()?,
         other => return Err(ModelError::config("model.type", format!("`{other}` is not a linear-Gaussian model"))),
     };
-    let mut noise = table.get("noise").and_then(|n| n.as_table()).cloned().ok_or_else(|| ModelError::config("noise", "missing"))?;
+    let mut noise =
+        table.get("noise").and_then(|n| n.as_table()).cloned().ok_or_else(|| ModelError::config("noise", "missing"))?;
     if noise.remove("type").as_ref().and_then(|t| t.as_str()) != Some("gaussian_known") {
         return Err(ModelError::config("noise", "the analytic posterior needs `type = \"gaussian_known\"` noise"));
     }
