@@ -117,7 +117,17 @@ fn piece(key: &str, table: &PriorTable, names: &[String], ctx: &BuildContext) ->
             joint_block(j, ctx).map_err(err)?
         }
     };
-    check_listed(&params, names).map_err(err)?;
+    match (check_listed(&params, names), table) {
+        // All of an earlier run's parameters, none listed: say what the run holds.
+        (Err(reason), PriorTable::Joint(JointPrior::FromRun { run, parameters: None, .. })) => {
+            return Err(err(format!(
+                "run {} holds parameters {} (all taken, as `parameters` is not given): {reason}",
+                run.display(),
+                params.join(", ")
+            )));
+        }
+        (checked, _) => checked.map_err(err)?,
+    }
     Ok(Piece { key: key.to_string(), params, block })
 }
 

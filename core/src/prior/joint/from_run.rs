@@ -373,6 +373,7 @@ mod tests {
         // Default parameters: all of the run's, c included, which this problem lacks.
         let e = refusal("[prior.fit]\ntype = \"from_run\"\nrun = \"runs/first\"\n", &["a", "b"]);
         assert!(e.contains("`c` is not a parameter of the problem"), "{e}");
+        assert!(e.contains("run runs/first holds parameters a, b, c (all taken"), "{e}");
         std::fs::write(dir.path().join("runs/first/samples.csv"), "a,b\n1,2\n").unwrap();
         let e = refusal(&from_run(""), &["a", "b"]);
         assert!(e.contains("the columns must be parameters, then `ln_likelihood,ln_prior`"), "{e}");
