@@ -8,8 +8,11 @@
 //! AR(1) run checked against the posterior that ignores the correlation must fail.
 //!
 //! Tolerances: moments within 4 Monte Carlo standard errors (batch means, harness/src/lib.rs);
-//! ln Z within 0.1 (TMCMC's ln Z se at N = 2000 on these 1–2-D problems is 0.02–0.04, so
-//! 0.1 is 2.5–5 se). Every reference is computed here, independently of the code under test:
+//! ln Z within 0.1. At N = 2000 TMCMC's reported ln Z se on these problems is 0.03–0.055
+//! (the AR(1) line, whose posterior is 20× narrower than its prior, the largest), so 0.1
+//! would be as little as 1.8 se: the runs use N = 6000, where the se is 0.6× that
+//! (0.015–0.032) and 0.1 is at least 3 se; the check also requires the error within 4
+//! reported se. Every reference is computed here, independently of the code under test:
 //! closed forms, dense linear algebra written out below, or midpoint quadrature on a grid
 //! fine enough that its error (checked by halving the cell size once, 1e-5 in ln Z) is
 //! far below the tolerance. `cargo test --release --test likelihoods -- --nocapture` prints
@@ -20,7 +23,7 @@ use pisces_models as _;
 use std::fmt::Write as _;
 use std::path::Path;
 
-const TMCMC: &str = "[sampler]\ntype = \"tmcmc\"\nsamples = 2000\nseed = 1\n";
+const TMCMC: &str = "[sampler]\ntype = \"tmcmc\"\nsamples = 6000\nseed = 1\n";
 const SURROGATE: &str = "sampler.surrogate={}";
 
 fn ln_gamma(x: f64) -> f64 {
@@ -29,19 +32,27 @@ fn ln_gamma(x: f64) -> f64 {
 
 /// Run `setup`'s sampler and check it with ln Z within 0.1.
 fn run_checked(s: &Setup) -> Report {
+    run_checked_with(s).0
+}
+
+/// [`run_checked`], and the run's ln Z with its reported se.
+fn run_checked_with(s: &Setup) -> (Report, Option<(f64, f64)>) {
     let result = s.run();
     let mut tol = Tolerances::for_sampler(&result);
     tol.log_evidence = 0.1;
     let r = check(&s.label, &result, &s.reference, &tol);
     println!("{r}");
-    r
+    (r, result.log_evidence.as_ref().map(|e| (e.value, e.std_error)))
 }
 
 /// Both samplers on one problem: default TMCMC and TMCMC with the surrogate.
 fn both(label: &str, toml: &str, dir: &Path, reference: &Reference) {
     for (name, sets) in [("tmcmc", vec![]), ("surrogate", vec![SURROGATE])] {
         let s = Setup::with_reference(&format!("{label} ({name})"), toml, dir, &sets, reference.clone());
-        run_checked(&s).assert_passed();
+        let (report, ln_z) = run_checked_with(&s);
+        report.assert_passed();
+        let ((z, se), exact) = (ln_z.expect("TMCMC estimates ln Z"), reference.log_evidence.unwrap());
+        assert!((z - exact).abs() <= 4.0 * se, "{}: ln Z {z} ± {se} vs exact {exact}", s.label);
     }
 }
 
@@ -390,7 +401,8 @@ fn multivariate_normal_prior_on_linear_gaussian() {
     let exact = gaussian_linear_reference(&["a", "b"], &x, &y, &noise, &m, &s);
     let prior = "prior={ ab = { type = \"multivariate_normal\", parameters = [\"a\", \"b\"], mean = [0.5, -0.2], \
                  covariance = [[1.0, 0.8], [0.8, 1.0]] } }";
-    for (name, sets) in [("tmcmc", vec![prior]), ("surrogate", vec![prior, SURROGATE])] {
+    let n = "sampler.samples=6000";
+    for (name, sets) in [("tmcmc", vec![prior, n]), ("surrogate", vec![prior, n, SURROGATE])] {
         let s = Setup::with_reference(&format!("mvn prior ({name})"), &text, &toy, &sets, exact.clone());
         run_checked(&s).assert_passed();
     }
