@@ -154,7 +154,12 @@ impl LoadedConfig {
                             self.file.display()
                         )));
                     }
-                    let u: PriorTable = self.value(&format!("prior.{name}"), v)?;
+                    // Each kind deserialized as itself, so that messages locate the key.
+                    let field = format!("prior.{name}");
+                    let u = match v.get("type").and_then(|t| t.as_str()) {
+                        Some(t) if PriorTable::is_joint_type(t) => PriorTable::Joint(self.value(&field, v)?),
+                        _ => PriorTable::Univariate(self.value(&field, v)?),
+                    };
                     prior.insert(name.clone(), u);
                 }
             }

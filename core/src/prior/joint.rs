@@ -34,11 +34,18 @@ pub enum PriorTable {
 /// `type`s of the joint priors.
 const JOINT_TYPES: [&str; 2] = ["multivariate_normal", "from_run"];
 
+impl PriorTable {
+    /// Whether a table of this `type` is a joint prior (else a one-dimensional family).
+    pub fn is_joint_type(ty: &str) -> bool {
+        JOINT_TYPES.contains(&ty)
+    }
+}
+
 impl<'de> Deserialize<'de> for PriorTable {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         use serde::de::Error as _;
         let table = toml::Table::deserialize(d)?;
-        let joint = table.get("type").and_then(|t| t.as_str()).is_some_and(|t| JOINT_TYPES.contains(&t));
+        let joint = table.get("type").and_then(|t| t.as_str()).is_some_and(PriorTable::is_joint_type);
         let value = toml::Value::Table(table);
         if joint {
             value.try_into().map(PriorTable::Joint).map_err(|e: toml::de::Error| D::Error::custom(e.message()))
