@@ -27,7 +27,7 @@ use crate::diagnostics::ess_single;
 use crate::linalg::{Cholesky, mean_cov, mean_var};
 use crate::sampler::{LogEvidence, SampleSet, SamplerError};
 use pisces_core::Posterior;
-use pisces_core::rng::{STAGE_STREAM, stream};
+use pisces_core::rng::{BRIDGE_STREAM, stream};
 use serde::{Deserialize, Serialize};
 
 /// A bridge-sampling estimate with the numbers behind it.
@@ -146,7 +146,7 @@ pub fn bridge_sampling_detailed(
     // Proposal half.
     let n1 = l1.len();
     let n2 = n1;
-    let mut rng = stream(seed, 0, STAGE_STREAM);
+    let mut rng = stream(seed, 0, BRIDGE_STREAM);
     let draws: Vec<Vec<f64>> = (0..n2).map(|_| q.sample(&mu, &mut rng)).collect();
     let ln_prior: Vec<f64> =
         draws.iter().map(|x| if post.in_support(x) { post.ln_prior(x) } else { f64::NEG_INFINITY }).collect();

@@ -22,7 +22,7 @@ use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, Sa
 use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
 use pisces_core::batch::par_map_mut;
-use pisces_core::rng::{STAGE_STREAM, Stream, stream};
+use pisces_core::rng::{INIT_STAGE, STAGE_STREAM, Stream, stream};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
@@ -30,9 +30,6 @@ use serde::{Deserialize, Serialize};
 /// (Roberts & Rosenthal 2009; C₀ the prior covariance): it keeps a chain moving when the
 /// adapted covariance has collapsed during the transient from its prior starting point.
 const SAFE_WEIGHT: f64 = 0.05;
-
-/// Stage key of the streams used to pick starting points.
-const INIT_STAGE: u64 = u64::MAX - 1;
 
 /// Options of the `metropolis` sampler (`[sampler] type = "metropolis"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -243,7 +243,9 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
         SbcError::Invalid(m) => bad_input(format!("{}: --draws: {m}", file.display())),
         other => anyhow::Error::new(other),
     })?;
-    simulator.check_prior(&mut pisces_core::rng::stream(seed, u64::MAX, 0), 1000).map_err(|e| invalid(&file, e))?;
+    simulator
+        .check_prior(&mut pisces_core::rng::stream(seed, pisces_core::rng::PRIOR_CHECK_STAGE, 0), 1000)
+        .map_err(|e| invalid(&file, e))?;
     let bins = args.bins.unwrap_or_else(|| engine::default_bins(args.replicates as usize, args.draws));
     engine::check_bins(bins, args.draws).map_err(|e| bad_input(format!("--bins: {e}")))?;
 

@@ -168,11 +168,8 @@ mod tests {
     use super::*;
     use crate::DatasetMeta;
     use crate::noise::GaussianNoise;
+    use crate::noise::testing::ctx;
     use rand_distr::{Distribution, StandardNormal};
-
-    fn ctx() -> BuildContext {
-        BuildContext::new(".")
-    }
 
     /// 3n outputs, channels b, a, a, b, a, a, ... (group `b` first: per_channel keeps the
     /// order of first appearance), values and predictions from `seed`.

@@ -184,15 +184,8 @@ mod tests {
     use super::*;
     use crate::DatasetMeta;
     use crate::noise::NoiseRole;
+    use crate::noise::testing::{ctx, parse};
     use statrs::distribution::{Discrete, NegativeBinomial as NbRef, Poisson as PoissonRef};
-
-    fn ctx() -> BuildContext {
-        BuildContext::new(".")
-    }
-
-    fn parse(toml: &str) -> Result<Box<dyn NoiseConfig>, toml::de::Error> {
-        toml::from_str::<Box<dyn NoiseConfig>>(toml)
-    }
 
     fn data() -> Dataset {
         let ch = ["a", "b", "a", "b", "a"].map(String::from).to_vec();

@@ -169,11 +169,8 @@ mod tests {
     use super::*;
     use crate::DatasetMeta;
     use crate::noise::NoiseRole;
+    use crate::noise::testing::ctx;
     use std::collections::BTreeMap;
-
-    fn ctx() -> BuildContext {
-        BuildContext::new(".")
-    }
 
     fn data() -> Dataset {
         let mut meta = DatasetMeta::default();

@@ -103,15 +103,8 @@ mod tests {
     use super::*;
     use crate::DatasetMeta;
     use crate::noise::NoiseRole;
+    use crate::noise::testing::{ctx, parse};
     use statrs::distribution::{Continuous, LogNormal as LogNormalRef};
-
-    fn ctx() -> BuildContext {
-        BuildContext::new(".")
-    }
-
-    fn parse(toml: &str) -> Result<Box<dyn NoiseConfig>, toml::de::Error> {
-        toml::from_str::<Box<dyn NoiseConfig>>(toml)
-    }
 
     fn data() -> Dataset {
         let ch = ["a", "b", "a", "b"].map(String::from).to_vec();

@@ -13,6 +13,9 @@ mod gaussian;
 mod log_normal;
 mod student_t;
 
+#[cfg(test)]
+mod testing;
+
 pub use ar1::{Ar1, Ar1Noise};
 pub use counts::{NegativeBinomial, NegativeBinomialNoise, Poisson, PoissonNoise};
 pub use covariance::{CovarianceFiles, CovarianceNoise, Factor, GaussianCovariance};

@@ -148,11 +148,8 @@ impl NoiseModel for StudentTNoise {
 mod tests {
     use super::*;
     use crate::DatasetMeta;
+    use crate::noise::testing::{ctx, parse};
     use statrs::distribution::{Continuous, StudentsT};
-
-    fn ctx() -> BuildContext {
-        BuildContext::new(".")
-    }
 
     fn data() -> Dataset {
         let mut meta = DatasetMeta::default();
@@ -160,10 +157,6 @@ mod tests {
         meta.beta.insert("b".into(), 0.5);
         let ch = ["a", "b", "a", "b", "a"].map(String::from).to_vec();
         Dataset::new(vec![1.0, -0.5, 3.0, 0.25, -2.0], ch, meta).unwrap()
-    }
-
-    fn parse(toml: &str) -> Result<Box<dyn NoiseConfig>, toml::de::Error> {
-        toml::from_str::<Box<dyn NoiseConfig>>(toml)
     }
 
     /// Σ_k statrs' ln pdf of t(ν_{c(k)}) at location g_k, scale σ_{c(k)}.

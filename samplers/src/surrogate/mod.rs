@@ -50,8 +50,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// The chain index of a stage's correction draws (below TMCMC's `STAGE_STREAM`).
-pub const CORRECTION_STREAM: u64 = u64::MAX - 1;
+pub use pisces_core::rng::CORRECTION_STREAM;
 /// A correction with fewer effective samples than this, after every refinement, fails the run.
 pub const MIN_CORRECTION_ESS: f64 = 50.0;
 /// Most exact-run batches per stage (a stage that needs more goes on, and the next one refines).
