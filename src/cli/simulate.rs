@@ -33,7 +33,7 @@ pub struct Args {
     /// Configuration file (TOML) with a `[model]` table of `type = "swimmer"`.
     pub config: PathBuf,
     /// Output directory (created if missing; files in it are overwritten).
-    #[arg(long)]
+    #[arg(long, short)]
     pub out: PathBuf,
     #[command(flatten)]
     pub overrides: Overrides,

@@ -32,14 +32,14 @@ pub struct Args {
     /// whose parameters are all given by --noise-param (or that has none, e.g. Poisson).
     #[arg(long, allow_hyphen_values = true)]
     pub noise: Option<f64>,
-    /// Seed of the noise (stream (seed, 0, 0)).
-    #[arg(long, default_value_t = 1)]
+    /// Seed of the noise (stream (seed, 0, 0)); 0 to 2^63 − 1, as for `run`.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
     pub seed: u64,
     /// Output file, `.json` or `.csv` (`-`: JSON on standard output). Default: the
     /// configuration's `[data] file` (resolved relative to the configuration file). An
     /// existing file is refused without --force; a symbolic link, FIFO or device is written
     /// through.
-    #[arg(long)]
+    #[arg(long, short)]
     pub out: Option<PathBuf>,
     /// Overwrite an existing output file.
     #[arg(long)]
@@ -49,9 +49,8 @@ pub struct Args {
     /// notes: scales follow --noise).
     #[arg(long = "noise-param", value_name = "NAME=VALUE")]
     pub noise_params: Vec<String>,
-    /// Override a configuration field before building, e.g. `--set model.T=4` (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
+    #[command(flatten)]
+    pub overrides: super::config::Overrides,
     /// Free-text description stored in the data set (default: names the command).
     #[arg(long)]
     pub description: Option<String>,
@@ -271,7 +270,7 @@ fn data_file_of(config: &Path, sets: &[String]) -> anyhow::Result<PathBuf> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let out = match &args.out {
         Some(p) => p.clone(),
-        None => data_file_of(&args.config, &args.sets)?,
+        None => data_file_of(&args.config, &args.overrides.set)?,
     };
     let description = args.description.clone().unwrap_or_else(|| {
         let mut d = format!("pisces synth {}", args.config.display());
@@ -279,7 +278,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             d.push_str(&format!(" --noise {g}"));
         }
         d.push_str(&format!(" --seed {}", args.seed));
-        for s in &args.sets {
+        for s in &args.overrides.set {
             d.push_str(&format!(" --set {s}"));
         }
         for p in &args.noise_params {
@@ -299,7 +298,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         )));
     }
-    let syn = synthesize(&args.config, &args.sets, args.noise, args.seed, &args.noise_params, &description)?;
+    let syn = synthesize(&args.config, &args.overrides.set, args.noise, args.seed, &args.noise_params, &description)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty() && !stdout) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

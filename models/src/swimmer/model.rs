@@ -55,14 +55,8 @@ impl FluidConfig for BrinkmanletConfig {
         vec![self.alpha, self.delta]
     }
     fn build(&self, values: &[f64]) -> Result<Box<dyn FluidKernel>, ModelError> {
-        let (alpha, delta) = (values[0], values[1]);
-        if !(alpha.is_finite() && alpha >= 0.0) {
-            return Err(ModelError::config("alpha", format!("must be finite and >= 0, got {alpha}")));
-        }
-        if !(delta.is_finite() && delta > 0.0) {
-            return Err(ModelError::config("delta", format!("must be finite and > 0, got {delta}")));
-        }
-        Ok(Box::new(Brinkmanlet::new(alpha, delta)?))
+        // Brinkmanlet::new validates α and δ (the one place their ranges are stated).
+        Ok(Box::new(Brinkmanlet::new(values[0], values[1])?))
     }
     fn clone_box(&self) -> Box<dyn FluidConfig> {
         Box::new(self.clone())

@@ -117,7 +117,7 @@ fn sorted_edges(mut e: Vec<f64>, lo: f64, hi: f64) -> Vec<f64> {
     e.retain(|&x| x > lo && x < hi);
     e.push(lo);
     e.push(hi);
-    e.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    e.sort_by(f64::total_cmp);
     e.dedup();
     e
 }
