@@ -13,6 +13,7 @@ pub mod failures;
 pub mod file;
 pub mod journal;
 pub mod likelihood;
+pub mod math;
 pub mod model;
 pub mod noise;
 pub mod posterior;

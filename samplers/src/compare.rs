@@ -95,8 +95,7 @@ pub fn compare(candidates: &[Candidate]) -> Result<Comparison, SamplerError> {
     }
     let prior: Vec<f64> = candidates.iter().map(|c| c.prior_probability / total).collect();
     let logits: Vec<f64> = candidates.iter().zip(&prior).map(|(c, p)| c.log_evidence.value + p.ln()).collect();
-    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let norm = max + logits.iter().map(|l| (l - max).exp()).sum::<f64>().ln();
+    let norm = pisces_core::math::log_sum_exp(&logits);
     let post: Vec<f64> = logits.iter().map(|l| (l - norm).exp()).collect();
     let best = (0..candidates.len()).fold(0, |b, i| if logits[i] > logits[b] { i } else { b });
     let zb = candidates[best].log_evidence;

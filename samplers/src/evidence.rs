@@ -27,6 +27,7 @@ use crate::diagnostics::ess_single;
 use crate::linalg::{Cholesky, mean_cov, mean_var};
 use crate::sampler::{LogEvidence, SampleSet, SamplerError};
 use pisces_core::Posterior;
+use pisces_core::math::log_sum_exp;
 use pisces_core::rng::{BRIDGE_STREAM, stream};
 use serde::{Deserialize, Serialize};
 
@@ -60,14 +61,6 @@ fn log_add(a: f64, b: f64) -> f64 {
     m + ((a - m).exp() + (b - m).exp()).ln()
 }
 
-fn log_sum_exp(v: impl Iterator<Item = f64> + Clone) -> f64 {
-    let m = v.clone().fold(f64::NEG_INFINITY, f64::max);
-    if m == f64::NEG_INFINITY {
-        return m;
-    }
-    m + v.map(|x| (x - m).exp()).sum::<f64>().ln()
-}
-
 /// The optimal bridge (Meng & Wong 1996) between unnormalised densities p̃₁ and p̃₂: ln(Z₁/Z₂)
 /// from l = ln p̃₁ − ln p̃₂ at n₁ draws from p₁ (`l1`) and n₂ draws from p₂ (`l2`; −∞ where
 /// p̃₁ = 0), with s₁ = n₁/(n₁+n₂), s₂ = n₂/(n₁+n₂):
@@ -84,8 +77,9 @@ pub(crate) fn optimal_bridge(l1: &[f64], l2: &[f64]) -> Option<(f64, usize)> {
     let (ln_s1, ln_s2) = ((n1 as f64 / (n1 + n2) as f64).ln(), (n2 as f64 / (n1 + n2) as f64).ln());
     let mut ln_r = 0.0;
     for it in 1..=10_000 {
-        let num = log_sum_exp(a2.iter().map(|&a| a - log_add(ln_s1 + a, ln_s2 + ln_r))) - (n2 as f64).ln();
-        let den = log_sum_exp(a1.iter().map(|&a| -log_add(ln_s1 + a, ln_s2 + ln_r))) - (n1 as f64).ln();
+        let num: Vec<f64> = a2.iter().map(|&a| a - log_add(ln_s1 + a, ln_s2 + ln_r)).collect();
+        let den: Vec<f64> = a1.iter().map(|&a| -log_add(ln_s1 + a, ln_s2 + ln_r)).collect();
+        let (num, den) = (log_sum_exp(&num) - (n2 as f64).ln(), log_sum_exp(&den) - (n1 as f64).ln());
         let next = num - den;
         if !next.is_finite() {
             return None;

@@ -18,6 +18,7 @@
 use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
 use crate::linalg::{Cholesky, mean_cov};
 use crate::mh;
+use crate::mh::OPTIMAL_RW_SCALE;
 use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
@@ -192,7 +193,7 @@ pub struct MetropolisDiagnostics {
 /// The proposal covariance λ·(2.38²/d)·C; C is taken from the history once it holds
 /// `max(20, 2d)` points, and otherwise stays what it was (the prior covariance at first).
 fn proposal_cov(ch: &mut ChainState, d: usize) -> Vec<f64> {
-    let s = ch.ln_scale.exp() * 2.38 * 2.38 / d as f64;
+    let s = ch.ln_scale.exp() * OPTIMAL_RW_SCALE * OPTIMAL_RW_SCALE / d as f64;
     if ch.hist_n as usize >= (2 * d).max(20) {
         let n1 = ch.hist_n as f64 - 1.0;
         for (b, m) in ch.base_cov.iter_mut().zip(&ch.hist_m2) {
@@ -438,7 +439,11 @@ impl Sampler for Metropolis {
             iteration: st.iteration,
             burn_in: start < o.burn_in,
             acceptance: outs.iter().map(|b| b.accepted as f64 / b.proposed.max(1) as f64).collect(),
-            scale: st.chains.iter().map(|c| c.ln_scale.exp() * 2.38 * 2.38 / post.dim() as f64).collect(),
+            scale: st
+                .chains
+                .iter()
+                .map(|c| c.ln_scale.exp() * OPTIMAL_RW_SCALE * OPTIMAL_RW_SCALE / post.dim() as f64)
+                .collect(),
             evaluations: spent.evaluations,
             failures: spent.failures,
         };

@@ -7,6 +7,11 @@
 use crate::target::{Target, ln_likelihood_where};
 use pisces_core::batch::par_map_mut;
 
+/// The random-walk scale 2.38/√d of a d-dimensional Gaussian target's optimal Metropolis
+/// proposal (Gelman, Roberts & Gilks 1996: acceptance near 0.23 as d grows); TMCMC's
+/// random-walk kernel and adaptive Metropolis start from (2.38²/d)·Σ.
+pub const OPTIMAL_RW_SCALE: f64 = 2.38;
+
 /// A chain as the step sees it: its current point.
 pub(crate) trait Chain: Send {
     /// (θ, ln L(θ), ln prior(θ)), which an accepted move replaces.

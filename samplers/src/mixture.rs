@@ -76,11 +76,7 @@ impl Mixture {
         }
         let terms: Vec<f64> =
             (0..self.len()).map(|k| self.weights[k].ln() + self.chols[k].mvn_ln_pdf(&self.means[k], x)).collect();
-        let max = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        if !max.is_finite() {
-            return max;
-        }
-        max + terms.iter().map(|t| (t - max).exp()).sum::<f64>().ln()
+        pisces_core::math::log_sum_exp(&terms)
     }
 
     /// A draw and the component it came from. With one component it takes d normals from

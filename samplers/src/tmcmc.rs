@@ -66,6 +66,7 @@
 use crate::diagnostics::weight_stats;
 use crate::linalg::{Cholesky, mean, weighted_mean_cov};
 use crate::mh;
+use crate::mh::OPTIMAL_RW_SCALE;
 use crate::mixture::Mixture;
 use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
 use crate::surrogate::SurrogateOptions;
@@ -407,7 +408,11 @@ impl Tmcmc {
                 }
                 Kernel::Adaptive => {
                     let ind = Cholesky::new_regularised(&scaled(o.independent_inflation), d, scale);
-                    let rw = Cholesky::new_regularised(&scaled(b * b * 2.38 * 2.38 / d as f64), d, scale);
+                    let rw = Cholesky::new_regularised(
+                        &scaled(b * b * OPTIMAL_RW_SCALE * OPTIMAL_RW_SCALE / d as f64),
+                        d,
+                        scale,
+                    );
                     let jitter = ind.jitter.max(rw.jitter);
                     let mut proposal = Mixture::single(mean, ind);
                     if lookahead {

@@ -226,11 +226,7 @@ impl Likelihood for GaussianMixture {
             return Err(ModelError::Dimension { expected: self.dim(), got: theta.len() });
         }
         let terms: Vec<f64> = (0..self.weights.len()).map(|k| self.ln_component(k, theta)).collect();
-        let top = terms.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        if top == f64::NEG_INFINITY {
-            return Ok(top);
-        }
-        Ok(top + terms.iter().map(|t| (t - top).exp()).sum::<f64>().ln())
+        Ok(pisces_core::math::log_sum_exp(&terms))
     }
 }
 

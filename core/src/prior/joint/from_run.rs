@@ -5,8 +5,9 @@
 
 use super::RunFit;
 use super::block::Block;
-use super::mvn::{Mixture, Mvn, log_sum_exp};
+use super::mvn::{Mixture, Mvn};
 use crate::BuildContext;
+use crate::math::log_sum_exp;
 use rand::RngExt;
 use std::path::Path;
 

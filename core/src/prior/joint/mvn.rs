@@ -1,5 +1,6 @@
 //! Multivariate normal densities (Cholesky factor of the covariance) and mixtures of them.
 
+use crate::math::log_sum_exp;
 use crate::rng::Stream;
 use rand::RngExt;
 use rand_distr::Distribution;
@@ -93,12 +94,6 @@ impl Mixture {
         });
         self.components[k.unwrap_or(self.components.len() - 1)].sample(rng)
     }
-}
-
-/// ln Σ exp(t), −∞ when every term is.
-pub(super) fn log_sum_exp(t: &[f64]) -> f64 {
-    let m = t.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if m == f64::NEG_INFINITY { m } else { m + t.iter().map(|v| (v - m).exp()).sum::<f64>().ln() }
 }
 
 /// The normal of a `multivariate_normal` table, or why it is refused.
