@@ -37,28 +37,35 @@ pub struct StagePlot {
 /// The series of a run's per-step records (`summary.json` `steps`): q, the acceptance rate
 /// (Metropolis: the mean over chains) and ln S, against the step's number.
 pub fn from_steps(steps: &[StepRecord]) -> Vec<Series> {
-    let pick = |value: fn(&StepRecord) -> Option<f64>| -> Vec<(f64, f64)> {
-        steps.iter().filter_map(|s| Some((s.index()? as f64, value(s).filter(|v| v.is_finite())?))).collect()
+    // A surrogate run's exact correction moves no sample and its ln S is ln mean w, not a
+    // stage's: drawn as a stage, it was a drop to acceptance 0 and ln S ≈ 0.
+    let is_correction = |s: &StepRecord| matches!(s, StepRecord::Surrogate(x) if x.kind == "correction");
+    let pick = |value: fn(&StepRecord) -> Option<f64>, stages_only: bool| -> Vec<(f64, f64)> {
+        steps
+            .iter()
+            .filter(|s| !(stages_only && is_correction(s)))
+            .filter_map(|s| Some((s.index()? as f64, value(s).filter(|v| v.is_finite())?)))
+            .collect()
     };
     vec![
         Series {
             title: "tempering exponent".into(),
             y_label: "q_j".into(),
-            points: pick(StepRecord::q).into_iter().filter(|p| p.1 > 0.0).collect(),
+            points: pick(StepRecord::q, false).into_iter().filter(|p| p.1 > 0.0).collect(),
             log_scale: true,
             y_range: None,
         },
         Series {
             title: "acceptance rate".into(),
             y_label: "accepted / proposed".into(),
-            points: pick(StepRecord::acceptance),
+            points: pick(StepRecord::acceptance, true),
             log_scale: false,
             y_range: Some((0.0, 1.0)),
         },
         Series {
             title: "log mean weight".into(),
             y_label: "ln S_j".into(),
-            points: pick(StepRecord::ln_s),
+            points: pick(StepRecord::ln_s, true),
             log_scale: false,
             y_range: None,
         },
@@ -194,6 +201,7 @@ fn log_label(v: &f64) -> String {
 mod tests {
     use super::*;
     use pisces_samplers::metropolis::MetropolisBlock;
+    use pisces_samplers::surrogate::SurrogateStage;
     use pisces_samplers::tmcmc::TmcmcStage;
 
     #[test]
@@ -208,5 +216,37 @@ mod tests {
         let m = from_steps(&[StepRecord::Metropolis(block)]);
         assert_eq!(m.len(), 1);
         assert!((m[0].points[0].1 - 0.3).abs() < 1e-12);
+    }
+
+    /// A surrogate run's correction step keeps its q but is not drawn as a stage's
+    /// acceptance (0) and ln S (ln mean w).
+    #[test]
+    fn a_surrogate_correction_is_not_a_stage() {
+        let step = |stage, kind: &str, acceptance, ln_s| {
+            StepRecord::Surrogate(SurrogateStage {
+                stage,
+                kind: kind.into(),
+                q: 1.0,
+                ln_s,
+                log_evidence: -3.0,
+                acceptance,
+                exact_runs: 0,
+                exact_runs_total: 0,
+                exact_failures: 0,
+                training_runs: 10,
+                emulator_calls: 0,
+                error_bound_before: 0.0,
+                error_bound: 0.0,
+                tmcmc: None,
+                correction_ess: None,
+                correction_ess_fraction: None,
+                correction_accepted: None,
+            })
+        };
+        let s = from_steps(&[step(5, "tempering", 0.4, -2.5), step(5, "correction", 0.0, -0.001)]);
+        assert_eq!(s.len(), 3);
+        assert_eq!(s[0].points.len(), 2, "q of both steps");
+        assert_eq!(s[1].points, vec![(5.0, 0.4)], "acceptance of the stage only");
+        assert_eq!(s[2].points, vec![(5.0, -2.5)], "ln S of the stage only");
     }
 }
