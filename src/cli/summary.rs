@@ -292,11 +292,18 @@ pub fn table(s: &Summary) -> String {
                 "samples: {}, steps: {}, exact model runs: {} ({} failed), emulator calls: {}",
                 s.n_samples, s.n_steps, c.exact_runs, s.evaluations.failures, c.emulator_calls
             );
+            // The paper's kernel makes one run per sample and stage: N·(tempering stages + 1).
+            let tempering = s.steps.iter().filter(|r| matches!(r, StepRecord::Surrogate(x) if x.kind == "tempering"));
+            let paper = s.n_samples as u64 * (tempering.count() as u64 + 1);
+            let ratio = |runs: u64| fmt_g(runs as f64 / c.exact_runs.max(1) as f64, 3);
             let _ = writeln!(
                 out,
-                "plain TMCMC with the same N and stages: {} model runs ({}x the surrogate's)",
+                "plain TMCMC with the same N and stages: {} model runs with this kernel ({}x the surrogate's), {} \
+                 with the paper's (N·(stages + 1), {}x)",
                 c.plain_tmcmc_runs,
-                fmt_g(c.plain_tmcmc_runs as f64 / c.exact_runs.max(1) as f64, 3)
+                ratio(c.plain_tmcmc_runs),
+                paper,
+                ratio(paper)
             );
         }
         None => {
