@@ -46,7 +46,9 @@ fn bridge_sampling_with_a_bounded_prior() {
         samples,
     };
     let b = bridge_sampling_detailed(&post, &set, 1).unwrap();
-    assert!(b.proposal_outside_support > 100, "{}", b.proposal_outside_support);
+    // The fitted normal puts about 3 % of its 3000 draws below 0 (94 with this seed and
+    // bridge sampling's own stream; 100-odd when it shared TMCMC's stage-0 stream).
+    assert!(b.proposal_outside_support > 50, "{}", b.proposal_outside_support);
     let ev = b.log_evidence;
     assert!((ev.value - truth).abs() < 4.0 * ev.std_error, "{} vs {truth} ± {}", ev.value, ev.std_error);
     assert!(ev.std_error < 0.05);
