@@ -62,8 +62,10 @@ fn in_tree_model_types_are_still_registered() {
 }
 
 /// The crate's own noise model: data made with Laplace errors (b = 2) by `synth`, and a
-/// run with `[noise] type = "laplace"` that recovers b (posterior sd about 0.6 with 12
-/// outputs: 2 ± 1.2 is 2 sd) and the growth parameters.
+/// run with `[noise] type = "laplace"` that recovers b and the growth parameters. With a flat
+/// prior and the curve known, b's posterior is inverse-gamma(n − 1, S), S = Σ|residual| of the
+/// realised errors: mean S/(n − 2), sd mean/√(n − 3); the fitted curve changes S a little,
+/// so the check allows 2 posterior sd around S/(n − 2) (this seed has one 6b error: S/n = 2.7).
 #[test]
 fn own_noise_model_runs_through_the_pisces_command_line() {
     let dir = tempfile::tempdir().unwrap();
@@ -87,7 +89,17 @@ fn own_noise_model_runs_through_the_pisces_command_line() {
     let mean = |name: &str| {
         s["parameters"].as_array().unwrap().iter().find(|p| p["name"] == name).and_then(|p| p["mean"].as_f64()).unwrap()
     };
-    assert!((mean("b") - 2.0).abs() < 1.2, "b: {}", mean("b"));
+    let clean = ["synth", "laplace.toml", "--noise-param", "b=1e-12", "--seed", "5", "-q", "--out", "clean.json"];
+    ok(&my_pisces(dir.path(), &clean));
+    let values = |f: &str| -> Vec<f64> {
+        let d: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join(f)).unwrap()).unwrap();
+        d["values"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+    };
+    let (noisy, truth) = (values("logistic.json"), values("clean.json"));
+    let n = noisy.len() as f64;
+    let sum: f64 = noisy.iter().zip(&truth).map(|(d, g)| (d - g).abs()).sum();
+    let (expect, sd) = (sum / (n - 2.0), sum / (n - 2.0) / (n - 3.0).sqrt());
+    assert!((mean("b") - expect).abs() < 2.0 * sd, "b: {} vs {expect} ± {sd}", mean("b"));
     assert!((mean("K") - 50.0).abs() < 5.0, "K: {}", mean("K"));
     // A bad known scale is bad input naming the field.
     let bad = std::fs::read_to_string(dir.path().join("laplace.toml"))
