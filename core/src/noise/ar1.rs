@@ -168,21 +168,8 @@ mod tests {
     use super::*;
     use crate::DatasetMeta;
     use crate::noise::GaussianNoise;
-    use crate::noise::testing::ctx;
+    use crate::noise::testing::{ctx, interleaved};
     use rand_distr::{Distribution, StandardNormal};
-
-    /// 3n outputs, channels b, a, a, b, a, a, ... (group `b` first: per_channel keeps the
-    /// order of first appearance), values and predictions from `seed`.
-    fn interleaved(n: usize, seed: u64) -> (Dataset, Vec<f64>) {
-        let mut rng = crate::rng::stream(seed, 0, 0);
-        let channels: Vec<String> = (0..3 * n).map(|i| if i % 3 == 0 { "b" } else { "a" }.to_string()).collect();
-        let values: Vec<f64> = (0..3 * n).map(|_| StandardNormal.sample(&mut rng)).collect();
-        let pred: Vec<f64> = (0..3 * n).map(|i| 0.01 * i as f64).collect();
-        let mut meta = DatasetMeta::default();
-        meta.beta.insert("a".into(), 2.0);
-        meta.beta.insert("b".into(), 0.5);
-        (Dataset::new(values, channels, meta).unwrap(), pred)
-    }
 
     fn ar1(groups: &str, phi: Option<f64>) -> Ar1 {
         Ar1 { groups: Groups::Named(groups.into()), phi: phi.map(GroupValue::All), ..Default::default() }

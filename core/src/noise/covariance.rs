@@ -314,17 +314,8 @@ impl NoiseModel for CovarianceNoise {
 mod tests {
     use super::*;
     use crate::DatasetMeta;
+    use crate::noise::testing::interleaved_with;
     use crate::noise::{Ar1, GroupValue};
-    use rand_distr::{Distribution, StandardNormal};
-
-    /// 3n outputs, channels b, a, a, b, a, a, ...; values and predictions from `seed`.
-    fn interleaved(n: usize, seed: u64) -> (Dataset, Vec<f64>) {
-        let mut rng = crate::rng::stream(seed, 0, 0);
-        let channels: Vec<String> = (0..3 * n).map(|i| if i % 3 == 0 { "b" } else { "a" }.to_string()).collect();
-        let values: Vec<f64> = (0..3 * n).map(|_| StandardNormal.sample(&mut rng)).collect();
-        let pred: Vec<f64> = (0..3 * n).map(|i| 0.02 * i as f64).collect();
-        (Dataset::new(values, channels, DatasetMeta::default()).unwrap(), pred)
-    }
 
     /// Write the n×n matrix f(i, j) as CSV (with a comment and a blank line) to `dir/name`.
     fn write(dir: &Path, name: &str, n: usize, f: impl Fn(usize, usize) -> f64) -> PathBuf {
@@ -347,7 +338,7 @@ mod tests {
     #[test]
     fn per_group_files_give_the_ar1_likelihood_and_bound() {
         let dir = tempfile::tempdir().unwrap();
-        let (d, pred) = interleaved(15, 1);
+        let (d, pred) = interleaved_with(15, 1, 0.02);
         let files = BTreeMap::from([
             ("a".to_string(), write(dir.path(), "a.csv", 30, ar1_cov(1.3, 0.8))),
             ("b".to_string(), write(dir.path(), "b.csv", 15, ar1_cov(0.7, -0.4))),
@@ -373,7 +364,7 @@ mod tests {
     #[test]
     fn one_scaled_file_gives_the_ar1_likelihood_with_estimated_sigma() {
         let dir = tempfile::tempdir().unwrap();
-        let (d, pred) = interleaved(10, 2);
+        let (d, pred) = interleaved_with(10, 2, 0.02);
         let file = write(dir.path(), "c.csv", 30, ar1_cov(1.0, 0.6));
         let cov = build(CovarianceFiles::All(file), "all", true, &d).unwrap();
         assert_eq!(
@@ -396,7 +387,7 @@ mod tests {
     #[test]
     fn one_file_serves_every_group_of_its_size() {
         let dir = tempfile::tempdir().unwrap();
-        let (d, _) = interleaved(5, 3);
+        let (d, _) = interleaved_with(5, 3, 0.02);
         let file = write(dir.path(), "c.csv", 5, ar1_cov(1.0, 0.5));
         let e = build(CovarianceFiles::All(file.clone()), "per_channel", true, &d).unwrap_err().to_string();
         assert!(e.contains("c.csv is 5×5 but group `a` has 10 outputs"), "{e}");
@@ -452,7 +443,7 @@ mod tests {
 
     #[test]
     fn per_group_table_must_name_the_groups() {
-        let (d, _) = interleaved(2, 4);
+        let (d, _) = interleaved_with(2, 4, 0.02);
         let only_a = BTreeMap::from([("a".to_string(), PathBuf::from("a.csv"))]);
         let e = build(CovarianceFiles::PerGroup(only_a.clone()), "per_channel", false, &d).unwrap_err().to_string();
         assert!(e.contains("noise.covariance.b") && e.contains("missing"), "{e}");
