@@ -4,7 +4,8 @@
 
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError};
 use pisces_models::swimmer::energy::{
-    Elastic, EnergyTerm, Gradient, Points, TravelingWave, standard_terms, stiffening_terms,
+    Bending, Elastic, EnergyTerm, Gradient, Points, Profile, Quadratic, Stiffening, TravelingWave, standard_terms,
+    stiffening_terms,
 };
 use pisces_models::swimmer::geometry::{Layout, Shape};
 use pisces_models::swimmer::{SwimmerConfig, SwimmerModel};
@@ -92,6 +93,33 @@ fn stiffening_bending_is_the_quadratic_law_plus_a_quartic() {
     // The quartic part scales as 1/κ_s²: E(κ_s) − E_quad = c/κ_s².
     let (e1, e2) = (stiff(1.0) - quad, stiff(2.0) - quad);
     assert!(e1 > 0.0 && ((e1 / e2) - 4.0).abs() < 1e-9, "{e1} {e2}");
+}
+
+/// The bending loop's index-free chain path gives the bits of its indexed path: the same
+/// triples on the points stored in reverse order (no longer a chain).
+fn check_chain_matches_indexed<P: Profile + Copy>(profile: P) {
+    let (layout, _, _, x, y) = deformed();
+    let n = layout.n_flagellum;
+    let s: Vec<f64> = (1..n - 1).map(|i| i as f64 * layout.ds()).collect();
+    let target = || Box::new(elastic().wave.on_grid(&s));
+    let chain =
+        Bending::with_profile("chain", (1..n - 1).map(|i| [i - 1, i, i + 1]).collect(), 0.16, profile, target());
+    let rev = |i: usize| n - 1 - i;
+    let triples = (1..n - 1).map(|i| [rev(i - 1), rev(i), rev(i + 1)]).collect();
+    let indexed = Bending::with_profile("indexed", triples, 0.16, profile, target());
+    let (xr, yr): (Vec<f64>, Vec<f64>) = (0..n).map(|i| (x[rev(i)], y[rev(i)])).unzip();
+    let (mut gx, mut gy, mut hx, mut hy) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    chain.add_gradient(Points { x: &x[..n], y: &y[..n] }, 0.3, &mut Gradient { x: &mut gx, y: &mut gy });
+    indexed.add_gradient(Points { x: &xr, y: &yr }, 0.3, &mut Gradient { x: &mut hx, y: &mut hy });
+    for i in 0..n {
+        assert_eq!((gx[i].to_bits(), gy[i].to_bits()), (hx[rev(i)].to_bits(), hy[rev(i)].to_bits()), "point {i}");
+    }
+}
+
+#[test]
+fn bending_chain_path_is_bitwise_the_indexed_path() {
+    check_chain_matches_indexed(Quadratic);
+    check_chain_matches_indexed(Stiffening::new(2.0));
 }
 
 fn short(extra: &str) -> Box<dyn ModelConfig> {

@@ -89,29 +89,54 @@ pub fn curvature(pm: [f64; 2], p: [f64; 2], pp: [f64; 2]) -> f64 {
     4.0 * (ax * by - ay * bx) / (a2 * a2.sqrt())
 }
 
-/// Bending energy over point triples `[P−, P, P+]`.
+/// The stiffness profile of a bending law: each triple's energy is `w φ(Δ)`, `Δ = κ − ζ(t)`.
+/// A new constitutive law for bending is a new implementation, used as `Bending<P>`.
+pub trait Profile: Send + Sync + Debug {
+    /// `φ(Δ)`.
+    fn phi(&self, d: f64) -> f64;
+    /// `w φ′(Δ)`, the triple's ∂E/∂κ (w inside so each law keeps its own rounding order).
+    fn w_dphi(&self, w: f64, d: f64) -> f64;
+}
+
+/// The spec's quadratic law, `φ(Δ) = Δ²`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quadratic;
+
+impl Profile for Quadratic {
+    #[inline(always)]
+    fn phi(&self, d: f64) -> f64 {
+        d * d
+    }
+    #[inline(always)]
+    fn w_dphi(&self, w: f64, d: f64) -> f64 {
+        2.0 * w * d
+    }
+}
+
+/// Bending energy over point triples `[P−, P, P+]`, with stiffness profile `P`.
 #[derive(Debug)]
-pub struct Bending {
+pub struct Bending<P = Quadratic> {
     name: String,
     triples: Vec<[usize; 3]>,
     /// Stiffness times the spacing h.
     weight: f64,
+    profile: P,
     target: Box<dyn CurvatureTarget>,
     /// `Some(first)` when triple k is `[first + k, first + k + 1, first + k + 2]` (a chain:
     /// the flagellum), which takes a loop without index lookups.
     chain: Option<usize>,
 }
 
-/// Gradient of `w (κ − z)²` in `a = P+ − P−` and `b = P+ − 2P + P−`: `(∂a, ∂b)`.
+/// Gradient of `w φ(κ − z)` in `a = P+ − P−` and `b = P+ − 2P + P−`: `(∂a, ∂b)`.
 #[inline(always)]
-fn bend_partials(w: f64, z: f64, ax: f64, ay: f64, bx: f64, by: f64) -> (f64, f64, f64, f64) {
+fn bend_partials<P: Profile>(profile: &P, w: f64, z: f64, ax: f64, ay: f64, bx: f64, by: f64) -> (f64, f64, f64, f64) {
     let a2 = ax * ax + ay * ay;
     let inv_a2 = 1.0 / a2;
     let inv_a3 = inv_a2 * inv_a2.sqrt();
     let cross = ax * by - ay * bx;
     let kappa = 4.0 * cross * inv_a3;
-    // dE/dκ = 2w(κ − z); ∂κ/∂a = 4/|a|³ (b_y, −b_x) − 12 (a × b) a/|a|⁵; ∂κ/∂b = 4/|a|³ (−a_y, a_x).
-    let s = 2.0 * w * (kappa - z) * 4.0 * inv_a3;
+    // dE/dκ = w φ′(κ − z); ∂κ/∂a = 4/|a|³ (b_y, −b_x) − 12 (a × b) a/|a|⁵; ∂κ/∂b = 4/|a|³ (−a_y, a_x).
+    let s = profile.w_dphi(w, kappa - z) * 4.0 * inv_a3;
     let r = 3.0 * cross * inv_a2;
     (s * (by - r * ax), s * (-bx - r * ay), s * (-ay), s * ax)
 }
@@ -124,15 +149,28 @@ impl Bending {
         weight: f64,
         target: Box<dyn CurvatureTarget>,
     ) -> Self {
+        Bending::with_profile(name, triples, weight, Quadratic, target)
+    }
+}
+
+impl<P: Profile> Bending<P> {
+    /// `E = weight · Σ_i φ(κ_i − ζ_i(t))`, `weight = K · h`, `φ` given by `profile`.
+    pub fn with_profile(
+        name: impl Into<String>,
+        triples: Vec<[usize; 3]>,
+        weight: f64,
+        profile: P,
+        target: Box<dyn CurvatureTarget>,
+    ) -> Self {
         let chain = match triples.first() {
             Some(&[a, _, _]) if triples.iter().enumerate().all(|(k, &t)| t == [a + k, a + k + 1, a + k + 2]) => Some(a),
             _ => None,
         };
-        Bending { name: name.into(), triples, weight, target, chain }
+        Bending { name: name.into(), triples, weight, profile, target, chain }
     }
 }
 
-impl EnergyTerm for Bending {
+impl<P: Profile> EnergyTerm for Bending<P> {
     fn name(&self) -> &str {
         &self.name
     }
@@ -145,7 +183,7 @@ impl EnergyTerm for Bending {
             self.target.fill(t, c * CHUNK, zeta);
             for (&[m, i, q], &z) in chunk.iter().zip(zeta.iter()) {
                 let k = curvature([p.x[m], p.y[m]], [p.x[i], p.y[i]], [p.x[q], p.y[q]]);
-                e += (k - z) * (k - z);
+                e += self.profile.phi(k - z);
             }
         }
         self.weight * e
@@ -153,7 +191,7 @@ impl EnergyTerm for Bending {
 
     fn add_gradient(&self, p: Points<'_>, t: f64, g: &mut Gradient<'_>) {
         let mut zeta = [0.0; CHUNK];
-        let w = self.weight;
+        let (w, prof) = (self.weight, &self.profile);
         for (c, chunk) in self.triples.chunks(CHUNK).enumerate() {
             let first = c * CHUNK;
             let m = chunk.len();
@@ -166,7 +204,7 @@ impl EnergyTerm for Bending {
                 for k in 0..m {
                     let (ax, ay) = (x[k + 2] - x[k], y[k + 2] - y[k]);
                     let (bx, by) = (x[k + 2] - 2.0 * x[k + 1] + x[k], y[k + 2] - 2.0 * y[k + 1] + y[k]);
-                    let (dax, day, dbx, dby) = bend_partials(w, zeta[k], ax, ay, bx, by);
+                    let (dax, day, dbx, dby) = bend_partials(prof, w, zeta[k], ax, ay, bx, by);
                     gx[k + 2] += dax + dbx;
                     gy[k + 2] += day + dby;
                     gx[k + 1] -= 2.0 * dbx;
@@ -179,7 +217,7 @@ impl EnergyTerm for Bending {
             for (&[m, i, q], &z) in chunk.iter().zip(zeta.iter()) {
                 let (ax, ay) = (p.x[q] - p.x[m], p.y[q] - p.y[m]);
                 let (bx, by) = (p.x[q] - 2.0 * p.x[i] + p.x[m], p.y[q] - 2.0 * p.y[i] + p.y[m]);
-                let (dax, day, dbx, dby) = bend_partials(w, z, ax, ay, bx, by);
+                let (dax, day, dbx, dby) = bend_partials(prof, w, z, ax, ay, bx, by);
                 // a = P+ − P−, b = P+ − 2P + P−.
                 g.add(q, dax + dbx, day + dby);
                 g.add(i, -2.0 * dbx, -2.0 * dby);

@@ -3,18 +3,18 @@
 //! Every term is a value with [`EnergyTerm::energy`] and an exact
 //! [`EnergyTerm::add_gradient`]; a swimmer's [`Body`] sums them. Terms see one swimmer's
 //! points (indices local to the swimmer), so swimmers interact only through the fluid.
-//! An alternative constitutive law is a new term; another beat form is a new
-//! [`CurvatureTarget`] for the [`Bending`] term.
+//! An alternative constitutive law is a new term, or for bending a new [`Profile`] `φ`
+//! for the [`Bending`] loop; another beat form is a new [`CurvatureTarget`].
 
 mod bending;
 mod neck_angle;
 mod springs;
 mod stiffening;
 
-pub use bending::{Bending, ConstantCurvature, CurvatureTarget, TravelingWave, curvature};
+pub use bending::{Bending, ConstantCurvature, CurvatureTarget, Profile, Quadratic, TravelingWave, curvature};
 pub use neck_angle::NeckAngle;
 pub use springs::Springs;
-pub use stiffening::StiffeningBending;
+pub use stiffening::{Stiffening, StiffeningBending};
 
 use super::geometry::Layout;
 use std::fmt::Debug;
@@ -106,7 +106,8 @@ pub fn stiffening_terms(layout: &Layout, e: &Elastic, rest: Points<'_>, kappa_s:
     let mut terms = standard_terms(layout, e, rest);
     let (triples, s) = flagellum_triples(layout);
     let target = Box::new(e.wave.on_grid(&s));
-    terms[0] = Box::new(StiffeningBending::new("flagellum_bending", triples, e.k_c * layout.ds(), kappa_s, target));
+    let (w, profile) = (e.k_c * layout.ds(), Stiffening::new(kappa_s));
+    terms[0] = Box::new(StiffeningBending::with_profile("flagellum_bending", triples, w, profile, target));
     terms
 }
 
