@@ -15,11 +15,18 @@ use pisces_core::ModelError;
 
 /// A 2-D fluid: velocity (and pressure) of regularized point forces. Forces passed in are
 /// already multiplied by the quadrature weight ds. Points are structure-of-arrays.
+///
+/// A fluid law implements the two coefficient functions; the pair sums (velocities,
+/// pressure) are provided from them, and a kernel may override them with faster paths.
 pub trait FluidKernel: Send + Sync + std::fmt::Debug {
     /// Radial coefficients (H1(r), H2(r)) of S(x) = H1(|x|) I + H2(|x|) x xᵀ.
     fn coefficients(&self, r: f64) -> (f64, f64);
+    /// Pressure coefficient G'(r)/r at s = r²: p(x) = Σ_j G'(r)/r · (f_j · (x − X_j)).
+    fn pressure_coefficient(&self, s: f64) -> f64;
     /// u_i = Σ_j S(x_i − x_j) f_j for every point i, self term j = i included; overwrites u, v.
-    fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]);
+    fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
+        pair_velocities(self, x, y, x, y, fx, fy, u, v)
+    }
     /// Velocity at target points (tx, ty) from sources (x, y) with forces (fx, fy); overwrites u, v.
     #[allow(clippy::too_many_arguments)]
     fn velocities_at(
@@ -32,11 +39,24 @@ pub trait FluidKernel: Send + Sync + std::fmt::Debug {
         fy: &[f64],
         u: &mut [f64],
         v: &mut [f64],
-    );
-    /// Pressure at targets: p(x) = Σ_j G'(r)/r · (f_j · (x − X_j)),
-    /// G'(r) = (1 − δ³/R³)/(2π r), R² = r²+δ² (independent of α). Overwrites p.
+    ) {
+        pair_velocities(self, tx, ty, x, y, fx, fy, u, v)
+    }
+    /// Pressure at targets (tx, ty) from sources (x, y) with forces (fx, fy); overwrites p.
     #[allow(clippy::too_many_arguments)]
-    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]);
+    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
+        check_lengths(tx.len(), &[ty.len(), p.len()]);
+        check_lengths(x.len(), &[y.len(), fx.len(), fy.len()]);
+        for i in 0..tx.len() {
+            let mut acc = 0.0;
+            for j in 0..x.len() {
+                let dx = tx[i] - x[j];
+                let dy = ty[i] - y[j];
+                acc += self.pressure_coefficient(dx * dx + dy * dy) * (fx[j] * dx + fy[j] * dy);
+            }
+            p[i] = acc;
+        }
+    }
 }
 
 fn check_lengths(n: usize, lens: &[usize]) {
@@ -45,35 +65,24 @@ fn check_lengths(n: usize, lens: &[usize]) {
     }
 }
 
-/// Pressure of regularized point forces (shared by both kernels).
-#[allow(clippy::too_many_arguments)]
-fn pressure_impl(delta: f64, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
-    check_lengths(tx.len(), &[ty.len(), p.len()]);
-    check_lengths(x.len(), &[y.len(), fx.len(), fy.len()]);
+/// G'(r)/r at s = r² for the blob φ_δ: G'(r) = (1 − δ³/R³)/(2π r), R² = r²+δ²
+/// (independent of α), finite at r = 0 (limit 3/(4π δ²)).
+#[inline(always)]
+fn blob_pressure(delta: f64, s: f64) -> f64 {
     let inv_d2 = 1.0 / (delta * delta);
-    for i in 0..tx.len() {
-        let mut acc = 0.0;
-        for j in 0..x.len() {
-            let dx = tx[i] - x[j];
-            let dy = ty[i] - y[j];
-            let s = dx * dx + dy * dy;
-            // G'(r)/r = (1 − δ³/R³)/(2π r²), finite at r = 0 (limit 3/(4π δ²))
-            let q = s * inv_d2;
-            let g = if q > 1e-300 {
-                -(-1.5 * q.ln_1p()).exp_m1() / (2.0 * std::f64::consts::PI * s)
-            } else {
-                1.5 * inv_d2 / (2.0 * std::f64::consts::PI)
-            };
-            acc += g * (fx[j] * dx + fy[j] * dy);
-        }
-        p[i] = acc;
+    let q = s * inv_d2;
+    if q > 1e-300 {
+        -(-1.5 * q.ln_1p()).exp_m1() / (2.0 * std::f64::consts::PI * s)
+    } else {
+        1.5 * inv_d2 / (2.0 * std::f64::consts::PI)
     }
 }
 
-/// Generic (scalar) velocities from a coefficient function.
+/// Scalar velocities of `k` from its coefficients, every target against every source (the
+/// provided [`FluidKernel::velocities_at`], and the fallback of overriding kernels).
 #[allow(clippy::too_many_arguments)]
-fn velocities_at_generic<F: Fn(f64) -> (f64, f64)>(
-    coef: F,
+fn pair_velocities<K: FluidKernel + ?Sized>(
+    k: &K,
     tx: &[f64],
     ty: &[f64],
     x: &[f64],
@@ -90,7 +99,7 @@ fn velocities_at_generic<F: Fn(f64) -> (f64, f64)>(
         for j in 0..x.len() {
             let dx = tx[i] - x[j];
             let dy = ty[i] - y[j];
-            let (h1, h2) = coef((dx * dx + dy * dy).sqrt());
+            let (h1, h2) = k.coefficients((dx * dx + dy * dy).sqrt());
             let fd = fx[j] * dx + fy[j] * dy;
             ui += h1 * fx[j] + h2 * fd * dx;
             vi += h1 * fy[j] + h2 * fd * dy;
@@ -131,24 +140,8 @@ impl FluidKernel for Stokeslet {
     fn coefficients(&self, r: f64) -> (f64, f64) {
         exact::stokes(self.delta, r)
     }
-    fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
-        velocities_at_generic(|r| exact::stokes(self.delta, r), x, y, x, y, fx, fy, u, v)
-    }
-    fn velocities_at(
-        &self,
-        tx: &[f64],
-        ty: &[f64],
-        x: &[f64],
-        y: &[f64],
-        fx: &[f64],
-        fy: &[f64],
-        u: &mut [f64],
-        v: &mut [f64],
-    ) {
-        velocities_at_generic(|r| exact::stokes(self.delta, r), tx, ty, x, y, fx, fy, u, v)
-    }
-    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
-        pressure_impl(self.delta, tx, ty, x, y, fx, fy, p)
+    fn pressure_coefficient(&self, s: f64) -> f64 {
+        blob_pressure(self.delta, s)
     }
 }
 
@@ -245,6 +238,9 @@ impl FluidKernel for Brinkmanlet {
             self.far(r)
         }
     }
+    fn pressure_coefficient(&self, s: f64) -> f64 {
+        blob_pressure(self.delta, s)
+    }
     fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
         let n = x.len();
         check_lengths(n, &[y.len(), fx.len(), fy.len(), u.len(), v.len()]);
@@ -252,7 +248,7 @@ impl FluidKernel for Brinkmanlet {
             return;
         }
         if !self.in_table(&[x], &[y]) {
-            return velocities_at_generic(|r| self.coefficients(r), x, y, x, y, fx, fy, u, v);
+            return pair_velocities(self, x, y, x, y, fx, fy, u, v);
         }
         fast::with_scratch(n, |mut sc| {
             sc.x[..n].copy_from_slice(x);
@@ -286,7 +282,7 @@ impl FluidKernel for Brinkmanlet {
         check_lengths(tx.len(), &[ty.len(), u.len(), v.len()]);
         check_lengths(n, &[y.len(), fx.len(), fy.len()]);
         if !self.in_table(&[x, tx], &[y, ty]) {
-            return velocities_at_generic(|r| self.coefficients(r), tx, ty, x, y, fx, fy, u, v);
+            return pair_velocities(self, tx, ty, x, y, fx, fy, u, v);
         }
         fast::with_scratch(n, |sc| {
             sc.x[..n].copy_from_slice(x);
@@ -308,8 +304,5 @@ impl FluidKernel for Brinkmanlet {
                 }
             }
         });
-    }
-    fn pressure_at(&self, tx: &[f64], ty: &[f64], x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], p: &mut [f64]) {
-        pressure_impl(self.delta, tx, ty, x, y, fx, fy, p)
     }
 }
