@@ -272,13 +272,12 @@ pub trait PosteriorSampler: Sync {
         seed: u64,
         checkpoint: Option<&Checkpointing>,
     ) -> Result<RunResult, SamplerError>;
-    /// How many distinct posterior draws a run gives, the most L may be: the samples (TMCMC,
-    /// Metropolis), or the surrogate's `correction_samples` (its N final samples are
-    /// resampled copies of those).
+    /// How many distinct posterior draws a run gives, the most L may be
+    /// ([`SamplerConfig::distinct_draws`]).
     fn n_samples(&self) -> usize;
 }
 
-impl PosteriorSampler for SamplerConfig {
+impl PosteriorSampler for Box<dyn SamplerConfig> {
     fn sample(
         &self,
         post: &Posterior,
@@ -291,13 +290,7 @@ impl PosteriorSampler for SamplerConfig {
     }
 
     fn n_samples(&self) -> usize {
-        match self {
-            SamplerConfig::Tmcmc(o) => match &o.surrogate {
-                Some(s) if s.correct => s.correction_samples.min(o.samples),
-                _ => o.samples,
-            },
-            SamplerConfig::Metropolis(o) => o.chains * (o.iterations / o.thin.max(1)),
-        }
+        self.distinct_draws()
     }
 }
 

@@ -50,7 +50,7 @@ fn compare_help_documents_every_option() {
     let h = help(&["compare", "--help"]);
     assert!(h.contains("<RUN_DIR>"));
     assert_documented(&h, &["--prior-prob", "--prior ", "--names", "--evidence", "--json", "--threads", "--help"]);
-    for v in ["auto", "tmcmc", "bridge"] {
+    for v in ["auto", "sampler", "tmcmc", "bridge"] {
         assert!(h.contains(v), "--evidence value `{v}` undocumented:\n{h}");
     }
 }

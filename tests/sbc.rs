@@ -33,7 +33,7 @@ const ALPHA: f64 = 1e-3;
 const SEED: u64 = 2026;
 
 /// The toy with σ estimated, plus `sets`; its simulator and sampler.
-fn problem(sets: &[&str]) -> (Simulator, SamplerConfig) {
+fn problem(sets: &[&str]) -> (Simulator, Box<dyn SamplerConfig>) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/toy/linear_gaussian_2d.toml");
     let mut all: Vec<String> = [
         "noise={ type = \"gaussian\" }",
@@ -45,7 +45,7 @@ fn problem(sets: &[&str]) -> (Simulator, SamplerConfig) {
     .collect();
     all.extend(sets.iter().map(|s| s.to_string()));
     let cfg = LoadedConfig::load(&path, &all).unwrap();
-    let sampler: SamplerConfig = cfg.section("sampler").unwrap().expect("a [sampler] table");
+    let sampler: Box<dyn SamplerConfig> = cfg.section("sampler").unwrap().expect("a [sampler] table");
     sampler.validate().unwrap();
     let sim = Simulator::from_config(&cfg.problem_config().unwrap(), &cfg.context()).unwrap();
     assert_eq!(sim.names(), ["a", "b", "sigma"]);
@@ -115,7 +115,7 @@ fn surrogate_tmcmc_is_calibrated() {
 
 /// A sampler that is wrong on purpose: its samples shrunk toward their mean by `factor`.
 struct Shrunk {
-    inner: SamplerConfig,
+    inner: Box<dyn SamplerConfig>,
     factor: f64,
 }
 

@@ -42,16 +42,16 @@ fn line(dir: &Path, noise: &str, priors: &str) -> String {
     )
 }
 
-fn load(dir: &Path, text: &str) -> (Simulator, SamplerConfig) {
+fn load(dir: &Path, text: &str) -> (Simulator, Box<dyn SamplerConfig>) {
     let path = dir.join("problem.toml");
     std::fs::write(&path, text).unwrap();
     let cfg = LoadedConfig::load(&path, &[]).unwrap();
-    let sampler: SamplerConfig = cfg.section("sampler").unwrap().expect("a [sampler] table");
+    let sampler: Box<dyn SamplerConfig> = cfg.section("sampler").unwrap().expect("a [sampler] table");
     sampler.validate().unwrap();
     (Simulator::from_config(&cfg.problem_config().unwrap(), &cfg.context()).unwrap(), sampler)
 }
 
-fn calibration(label: &str, sim: &Simulator, sampler: &SamplerConfig) -> Calibration {
+fn calibration(label: &str, sim: &Simulator, sampler: &Box<dyn SamplerConfig>) -> Calibration {
     let sbc = Sbc::new(sim, sampler, SbcOptions { seed: SEED, draws: DRAWS }).unwrap();
     let indices: Vec<u64> = (0..R).collect();
     let reps = sbc.run(&indices, None, &|_| Ok(())).unwrap();

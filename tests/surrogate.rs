@@ -15,7 +15,8 @@ use pisces_core::{
 use pisces_harness::{Reference, Setup, Tolerances, check};
 use pisces_models as _;
 use pisces_samplers::driver::Checkpointing;
-use pisces_samplers::{RunDiagnostics, RunResult, SampleSet, SamplerConfig, SamplerError, Silent, StepRecord};
+use pisces_samplers::surrogate::SurrogateDiagnostics;
+use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, Silent, StepRecord};
 use std::collections::BTreeMap;
 
 /// The surrogate on top of the default (adaptive) TMCMC kernel, whose moves run on the
@@ -23,7 +24,7 @@ use std::collections::BTreeMap;
 const SURROGATE: [&str; 1] = ["sampler.surrogate.tolerance=0.1"];
 
 fn cost_of(r: &RunResult) -> pisces_samplers::Cost {
-    r.cost.expect("the surrogate sampler reports its cost")
+    r.diagnostics.summary.cost.expect("the surrogate sampler reports its cost")
 }
 
 /// One toy case: harness checks, and exact runs ≤ 10 % of plain TMCMC's evaluations.
@@ -186,7 +187,7 @@ fn jump_reference() -> Reference {
     }
 }
 
-fn jump_sampler(correct: bool) -> SamplerConfig {
+fn jump_sampler(correct: bool) -> Box<dyn SamplerConfig> {
     let text = format!(
         "type = \"tmcmc\"\nsamples = 2000\nseed = 5\n[surrogate]\ntolerance = 0.1\nmax_training_runs = 120\n\
          correct = {correct}\n"
@@ -207,7 +208,7 @@ fn surrogate_jump_is_caught_by_the_correction() {
     bad.assert_failed();
     match jump_sampler(true).run(&post, None, &Silent, &mut none) {
         Ok(r) => {
-            let RunDiagnostics::Surrogate(d) = &r.diagnostics else { panic!("not a surrogate run") };
+            let d: SurrogateDiagnostics = r.diagnostics.detail().expect("a surrogate run");
             println!("correction: {:?}, refinements {}", d.correction, d.refinements);
             let good = check("jump, corrected", &r, &reference, &Tolerances::for_sampler(&r));
             println!("{good}");

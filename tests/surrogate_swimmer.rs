@@ -15,7 +15,8 @@ use pisces_core::config::read_table;
 use pisces_core::{BuildContext, Dataset, Posterior, ProblemConfig};
 use pisces_harness::{Reference, Tolerances, check};
 use pisces_models as _;
-use pisces_samplers::{RunDiagnostics, SampleSet, SamplerConfig, Silent, StepRecord};
+use pisces_samplers::surrogate::SurrogateDiagnostics;
+use pisces_samplers::{SampleSet, SamplerConfig, Silent, StepRecord};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -24,10 +25,10 @@ fn example(name: &str) -> PathBuf {
 }
 
 /// The posterior, sampler, β, data values and data file of `examples/surrogate/NAME.toml`.
-fn load(name: &str) -> (Posterior, SamplerConfig, f64, Vec<f64>, PathBuf) {
+fn load(name: &str) -> (Posterior, Box<dyn SamplerConfig>, f64, Vec<f64>, PathBuf) {
     let path = example(name);
     let mut table = read_table(&path).unwrap();
-    let sampler: SamplerConfig = table.remove("sampler").unwrap().try_into().unwrap();
+    let sampler: Box<dyn SamplerConfig> = table.remove("sampler").unwrap().try_into().unwrap();
     let problem: ProblemConfig = toml::Value::Table(table).try_into().unwrap();
     let ctx = BuildContext::for_file(&path);
     let built = problem.build(&ctx).unwrap();
@@ -247,8 +248,8 @@ fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usiz
     let se = r.log_evidence.unwrap().std_error;
     let tol = Tolerances { log_evidence: (4.0 * se).max(0.15), ..Tolerances::for_sampler(&r) };
     let report = check(name, &r, &reference, &tol);
-    let cost = r.cost.unwrap();
-    let RunDiagnostics::Surrogate(d) = &r.diagnostics else { panic!("not a surrogate run") };
+    let cost = r.diagnostics.summary.cost.unwrap();
+    let d: SurrogateDiagnostics = r.diagnostics.detail().expect("a surrogate run");
     let stages = d.tempering_stages as u64;
     let n = r.posterior.samples.len() as u64;
     let paper = n * (stages + 1);
@@ -299,8 +300,7 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
     println!("{name}: reference in {:.1} s", t.elapsed().as_secs_f64());
     let report = |run: &str| -> Report {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(run);
-        let summary: Summary =
-            serde_json::from_reader(std::fs::File::open(dir.join("summary.json")).expect("a finished run")).unwrap();
+        let summary = Summary::from_json(&std::fs::read_to_string(dir.join("summary.json")).expect("a finished run")).unwrap();
         // Runs from before summary.json recorded the data's hash: hash the file their config names.
         let run_sha = summary.data_sha256.clone().unwrap_or_else(|| {
             let own = pisces_core::config::read_table(&dir.join("config.toml")).unwrap();
@@ -318,12 +318,11 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
             steps: summary.steps.clone(),
             diagnostics: summary.diagnostics.clone(),
             counts: summary.evaluations,
-            cost: summary.cost,
         };
         // A surrogate run's samples are drawn from its distinct corrected samples; any other
         // run's error is estimated as the harness does for its sampler.
-        let base = match &summary.diagnostics {
-            RunDiagnostics::Surrogate(d) => {
+        let base = match summary.diagnostics.detail::<SurrogateDiagnostics>() {
+            Ok(d) if summary.sampler == "tmcmc_surrogate" => {
                 let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
                 Tolerances::new(EssMethod::Inflation(n as f64 / distinct as f64))
             }

@@ -50,12 +50,12 @@ impl Tolerances {
 
 /// The number of chains a Metropolis run's samples are made of (`None` for other samplers).
 fn metropolis_chains(result: &RunResult) -> Option<usize> {
-    result.diagnostics.chains()
+    result.diagnostics.summary.chains
 }
 
 /// The run's largest split R-hat, for samplers that report one.
 fn max_rhat(result: &RunResult) -> Option<f64> {
-    result.diagnostics.max_rhat()
+    result.diagnostics.summary.max_rhat
 }
 
 /// One comparison of an estimate with the exact value.

@@ -37,7 +37,7 @@ pub struct Setup {
     pub table: toml::Table,
     pub ctx: BuildContext,
     pub posterior: Posterior,
-    pub sampler: SamplerConfig,
+    pub sampler: Box<dyn SamplerConfig>,
     pub reference: Reference,
 }
 
@@ -62,7 +62,7 @@ impl Setup {
         let ctx = BuildContext::new(base_dir);
         let mut problem_table = table.clone();
         let sampler_value = problem_table.remove("sampler").unwrap_or_else(|| panic!("{label}: no [sampler] table"));
-        let sampler: SamplerConfig = sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
+        let sampler: Box<dyn SamplerConfig> = sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
         sampler.validate().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
         let problem: ProblemConfig = toml::Value::Table(problem_table.clone())
             .try_into()
@@ -96,11 +96,11 @@ impl Setup {
 
     /// Run the configured sampler (through the driver; no checkpoint, silent).
     pub fn run(&self) -> RunResult {
-        self.run_with(&self.sampler)
+        self.run_with(self.sampler.as_ref())
     }
 
     /// Run another sampler configuration on this posterior.
-    pub fn run_with(&self, sampler: &SamplerConfig) -> RunResult {
+    pub fn run_with(&self, sampler: &dyn SamplerConfig) -> RunResult {
         sampler
             .run(&self.posterior, None, &Silent, &mut no_observer())
             .unwrap_or_else(|e| panic!("{}: {} failed: {e}", self.label, sampler.name()))

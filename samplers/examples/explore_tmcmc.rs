@@ -10,7 +10,8 @@
 use pisces_harness::{LinearGaussian, moments};
 use pisces_samplers::driver::{self, no_observer};
 use pisces_samplers::tmcmc::Kernel;
-use pisces_samplers::{RunDiagnostics, Silent, Tmcmc, TmcmcOptions};
+use pisces_samplers::tmcmc::TmcmcDiagnostics;
+use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};
 
 fn run(problem: &LinearGaussian, opts: TmcmcOptions) -> pisces_samplers::RunResult {
     let post = problem.posterior();
@@ -60,7 +61,7 @@ fn explore_coverage() {
             let ev = r.log_evidence.unwrap();
             errs.push(ev.value - truth);
             ses.push(ev.std_error);
-            let RunDiagnostics::Tmcmc(dg) = &r.diagnostics else { unreachable!("a TMCMC run") };
+            let dg: TmcmcDiagnostics = r.diagnostics.detail().expect("a TMCMC run");
             accs.push(dg.acceptance_mean);
             rows.push((dg.std_error_iid, dg.std_error_parent, dg.stages, dg.eve_lineages));
         }

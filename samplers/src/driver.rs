@@ -271,6 +271,12 @@ pub fn load<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<Loaded
     Ok(read(cp, sampler)?.map(|(l, _, _)| l))
 }
 
+/// The steps the checkpoint in `cp.dir` holds after checking it ([`load`]), `None` when
+/// there is none: for [`SamplerConfig::check_checkpoint`](crate::SamplerConfig::check_checkpoint).
+pub fn steps_done<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<usize>, SamplerError> {
+    Ok(load(cp, sampler)?.map(|l| l.steps_done))
+}
+
 /// [`load`], plus the checkpoint's part of the log: its length and running hash.
 fn read<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<(Loaded<S>, u64, Sha256)>, SamplerError> {
     let path = checkpoint_path(&cp.dir);
@@ -428,7 +434,7 @@ pub fn run<S: Sampler>(
         stop_if_unavailable(post)?;
         let (next, diag) = stepped?;
         state = next;
-        let record: StepRecord = diag.clone().into();
+        let record = StepRecord::new(&diag);
         let samples = sampler.step_samples(&state);
         if let Some(log) = log.as_mut() {
             let empty = SampleSet::default();

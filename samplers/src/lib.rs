@@ -3,8 +3,9 @@
 //! they see a [`pisces_core::Posterior`].
 //!
 //! - [`driver::run`]: the loop around any [`Sampler`] (observers, checkpoint/resume);
-//! - [`config::SamplerConfig`]: the `[sampler]` table, dispatching to
-//!   [`tmcmc::Tmcmc`] or [`metropolis::Metropolis`];
+//! - [`config::SamplerConfig`]: the `[sampler]` table, any registered sampler by its
+//!   `type` ([`tmcmc::Tmcmc`], [`metropolis::Metropolis`], a user's own);
+//! - [`record`]: what every step and run reports, beside each sampler's own record;
 //! - [`evidence::bridge_sampling`]: a second log-evidence estimate from posterior samples;
 //! - [`compare::compare`]: Bayes factors and posterior model probabilities;
 //! - [`diagnostics`]: ESS, split R-hat, weight statistics;
@@ -13,6 +14,7 @@
 // NaN-aware comparisons (`!(x > 0.0)`) and index loops over small matrices are deliberate.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+mod builtin;
 pub mod compare;
 pub mod config;
 pub mod diagnostics;
@@ -22,19 +24,23 @@ pub mod linalg;
 pub mod metropolis;
 mod mh;
 mod mixture;
+pub mod record;
 pub mod sampler;
 pub mod surrogate;
 pub mod target;
 pub mod tmcmc;
 
 pub use compare::{Candidate, Comparison, compare};
-pub use config::SamplerConfig;
+pub use config::{MemoryEstimate, SamplerConfig};
+#[doc(hidden)]
+pub use inventory;
 pub use driver::{Checkpointing, Observer};
 pub use evidence::bridge_sampling;
 pub use metropolis::{Metropolis, MetropolisOptions};
 pub use sampler::{
     LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, Silent, StepRecord,
 };
-pub use surrogate::{Cost, SurrogateOptions, SurrogateTmcmc};
+pub use record::{Cost, RunReport, RunSummary, StepReport, StepSummary};
+pub use surrogate::{SurrogateOptions, SurrogateTmcmc};
 pub use target::Target;
 pub use tmcmc::{Tmcmc, TmcmcOptions};

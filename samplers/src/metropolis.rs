@@ -19,7 +19,7 @@ use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
 use crate::linalg::{Cholesky, mean_cov};
 use crate::mh;
 use crate::mh::OPTIMAL_RW_SCALE;
-use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord, null_as_nan};
 use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
 use pisces_core::batch::par_map_mut;
@@ -514,10 +514,9 @@ impl Sampler for Metropolis {
             names: post.names().to_vec(),
             posterior,
             log_evidence: None,
-            steps: blocks.iter().cloned().map(Into::into).collect(),
-            diagnostics: RunDiagnostics::Metropolis(diagnostics),
+            steps: blocks.iter().map(StepRecord::new).collect(),
+            diagnostics: RunDiagnostics::new(&diagnostics),
             counts: post.counts(),
-            cost: None,
         })
     }
 }

@@ -1,8 +1,7 @@
 //! The sampler seam: plain-data state plus a step. The driver owns everything around it.
 
-use crate::metropolis::{MetropolisBlock, MetropolisDiagnostics};
-use crate::surrogate::{SurrogateDiagnostics, SurrogateStage};
-use crate::tmcmc::{TmcmcDiagnostics, TmcmcStage};
+pub use crate::record::{RunDiagnostics, StepRecord};
+use crate::record::StepReport;
 use pisces_core::{EvalCounts, Posterior};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -51,7 +50,7 @@ pub struct LogEvidence {
 }
 
 /// What a finished run hands to its caller.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct RunResult {
     /// Sampler name (`tmcmc`, `metropolis`).
     pub sampler: String,
@@ -68,117 +67,6 @@ pub struct RunResult {
     /// Likelihood evaluations and failures over the whole run (exact model runs for the
     /// surrogate sampler).
     pub counts: EvalCounts,
-    /// The surrogate sampler's exact runs beside plain TMCMC's (none for other samplers).
-    #[serde(default)]
-    pub cost: Option<crate::surrogate::Cost>,
-}
-
-/// One step's diagnostics, whichever sampler made it. Serialised as the sampler's own
-/// record (`summary.json` `steps`); read back by trying the records in turn.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum StepRecord {
-    Surrogate(SurrogateStage),
-    Tmcmc(TmcmcStage),
-    Metropolis(MetropolisBlock),
-    /// A sampler written outside Pisces: its own record, written to `summary.json` as it
-    /// serialises; Pisces reads nothing from it (no progress numbers, no stage plots).
-    Other(serde_json::Value),
-}
-
-impl StepRecord {
-    /// The step's number as its sampler counts it: the TMCMC stage (from 1), the Metropolis
-    /// block (from 0).
-    pub fn index(&self) -> Option<usize> {
-        match self {
-            StepRecord::Surrogate(s) => Some(s.stage),
-            StepRecord::Tmcmc(s) => Some(s.stage),
-            StepRecord::Metropolis(b) => Some(b.block),
-            StepRecord::Other(_) => None,
-        }
-    }
-    /// The tempering exponent after the step (TMCMC).
-    pub fn q(&self) -> Option<f64> {
-        match self {
-            StepRecord::Surrogate(s) => Some(s.q),
-            StepRecord::Tmcmc(s) => Some(s.q),
-            StepRecord::Metropolis(_) | StepRecord::Other(_) => None,
-        }
-    }
-    /// The acceptance rate of the step's moves (Metropolis: the mean over the chains with a
-    /// finite rate; `None` if there is none).
-    pub fn acceptance(&self) -> Option<f64> {
-        match self {
-            StepRecord::Surrogate(s) => Some(s.acceptance),
-            StepRecord::Tmcmc(s) => Some(s.acceptance),
-            StepRecord::Metropolis(b) => {
-                let finite: Vec<f64> = b.acceptance.iter().copied().filter(|a| a.is_finite()).collect();
-                (!finite.is_empty()).then(|| crate::linalg::mean(&finite))
-            }
-            StepRecord::Other(_) => None,
-        }
-    }
-    /// ln S of the step, the log-increment of the evidence (TMCMC).
-    pub fn ln_s(&self) -> Option<f64> {
-        match self {
-            StepRecord::Surrogate(s) => Some(s.ln_s),
-            StepRecord::Tmcmc(s) => Some(s.ln_s),
-            StepRecord::Metropolis(_) | StepRecord::Other(_) => None,
-        }
-    }
-}
-
-impl From<SurrogateStage> for StepRecord {
-    fn from(s: SurrogateStage) -> Self {
-        StepRecord::Surrogate(s)
-    }
-}
-impl From<TmcmcStage> for StepRecord {
-    fn from(s: TmcmcStage) -> Self {
-        StepRecord::Tmcmc(s)
-    }
-}
-impl From<MetropolisBlock> for StepRecord {
-    fn from(b: MetropolisBlock) -> Self {
-        StepRecord::Metropolis(b)
-    }
-}
-
-/// A run's whole-run diagnostics, whichever sampler made it (`summary.json` `diagnostics`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum RunDiagnostics {
-    Surrogate(Box<SurrogateDiagnostics>),
-    Tmcmc(TmcmcDiagnostics),
-    Metropolis(MetropolisDiagnostics),
-    /// A sampler written outside Pisces (see [`StepRecord::Other`]).
-    Other(serde_json::Value),
-}
-
-impl RunDiagnostics {
-    /// Why the result is degenerate or unreliable (none for Metropolis, which reports R-hat
-    /// and ESS instead).
-    pub fn warnings(&self) -> &[String] {
-        match self {
-            RunDiagnostics::Surrogate(s) => &s.warnings,
-            RunDiagnostics::Tmcmc(t) => &t.warnings,
-            RunDiagnostics::Metropolis(_) | RunDiagnostics::Other(_) => &[],
-        }
-    }
-    /// The number of independent chains (Metropolis).
-    pub fn chains(&self) -> Option<usize> {
-        match self {
-            RunDiagnostics::Metropolis(m) => Some(m.chains),
-            _ => None,
-        }
-    }
-    /// The largest split R-hat over the parameters (Metropolis).
-    pub fn max_rhat(&self) -> Option<f64> {
-        match self {
-            RunDiagnostics::Metropolis(m) => Some(m.max_rhat),
-            _ => None,
-        }
-    }
 }
 
 /// Reading the f64 fields of diagnostics records: JSON has no NaN or infinity, so
@@ -227,7 +115,8 @@ impl Progress for Silent {
 /// a resumed run reproduces an uninterrupted one bit for bit.
 pub trait Sampler: Sync {
     type State: Clone + Serialize + DeserializeOwned + Send + Sync;
-    type Diagnostics: Clone + Serialize + DeserializeOwned + Send + Sync + Into<StepRecord>;
+    /// The per-step record (written to the step log and `summary.json`).
+    type Diagnostics: StepReport;
 
     /// Short name, stored in checkpoints and results.
     fn name(&self) -> &'static str;
@@ -263,39 +152,3 @@ pub trait Sampler: Sync {
     ) -> Result<RunResult, SamplerError>;
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Records read back from JSON are the same variant with the same numbers, NaN (JSON
-    /// `null`) included; postcard (the step log) keeps them bit for bit.
-    #[test]
-    fn records_round_trip_through_json_and_postcard() {
-        let stage = TmcmcStage { stage: 3, q: 0.25, ln_s: -1.5, acceptance_walk: f64::NAN, ..Default::default() };
-        let block = MetropolisBlock { block: 2, acceptance: vec![0.3, f64::NAN], ..Default::default() };
-        for r in [StepRecord::Tmcmc(stage.clone()), StepRecord::Metropolis(block)] {
-            let json = serde_json::to_string(&r).unwrap();
-            assert!(json.contains("null"), "{json}");
-            let back: StepRecord = serde_json::from_str(&json).unwrap();
-            assert_eq!(serde_json::to_string(&back).unwrap(), json);
-            assert_eq!(std::mem::discriminant(&back), std::mem::discriminant(&r));
-        }
-        let json = serde_json::to_string(&StepRecord::Tmcmc(stage.clone())).unwrap();
-        let back: StepRecord = serde_json::from_str(&json).unwrap();
-        let StepRecord::Tmcmc(s) = back else { panic!("not a TMCMC stage") };
-        assert!(s.acceptance_walk.is_nan() && s.q == 0.25 && s.stage == 3);
-        let bits: TmcmcStage = postcard::from_bytes(&postcard::to_stdvec(&stage).unwrap()).unwrap();
-        assert_eq!(bits.acceptance_walk.to_bits(), f64::NAN.to_bits());
-        let m = RunDiagnostics::Metropolis(MetropolisDiagnostics {
-            chains: 4,
-            draws_per_chain: 10,
-            acceptance: vec![0.2; 4],
-            parameters: vec![],
-            max_rhat: f64::NAN,
-            min_ess: f64::NAN,
-        });
-        let back: RunDiagnostics = serde_json::from_str(&serde_json::to_string(&m).unwrap()).unwrap();
-        assert_eq!(back.chains(), Some(4));
-        assert!(back.max_rhat().unwrap().is_nan() && back.warnings().is_empty());
-    }
-}

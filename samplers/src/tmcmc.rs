@@ -68,7 +68,9 @@ use crate::linalg::{Cholesky, mean, weighted_mean_cov};
 use crate::mh;
 use crate::mh::OPTIMAL_RW_SCALE;
 use crate::mixture::Mixture;
-use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
+use crate::sampler::{
+    LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord, null_as_nan,
+};
 use crate::surrogate::SurrogateOptions;
 use crate::target::Target;
 use pisces_core::rng::{STAGE_STREAM, Stream, stream};
@@ -1143,10 +1145,9 @@ impl Sampler for Tmcmc {
             names: post.names().to_vec(),
             posterior: self.snapshot(st),
             log_evidence: Some(evidence_of(st)),
-            steps: stages.iter().cloned().map(Into::into).collect(),
-            diagnostics: RunDiagnostics::Tmcmc(self.diagnostics(st, stages)),
+            steps: stages.iter().map(StepRecord::new).collect(),
+            diagnostics: RunDiagnostics::new(&self.diagnostics(st, stages)),
             counts: post.counts(),
-            cost: None,
         })
     }
 }

@@ -377,7 +377,7 @@ fn resume_without_checkpoint_starts_fresh() {
     let dir = tempfile::tempdir().unwrap();
     let cp = Checkpointing { dir: dir.path().join("new"), fingerprint: "x".into(), resume: true };
     let rec = Recorder::default();
-    let cfg = SamplerConfig::Tmcmc(TmcmcOptions { samples: 300, ..Default::default() });
+    let cfg: Box<dyn SamplerConfig> = Box::new(TmcmcOptions { samples: 300, ..Default::default() });
     let r = cfg.run(&problem.posterior(), Some(&cp), &rec, &mut no_observer()).unwrap();
     assert!(rec.0.lock().unwrap()[0].contains("starting a fresh run"));
     assert!(checkpoint_path(&cp.dir).exists());
@@ -388,7 +388,7 @@ fn resume_without_checkpoint_starts_fresh() {
 #[test]
 fn results_do_not_depend_on_the_number_of_threads() {
     let problem = failing_problem();
-    let run_with = |threads: usize, cfg: &SamplerConfig| {
+    let run_with = |threads: usize, cfg: &Box<dyn SamplerConfig>| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -396,14 +396,14 @@ fn results_do_not_depend_on_the_number_of_threads() {
             .install(|| cfg.run(&problem.posterior(), None, &Silent, &mut no_observer()).unwrap())
     };
     for cfg in [
-        SamplerConfig::Tmcmc(TmcmcOptions { samples: 500, seed: 3, ..Default::default() }),
-        SamplerConfig::Metropolis(MetropolisOptions {
+        (Box::new(TmcmcOptions { samples: 500, seed: 3, ..Default::default() }) as Box<dyn SamplerConfig>),
+        (Box::new(MetropolisOptions {
             chains: 4,
             iterations: 500,
             burn_in: 300,
             block: 200,
             ..Default::default()
-        }),
+        }) as Box<dyn SamplerConfig>),
     ] {
         same(&run_with(1, &cfg), &run_with(2, &cfg));
         same(&run_with(1, &cfg), &run_with(3, &cfg));
@@ -417,7 +417,7 @@ fn observer_sees_every_step_and_can_stop_the_run() {
     let mut steps = vec![];
     let r = driver::run(&s, &problem.posterior(), None, &Silent, &mut |i, set: &SampleSet, d: &StepRecord| {
         assert_eq!(set.samples.len(), 400);
-        assert_eq!(d.index(), Some(i + 1));
+        assert_eq!(d.summary.index, i + 1);
         steps.push(i);
         Ok(())
     })

@@ -57,30 +57,30 @@ fn problem() -> LinearGaussian {
     LinearGaussian { fail_above: Some(0.8), ..LinearGaussian::new(2, 6, 0.5, 1) }
 }
 
-fn configs() -> Vec<SamplerConfig> {
+fn configs() -> Vec<Box<dyn SamplerConfig>> {
     vec![
-        SamplerConfig::Tmcmc(TmcmcOptions { samples: 400, seed: 3, ..Default::default() }),
-        SamplerConfig::Tmcmc(TmcmcOptions {
+        (Box::new(TmcmcOptions { samples: 400, seed: 3, ..Default::default() }) as Box<dyn SamplerConfig>),
+        (Box::new(TmcmcOptions {
             samples: 300,
             seed: 4,
             kernel: pisces_samplers::tmcmc::Kernel::Paper,
             burn_in: 2,
             max_chain_length: Some(4),
             ..Default::default()
-        }),
-        SamplerConfig::Tmcmc(TmcmcOptions {
+        }) as Box<dyn SamplerConfig>),
+        (Box::new(TmcmcOptions {
             samples: 300,
             seed: 5,
             surrogate: Some(SurrogateOptions { correction_samples: 200, ..Default::default() }),
             ..Default::default()
-        }),
-        SamplerConfig::Metropolis(MetropolisOptions {
+        }) as Box<dyn SamplerConfig>),
+        (Box::new(MetropolisOptions {
             chains: 3,
             iterations: 400,
             burn_in: 300,
             block: 150,
             ..Default::default()
-        }),
+        }) as Box<dyn SamplerConfig>),
     ]
 }
 

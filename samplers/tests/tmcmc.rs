@@ -4,8 +4,8 @@
 //! `explore_tmcmc` (`cargo run --release -p pisces-samplers --example explore_tmcmc`).
 use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::{self, no_observer};
-use pisces_samplers::tmcmc::{Kernel, TmcmcStage};
-use pisces_samplers::{RunDiagnostics, Silent, StepRecord, Tmcmc, TmcmcOptions};
+use pisces_samplers::tmcmc::{Kernel, TmcmcDiagnostics, TmcmcStage};
+use pisces_samplers::{Silent, Tmcmc, TmcmcOptions};
 
 fn run(problem: &LinearGaussian, opts: TmcmcOptions) -> pisces_samplers::RunResult {
     let post = problem.posterior();
@@ -64,16 +64,9 @@ fn tmcmc_failures_and_chain_length_limit() {
     assert!(r.counts.failures > 0);
     assert!(r.posterior.ln_likelihood.iter().all(|v| v.is_finite()));
     assert!(r.posterior.samples.iter().all(|s| s[0] <= 0.8));
-    let stages: Vec<&TmcmcStage> = r
-        .steps
-        .iter()
-        .map(|s| match s {
-            StepRecord::Tmcmc(s) => s,
-            other => panic!("not a TMCMC stage: {other:?}"),
-        })
-        .collect();
+    let stages: Vec<TmcmcStage> = r.steps.iter().map(|s| s.detail().expect("a TMCMC stage")).collect();
     let stage_failures: u64 = stages.iter().map(|s| s.failures).sum();
-    let RunDiagnostics::Tmcmc(d) = &r.diagnostics else { panic!("not TMCMC diagnostics") };
+    let d: TmcmcDiagnostics = r.diagnostics.detail().expect("TMCMC diagnostics");
     let prior_failures = d.prior_stage.failures;
     assert!(prior_failures > 0);
     assert_eq!(stage_failures + prior_failures, r.counts.failures);

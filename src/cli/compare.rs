@@ -11,11 +11,13 @@ use std::path::{Path, PathBuf};
 /// Which log-evidence estimate to compare.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Estimate {
-    /// `tmcmc` if every run has it, else `bridge` if every run has that.
+    /// `sampler` if every run has it, else `bridge` if every run has that.
     Auto,
-    /// TMCMC's own estimate (product of the stages' mean weights; for the surrogate
-    /// sampler, its exact-corrected estimate `tmcmc_surrogate`).
-    Tmcmc,
+    /// Each run's sampler's own estimate, under the sampler's name in summary.json (TMCMC's
+    /// `tmcmc`, the surrogate's exact-corrected `tmcmc_surrogate`, a sampler of your own
+    /// binary's); `tmcmc` is accepted too.
+    #[value(alias = "tmcmc")]
+    Sampler,
     /// Bridge sampling from the posterior samples (`pisces run --bridge`).
     Bridge,
 }
@@ -52,7 +54,7 @@ fn read_summary(dir: &Path) -> anyhow::Result<Summary> {
     let text = pisces_core::config::read_input_string(&path).map_err(|e| {
         bad_input(format!("{}: {e} (is {} a finished `pisces run` directory?)", path.display(), dir.display()))
     })?;
-    serde_json::from_str(&text).map_err(|e| bad_input(format!("{}: not a Pisces summary: {e}", path.display())))
+    Summary::from_json(&text).map_err(|e| bad_input(format!("{}: not a Pisces summary: {e}", path.display())))
 }
 
 fn model_names(args: &Args) -> anyhow::Result<Vec<String>> {
@@ -160,16 +162,17 @@ fn check_estimate(dir: &Path, key: &str, e: &super::summary::EvidenceEntry) -> a
     )))
 }
 
-/// The summary key of a run's estimate of `family`: TMCMC's own is `tmcmc`, or
-/// `tmcmc_surrogate` for the surrogate sampler (exact-corrected, docs/surrogate.md).
-fn key(s: &Summary, family: &str) -> Option<&'static str> {
-    let keys: &[&'static str] = if family == "tmcmc" { &["tmcmc", "tmcmc_surrogate"] } else { &["bridge"] };
-    keys.iter().copied().find(|k| s.log_evidence.contains_key(*k))
+/// The summary key of a run's estimate of `family`: the sampler's own is under the
+/// sampler's name (`tmcmc`, `tmcmc_surrogate` for the exact-corrected surrogate estimate,
+/// docs/surrogate.md), bridge sampling's under `bridge`.
+fn key<'a>(s: &'a Summary, family: &str) -> Option<&'a str> {
+    let k = if family == "sampler" { s.sampler.as_str() } else { "bridge" };
+    s.log_evidence.contains_key(k).then_some(k)
 }
 
 /// The summary key of every run's estimate, and the method's name for the output (the
 /// distinct keys, joined by " and ").
-fn method(args: &Args, summaries: &[(PathBuf, Summary)]) -> anyhow::Result<(Vec<&'static str>, String)> {
+fn method<'a>(args: &Args, summaries: &'a [(PathBuf, Summary)]) -> anyhow::Result<(Vec<&'a str>, String)> {
     let keys = |m: &str| summaries.iter().map(|(_, s)| key(s, m)).collect::<Option<Vec<_>>>();
     let missing = |m: &str| {
         summaries
@@ -180,17 +183,20 @@ fn method(args: &Args, summaries: &[(PathBuf, Summary)]) -> anyhow::Result<(Vec<
             .join(", ")
     };
     let found = match args.evidence {
-        Estimate::Tmcmc | Estimate::Bridge => {
-            let m = if args.evidence == Estimate::Tmcmc { "tmcmc" } else { "bridge" };
-            keys(m).ok_or_else(|| {
-                bad_input(format!("--evidence {m}: no `{m}` log-evidence in the summary.json of {}", missing(m)))
-            })?
-        }
-        Estimate::Auto => keys("tmcmc").or_else(|| keys("bridge")).ok_or_else(|| {
+        Estimate::Sampler => keys("sampler").ok_or_else(|| {
             bad_input(format!(
-                "no log-evidence estimate common to every run (tmcmc missing in {}; bridge missing in {}); \
-                 run TMCMC, or `pisces run --bridge`",
-                missing("tmcmc"),
+                "--evidence sampler: no log-evidence of the run's own sampler in the summary.json of {}",
+                missing("sampler")
+            ))
+        })?,
+        Estimate::Bridge => keys("bridge").ok_or_else(|| {
+            bad_input(format!("--evidence bridge: no `bridge` log-evidence in the summary.json of {}", missing("bridge")))
+        })?,
+        Estimate::Auto => keys("sampler").or_else(|| keys("bridge")).ok_or_else(|| {
+            bad_input(format!(
+                "no log-evidence estimate common to every run (the sampler's own missing in {}; bridge missing in {}); \
+                 run a sampler that estimates it (TMCMC), or `pisces run --bridge`",
+                missing("sampler"),
                 missing("bridge")
             ))
         })?,

@@ -165,7 +165,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
         let text = std::fs::read_to_string(dir.join(SUMMARY))
             .with_context(|| format!("reading {}", dir.join(SUMMARY).display()))?;
         Some(
-            serde_json::from_str::<Summary>(&text)
+            Summary::from_json(&text)
                 .map_err(|e| bad_input(format!("{}: {e}", dir.join(SUMMARY).display())))?,
         )
     } else {

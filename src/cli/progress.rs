@@ -130,7 +130,7 @@ impl StepProgress {
         }
         let mut st = self.lock();
         if let Some(mut line) = st.pending.take() {
-            if let Some(ln_s) = record.ln_s().filter(|v| v.is_finite())
+            if let Some(ln_s) = record.summary.ln_s.filter(|v| v.is_finite())
                 && !line.contains("ln S")
             {
                 let at = line.rfind(" [").unwrap_or(line.len());

@@ -11,7 +11,7 @@ use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
 use anyhow::Context as _;
 use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, JOURNAL_FILE, STEP_LOG_FILE, continues_journal};
-use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
+use pisces_samplers::{MemoryEstimate, RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -68,7 +68,7 @@ struct Prepared {
     config: LoadedConfig,
     #[cfg_attr(not(feature = "mpi"), allow(dead_code))]
     context: pisces_core::BuildContext,
-    sampler: SamplerConfig,
+    sampler: Box<dyn SamplerConfig>,
     evidence: EvidenceConfig,
     out: PathBuf,
     config_text: String,
@@ -99,7 +99,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     if let Some(toml::Value::Table(t)) = cfg.table.get_mut("sampler") {
         t.entry("type").or_insert_with(|| toml::Value::String("tmcmc".into()));
     }
-    let mut sampler: SamplerConfig = cfg.section("sampler")?.unwrap_or_default();
+    let mut sampler: Box<dyn SamplerConfig> = cfg.section("sampler")?.unwrap_or_default();
     if let Some(seed) = args.seed {
         sampler.set_seed(seed);
     }
@@ -110,7 +110,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let context = cfg.context();
     let code = super::code::announce(&cfg, &context)?;
     let problem = cfg.build_problem_in(&context)?;
-    check_memory(&file, &sampler, problem.posterior.dim())?;
+    check_memory(&file, sampler.as_ref(), problem.posterior.dim())?;
 
     let out = match &args.out {
         Some(o) => o.clone(),
@@ -141,7 +141,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
 
     let data_fingerprint = problem.data_file.as_ref().map(|_| output::sha256_hex(&data_bytes));
     let inputs = input_files(&cfg, &problem);
-    check_out_dir(&out, args, &sampler, &checkpoint, &inputs)?;
+    check_out_dir(&out, args, sampler.as_ref(), &checkpoint, &inputs)?;
     Ok(Prepared {
         problem,
         config: cfg,
@@ -286,34 +286,6 @@ fn available_memory() -> Option<u64> {
     }
 }
 
-/// A rough upper estimate of the memory a run needs (the samples of two stages, the
-/// observer's copy, the checkpoint's encoding and the CSV text), and the fields that set it.
-pub fn memory_estimate(sampler: &SamplerConfig, dim: usize) -> (f64, String) {
-    let d = dim as f64;
-    // A stored sample: a Vec (24 bytes + heap block, ~16 bytes of allocator overhead), its
-    // values, ln L, ln p and two u32 lineage indices; as CSV text about 25 bytes a value.
-    let sample = 40.0 + 8.0 * d + 24.0;
-    let text = 25.0 * (d + 2.0);
-    match sampler {
-        SamplerConfig::Tmcmc(o) => {
-            let n = o.samples as f64;
-            (n * (4.0 * sample + text), format!("`samples` = {}", o.samples))
-        }
-        SamplerConfig::Metropolis(o) => {
-            let c = o.chains as f64;
-            let kept = (o.iterations / o.thin.max(1)) as f64;
-            let chain = 3.0 * 8.0 * d * d + 8.0 * 8.0 * d + 400.0;
-            let draws = c * kept * (4.0 * sample + text);
-            let fields = if c * chain >= draws {
-                format!("`chains` = {}", o.chains)
-            } else {
-                format!("`chains` × `iterations` / `thin` = {} × {} / {}", o.chains, o.iterations, o.thin)
-            };
-            (c * chain + draws, fields)
-        }
-    }
-}
-
 /// Human-readable bytes (GB are 10⁹ bytes).
 fn fmt_bytes(b: f64) -> String {
     match b {
@@ -324,8 +296,8 @@ fn fmt_bytes(b: f64) -> String {
 }
 
 /// Refuse a run whose samples cannot fit in memory, before anything is allocated or written.
-fn check_memory(file: &Path, sampler: &SamplerConfig, dim: usize) -> anyhow::Result<()> {
-    let (need, fields) = memory_estimate(sampler, dim);
+fn check_memory(file: &Path, sampler: &dyn SamplerConfig, dim: usize) -> anyhow::Result<()> {
+    let MemoryEstimate { bytes: need, fields } = sampler.memory_estimate(dim);
     let available = available_memory().map_or(f64::INFINITY, |a| a as f64);
     // Beyond 2^48 bytes no machine can hold it, whatever /proc says.
     if need > available || need > 2f64.powi(48) {
@@ -349,7 +321,7 @@ fn check_memory(file: &Path, sampler: &SamplerConfig, dim: usize) -> anyhow::Res
 fn check_out_dir(
     out: &Path,
     args: &Args,
-    sampler: &SamplerConfig,
+    sampler: &dyn SamplerConfig,
     cp: &Checkpointing,
     inputs: &[PathBuf],
 ) -> anyhow::Result<Option<usize>> {
@@ -633,7 +605,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         output::LockError::Io(e) => anyhow::anyhow!("cannot lock {}: {e}", out.join(LOCK).display()),
     })?;
     // Look again under the lock: another run may have written DIR since `prepare` looked.
-    let resume_steps = check_out_dir(out, &args, &p.sampler, &p.checkpoint, &p.inputs)?;
+    let resume_steps = check_out_dir(out, &args, p.sampler.as_ref(), &p.checkpoint, &p.inputs)?;
     if args.force {
         clear_out_dir(out)?;
     }
@@ -797,7 +769,7 @@ pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String
         correlation: summary::correlation(&result.names, &cols),
         log_evidence,
         evaluations: result.counts,
-        cost: result.cost,
+        cost: result.diagnostics.summary.cost,
         steps: result.steps.clone(),
         diagnostics: result.diagnostics.clone(),
         data_sha256: None,

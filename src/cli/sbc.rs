@@ -194,13 +194,6 @@ fn write_timing(out: &Path, previous: &[Invocation], current: Invocation) -> Res
         .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
-/// The sampler's name as results call it.
-fn sampler_label(s: &SamplerConfig) -> String {
-    match s {
-        SamplerConfig::Tmcmc(o) if o.surrogate.is_some() => "tmcmc_surrogate".into(),
-        other => other.name().into(),
-    }
-}
 
 fn replicate_file(out: &Path, index: u64) -> PathBuf {
     out.join(REPLICATES).join(format!("rep_{index:06}.json"))
@@ -208,7 +201,7 @@ fn replicate_file(out: &Path, index: u64) -> PathBuf {
 
 /// Everything checked before DIR is touched.
 struct Prepared {
-    sampler: SamplerConfig,
+    sampler: Box<dyn SamplerConfig>,
     simulator: Simulator,
     options: SbcOptions,
     bins: usize,
@@ -231,7 +224,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     if let Some(toml::Value::Table(t)) = cfg.table.get_mut("sampler") {
         t.entry("type").or_insert_with(|| toml::Value::String("tmcmc".into()));
     }
-    let sampler: SamplerConfig = cfg.section("sampler")?.unwrap_or_default();
+    let sampler: Box<dyn SamplerConfig> = cfg.section("sampler")?.unwrap_or_default();
     sampler.validate().map_err(|e| bad_input(format!("{}: [sampler]: {e}", file.display())))?;
     // Every table checked with the messages of `pisces run`, then the generative model.
     let code = super::code::announce(&cfg, &cfg.context())?;
@@ -271,7 +264,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let manifest = Manifest {
         format: MANIFEST_FORMAT.into(),
         fingerprint,
-        sampler: sampler_label(&sampler),
+        sampler: sampler.name().into(),
         seed,
         draws: args.draws,
         parameters: simulator.names().to_vec(),

@@ -6,6 +6,7 @@
 use pisces_core::EvalCounts;
 use pisces_samplers::linalg::{mean, mean_var};
 use pisces_samplers::sampler::null_as_nan;
+use pisces_samplers::surrogate::SurrogateDiagnostics;
 use pisces_samplers::{LogEvidence, RunDiagnostics, StepRecord};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -67,10 +68,12 @@ pub struct Correlation {
     pub matrix: Vec<Vec<Option<f64>>>,
 }
 
-/// The content of `summary.json`.
+/// The content of `summary.json`. The file's `steps` and `diagnostics` are the sampler's
+/// own records; [`Summary::from_json`] reads them back with their common summaries (by the
+/// sampler's registered reader), through `Summary<Value, Value>`, the file as written.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Summary {
+#[serde(deny_unknown_fields, bound(serialize = "S: Serialize, D: Serialize", deserialize = "S: Deserialize<'de>, D: Deserialize<'de>"))]
+pub struct Summary<S = StepRecord, D = RunDiagnostics> {
     /// Always [`FORMAT`].
     pub format: String,
     /// `tmcmc` or `metropolis`.
@@ -95,10 +98,10 @@ pub struct Summary {
     pub cost: Option<pisces_samplers::Cost>,
     /// The sampler's per-step diagnostics (one object per step).
     #[serde(serialize_with = "sorted_keys")]
-    pub steps: Vec<StepRecord>,
+    pub steps: Vec<S>,
     /// The sampler's whole-run diagnostics.
     #[serde(serialize_with = "sorted_keys")]
-    pub diagnostics: RunDiagnostics,
+    pub diagnostics: D,
     /// SHA-256 of the data file; `pisces compare` refuses runs on different data. Absent
     /// for a `[target]` (no data).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -115,6 +118,29 @@ fn sorted_keys<T: Serialize, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok,
 }
 
 impl Summary {
+    /// Read `summary.json`'s text.
+    pub fn from_json(text: &str) -> Result<Summary, String> {
+        let raw: Summary<serde_json::Value, serde_json::Value> = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let steps = raw.steps.into_iter().map(|s| StepRecord::read(&raw.sampler, s)).collect::<Result<Vec<_>, _>>();
+        let diagnostics = RunDiagnostics::read(&raw.sampler, raw.diagnostics);
+        Ok(Summary {
+            steps: steps.map_err(|e| e.to_string())?,
+            diagnostics: diagnostics.map_err(|e| e.to_string())?,
+            format: raw.format,
+            sampler: raw.sampler,
+            seed: raw.seed,
+            n_samples: raw.n_samples,
+            n_steps: raw.n_steps,
+            parameters: raw.parameters,
+            correlation: raw.correlation,
+            log_evidence: raw.log_evidence,
+            evaluations: raw.evaluations,
+            cost: raw.cost,
+            data_sha256: raw.data_sha256,
+            evidence_failures: raw.evidence_failures,
+        })
+    }
+
     /// The sampler's warnings (`diagnostics.warnings`): the result is degenerate or unreliable.
     pub fn warnings(&self) -> &[String] {
         self.diagnostics.warnings()
@@ -293,8 +319,8 @@ pub fn table(s: &Summary) -> String {
                 s.n_samples, s.n_steps, c.exact_runs, s.evaluations.failures, c.emulator_calls
             );
             // The paper's kernel makes one run per sample and stage: N·(tempering stages + 1).
-            let tempering = s.steps.iter().filter(|r| matches!(r, StepRecord::Surrogate(x) if x.kind == "tempering"));
-            let paper = s.n_samples as u64 * (tempering.count() as u64 + 1);
+            let tempering = s.diagnostics.detail::<SurrogateDiagnostics>().map_or(0, |d| d.tempering_stages);
+            let paper = s.n_samples as u64 * (tempering as u64 + 1);
             let ratio = |runs: u64| fmt_g(runs as f64 / c.exact_runs.max(1) as f64, 3);
             let _ = writeln!(
                 out,

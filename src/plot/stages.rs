@@ -7,7 +7,7 @@
 
 use super::corner::{DrawResult, format_tick};
 use anyhow::anyhow;
-use pisces_samplers::StepRecord;
+use pisces_samplers::{StepRecord, StepSummary};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -34,38 +34,35 @@ pub struct StagePlot {
     pub series: Vec<Series>,
 }
 
-/// The series of a run's per-step records (`summary.json` `steps`): q, the acceptance rate
-/// (Metropolis: the mean over chains) and ln S, against the step's number.
+/// The series of a run's per-step summaries (`summary.json` `steps`, any sampler): the
+/// tempering exponent, the acceptance rate (Metropolis: the mean over chains) and ln S,
+/// against the step's number; a step without a value is left out of its series.
 pub fn from_steps(steps: &[StepRecord]) -> Vec<Series> {
-    // A surrogate run's exact correction moves no sample and its ln S is ln mean w, not a
-    // stage's: drawn as a stage, it was a drop to acceptance 0 and ln S ≈ 0.
-    let is_correction = |s: &StepRecord| matches!(s, StepRecord::Surrogate(x) if x.kind == "correction");
-    let pick = |value: fn(&StepRecord) -> Option<f64>, stages_only: bool| -> Vec<(f64, f64)> {
+    let pick = |value: fn(&StepSummary) -> Option<f64>| -> Vec<(f64, f64)> {
         steps
             .iter()
-            .filter(|s| !(stages_only && is_correction(s)))
-            .filter_map(|s| Some((s.index()? as f64, value(s).filter(|v| v.is_finite())?)))
+            .filter_map(|s| Some((s.summary.index as f64, value(&s.summary).filter(|v| v.is_finite())?)))
             .collect()
     };
     vec![
         Series {
             title: "tempering exponent".into(),
             y_label: "q_j".into(),
-            points: pick(StepRecord::q, false).into_iter().filter(|p| p.1 > 0.0).collect(),
+            points: pick(|s| s.exponent).into_iter().filter(|p| p.1 > 0.0).collect(),
             log_scale: true,
             y_range: None,
         },
         Series {
             title: "acceptance rate".into(),
             y_label: "accepted / proposed".into(),
-            points: pick(StepRecord::acceptance, true),
+            points: pick(|s| s.acceptance),
             log_scale: false,
             y_range: Some((0.0, 1.0)),
         },
         Series {
             title: "log mean weight".into(),
             y_label: "ln S_j".into(),
-            points: pick(StepRecord::ln_s, true),
+            points: pick(|s| s.ln_s),
             log_scale: false,
             y_range: None,
         },
@@ -207,13 +204,13 @@ mod tests {
     #[test]
     fn series_from_tmcmc_and_metropolis_records() {
         let stage = |stage, q, acceptance, ln_s| {
-            StepRecord::Tmcmc(TmcmcStage { stage, q, acceptance, ln_s, ..Default::default() })
+            StepRecord::new(&TmcmcStage { stage, q, acceptance, ln_s, ..Default::default() })
         };
         let s = from_steps(&[stage(1, 0.01, 0.5, -3.0), stage(2, 1.0, 0.4, -1.0)]);
         assert_eq!(s.len(), 3);
         assert_eq!(s[0].points, vec![(1.0, 0.01), (2.0, 1.0)]);
         let block = MetropolisBlock { block: 1, acceptance: vec![0.2, 0.4, f64::NAN], ..Default::default() };
-        let m = from_steps(&[StepRecord::Metropolis(block)]);
+        let m = from_steps(&[StepRecord::new(&block)]);
         assert_eq!(m.len(), 1);
         assert!((m[0].points[0].1 - 0.3).abs() < 1e-12);
     }
@@ -223,7 +220,7 @@ mod tests {
     #[test]
     fn a_surrogate_correction_is_not_a_stage() {
         let step = |stage, kind: &str, acceptance, ln_s| {
-            StepRecord::Surrogate(SurrogateStage {
+            StepRecord::new(&SurrogateStage {
                 stage,
                 kind: kind.into(),
                 q: 1.0,

@@ -38,7 +38,9 @@
 pub mod gp;
 
 use crate::diagnostics::weight_stats;
-use crate::sampler::{LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
+use crate::sampler::{
+    LogEvidence, Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord, null_as_nan,
+};
 use crate::target::Target;
 use crate::tmcmc::{Tmcmc, TmcmcDiagnostics, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of, next_exponent_offset};
 use gp::{Hyper, Kernel, Kriging};
@@ -287,17 +289,6 @@ pub struct CorrectionSummary {
     pub std_error: f64,
     /// Distinct samples in the corrected posterior.
     pub distinct_in_posterior: usize,
-}
-
-/// Exact-run cost beside what plain TMCMC would have needed (for the summary and the CLI).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Cost {
-    /// Exact model runs (training and correction; failures included).
-    pub exact_runs: u64,
-    /// Plain TMCMC with the same N, tempering stages and chain lengths.
-    pub plain_tmcmc_runs: u64,
-    /// Emulator predictions.
-    pub emulator_calls: u64,
 }
 
 /// The surrogate-accelerated TMCMC sampler.
@@ -991,12 +982,7 @@ impl Sampler for SurrogateTmcmc {
             }
         };
         let exact = post.counts();
-        let cost = Cost {
-            exact_runs: exact.evaluations,
-            plain_tmcmc_runs: st.plain_equivalent,
-            emulator_calls: st.emulator_calls,
-        };
-        base.diagnostics = RunDiagnostics::Surrogate(Box::new(SurrogateDiagnostics {
+        base.diagnostics = RunDiagnostics::new(&SurrogateDiagnostics {
             warnings,
             stages: st.tmcmc.stage,
             tempering_stages: st.tempering_stages,
@@ -1014,13 +1000,12 @@ impl Sampler for SurrogateTmcmc {
             error_bound_per_step: stages.iter().map(|s| s.error_bound).collect(),
             kernel_lengths: st.hyper.iter().map(|h| h.exp()).collect(),
             tmcmc: self.tmcmc.diagnostics(&st.tmcmc, &tmcmc_stages),
-        }));
+        });
         base.sampler = self.name().into();
         base.posterior = posterior;
         base.log_evidence = Some(log_evidence);
-        base.steps = stages.iter().cloned().map(Into::into).collect();
+        base.steps = stages.iter().map(StepRecord::new).collect();
         base.counts = exact;
-        base.cost = Some(cost);
         Ok(base)
     }
 }
