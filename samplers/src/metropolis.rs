@@ -15,11 +15,14 @@
 //! state holds only the draws kept in the last block: the driver collects every block's
 //! ([`Sampler::accumulates`]), so a checkpoint does not grow with the run.
 
+use crate::config::{MemoryEstimate, SamplerConfig, sample_bytes};
 use crate::diagnostics::{ParamDiagnostics, param_diagnostics};
+use crate::driver::{self, Checkpointing, Observer};
 use crate::linalg::{Cholesky, mean_cov};
 use crate::mh;
 use crate::mh::OPTIMAL_RW_SCALE;
-use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, null_as_nan};
+use crate::record::{RunReport, RunSummary, StepReport, StepSummary};
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord, null_as_nan};
 use crate::target::ln_likelihood_where;
 use pisces_core::Posterior;
 use pisces_core::batch::par_map_mut;
@@ -514,10 +517,80 @@ impl Sampler for Metropolis {
             names: post.names().to_vec(),
             posterior,
             log_evidence: None,
-            steps: blocks.iter().cloned().map(Into::into).collect(),
-            diagnostics: RunDiagnostics::Metropolis(diagnostics),
+            steps: blocks.iter().map(StepRecord::new).collect(),
+            diagnostics: RunDiagnostics::new(&diagnostics),
             counts: post.counts(),
-            cost: None,
         })
     }
 }
+
+#[typetag::serde(name = "metropolis")]
+impl SamplerConfig for MetropolisOptions {
+    fn name(&self) -> &'static str {
+        "metropolis"
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn set_seed(&mut self, seed: u64) {
+        self.seed = seed;
+    }
+    fn validate(&self) -> Result<(), SamplerError> {
+        MetropolisOptions::validate(self)
+    }
+    fn check_checkpoint(&self, cp: &Checkpointing) -> Result<Option<usize>, SamplerError> {
+        driver::steps_done(cp, &Metropolis::new(self.clone())?)
+    }
+    fn run(
+        &self,
+        post: &Posterior,
+        checkpoint: Option<&Checkpointing>,
+        progress: &dyn Progress,
+        observer: &mut Observer,
+    ) -> Result<RunResult, SamplerError> {
+        driver::run(&Metropolis::new(self.clone())?, post, checkpoint, progress, observer)
+    }
+    /// Each chain's state (its covariance and Cholesky factor, d² each) and the draws kept.
+    fn memory_estimate(&self, dim: usize) -> MemoryEstimate {
+        let (sample, text) = sample_bytes(dim);
+        let d = dim as f64;
+        let c = self.chains as f64;
+        let kept = (self.iterations / self.thin.max(1)) as f64;
+        let chain = 3.0 * 8.0 * d * d + 8.0 * 8.0 * d + 400.0;
+        let draws = c * kept * (4.0 * sample + text);
+        let fields = if c * chain >= draws {
+            format!("`chains` = {}", self.chains)
+        } else {
+            format!("`chains` × `iterations` / `thin` = {} × {} / {}", self.chains, self.iterations, self.thin)
+        };
+        MemoryEstimate { bytes: c * chain + draws, fields }
+    }
+    fn distinct_draws(&self) -> usize {
+        self.chains * (self.iterations / self.thin.max(1))
+    }
+    fn clone_box(&self) -> Box<dyn SamplerConfig> {
+        Box::new(self.clone())
+    }
+}
+
+/// The mean acceptance over the chains with a finite rate (none if there is none).
+impl StepReport for MetropolisBlock {
+    fn summary(&self) -> StepSummary {
+        let finite: Vec<f64> = self.acceptance.iter().copied().filter(|a| a.is_finite()).collect();
+        StepSummary {
+            index: self.block,
+            exponent: None,
+            acceptance: (!finite.is_empty()).then(|| crate::linalg::mean(&finite)),
+            ln_s: None,
+            evaluations: self.evaluations,
+        }
+    }
+}
+
+impl RunReport for MetropolisDiagnostics {
+    fn summary(&self) -> RunSummary {
+        RunSummary { chains: Some(self.chains), max_rhat: Some(self.max_rhat), ..Default::default() }
+    }
+}
+
+crate::register_records!("metropolis", MetropolisBlock, MetropolisDiagnostics);

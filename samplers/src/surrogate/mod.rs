@@ -47,9 +47,9 @@ mod stage;
 mod training;
 
 pub use options::SurrogateOptions;
-pub use records::{Correction, CorrectionSummary, Cost, SurrogateDiagnostics, SurrogateStage, SurrogateState};
+pub use records::{Correction, CorrectionSummary, SurrogateDiagnostics, SurrogateStage, SurrogateState};
 
-use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord};
 use crate::tmcmc::{Tmcmc, TmcmcOptions, TmcmcStage, TmcmcState, evidence_of};
 use design::initial_design;
 use emulated::Emulated;
@@ -189,12 +189,7 @@ impl Sampler for SurrogateTmcmc {
             }
         };
         let exact = post.counts();
-        let cost = Cost {
-            exact_runs: exact.evaluations,
-            plain_tmcmc_runs: st.plain_equivalent,
-            emulator_calls: st.emulator_calls,
-        };
-        base.diagnostics = RunDiagnostics::Surrogate(Box::new(SurrogateDiagnostics {
+        base.diagnostics = RunDiagnostics::new(&SurrogateDiagnostics {
             warnings,
             stages: st.tmcmc.stage,
             tempering_stages: st.tempering_stages,
@@ -212,13 +207,12 @@ impl Sampler for SurrogateTmcmc {
             error_bound_per_step: stages.iter().map(|s| s.error_bound).collect(),
             kernel_lengths: st.hyper.iter().map(|h| h.exp()).collect(),
             tmcmc: self.tmcmc.diagnostics(&st.tmcmc, &tmcmc_stages),
-        }));
+        });
         base.sampler = self.name().into();
         base.posterior = posterior;
         base.log_evidence = Some(log_evidence);
-        base.steps = stages.iter().cloned().map(Into::into).collect();
+        base.steps = stages.iter().map(StepRecord::new).collect();
         base.counts = exact;
-        base.cost = Some(cost);
         Ok(base)
     }
 }

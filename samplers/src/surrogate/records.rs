@@ -1,7 +1,8 @@
 //! What the surrogate sampler keeps and reports: its state (the checkpoint), the record of
-//! one step, the exact correction and the diagnostics and cost of a finished run.
+//! one step, the exact correction and the diagnostics of a finished run (with its cost).
 
 use super::gp::Hyper;
+use crate::record::{Cost, RunReport, RunSummary, StepReport, StepSummary};
 use crate::sampler::null_as_nan;
 use crate::tmcmc::{TmcmcDiagnostics, TmcmcStage, TmcmcState};
 use serde::{Deserialize, Serialize};
@@ -158,13 +159,33 @@ pub struct CorrectionSummary {
     pub distinct_in_posterior: usize,
 }
 
-/// Exact-run cost beside what plain TMCMC would have needed (for the summary and the CLI).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Cost {
-    /// Exact model runs (training and correction; failures included).
-    pub exact_runs: u64,
-    /// Plain TMCMC with the same N, tempering stages and chain lengths.
-    pub plain_tmcmc_runs: u64,
-    /// Emulator predictions.
-    pub emulator_calls: u64,
+/// The exact correction moves no sample and its ln S is ln mean w, not a stage's: it
+/// reports neither (drawn as a stage, it was a drop to acceptance 0 and ln S ≈ 0).
+impl StepReport for SurrogateStage {
+    fn summary(&self) -> StepSummary {
+        let stage = self.kind != "correction";
+        StepSummary {
+            index: self.stage,
+            exponent: Some(self.q),
+            acceptance: stage.then_some(self.acceptance),
+            ln_s: stage.then_some(self.ln_s),
+            evaluations: self.exact_runs,
+        }
+    }
 }
+
+impl RunReport for SurrogateDiagnostics {
+    fn summary(&self) -> RunSummary {
+        RunSummary {
+            warnings: self.warnings.clone(),
+            cost: Some(Cost {
+                exact_runs: self.exact_runs,
+                plain_tmcmc_runs: self.plain_tmcmc_runs,
+                emulator_calls: self.emulator_calls,
+            }),
+            ..Default::default()
+        }
+    }
+}
+
+crate::register_records!("tmcmc_surrogate", SurrogateStage, SurrogateDiagnostics);

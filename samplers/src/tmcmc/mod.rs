@@ -63,6 +63,7 @@
 //! (`std_error_parent`) are reported beside it in the run's diagnostics. See
 //! `docs/evidence.md` for the derivation and measured coverage.
 
+mod config;
 mod evidence;
 mod mutation;
 mod options;
@@ -77,7 +78,7 @@ pub use records::{MIN_LINEAGES, TmcmcDiagnostics, TmcmcStage, TmcmcState};
 pub use resample::multinomial_counts;
 pub use schedule::{next_exponent, next_exponent_offset};
 
-use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError};
+use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord};
 use crate::target::Target;
 use pisces_core::Posterior;
 use pisces_core::rng::{STAGE_STREAM, stream};
@@ -215,10 +216,9 @@ impl Sampler for Tmcmc {
             names: post.names().to_vec(),
             posterior: self.snapshot(st),
             log_evidence: Some(evidence_of(st)),
-            steps: stages.iter().cloned().map(Into::into).collect(),
-            diagnostics: RunDiagnostics::Tmcmc(self.diagnostics(st, stages)),
+            steps: stages.iter().map(StepRecord::new).collect(),
+            diagnostics: RunDiagnostics::new(&self.diagnostics(st, stages)),
             counts: post.counts(),
-            cost: None,
         })
     }
 }

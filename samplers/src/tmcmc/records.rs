@@ -1,6 +1,7 @@
 //! What TMCMC keeps and reports: the state between stages (the checkpoint), the record of
 //! one stage and the diagnostics of a finished run.
 
+use crate::record::{RunReport, RunSummary, StepReport, StepSummary};
 use crate::sampler::null_as_nan;
 use pisces_core::EvalCounts;
 use serde::{Deserialize, Serialize};
@@ -121,3 +122,23 @@ pub struct TmcmcDiagnostics {
 /// Fewer surviving stage-0 lineages than this make the evidence standard error unreliable
 /// (a warning in the run's diagnostics).
 pub const MIN_LINEAGES: usize = 30;
+
+impl StepReport for TmcmcStage {
+    fn summary(&self) -> StepSummary {
+        StepSummary {
+            index: self.stage,
+            exponent: Some(self.q),
+            acceptance: Some(self.acceptance),
+            ln_s: Some(self.ln_s),
+            evaluations: self.evaluations,
+        }
+    }
+}
+
+impl RunReport for TmcmcDiagnostics {
+    fn summary(&self) -> RunSummary {
+        RunSummary { warnings: self.warnings.clone(), ..Default::default() }
+    }
+}
+
+crate::register_records!("tmcmc", TmcmcStage, TmcmcDiagnostics);
