@@ -170,7 +170,7 @@ fn twenty_seeds() -> (Setup, Vec<pisces_samplers::RunResult>) {
         .map(|seed| {
             let mut cfg = s.sampler.clone();
             cfg.set_seed(seed);
-            s.run_with(&cfg)
+            s.run_with(cfg.as_ref())
         })
         .collect();
     (s, runs)
