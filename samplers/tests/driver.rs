@@ -388,20 +388,20 @@ fn resume_without_checkpoint_starts_fresh() {
 #[test]
 fn results_do_not_depend_on_the_number_of_threads() {
     let problem = failing_problem();
-    let run_with = |threads: usize, cfg: &Box<dyn SamplerConfig>| {
+    let run_with = |threads: usize, cfg: &dyn SamplerConfig| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
             .unwrap()
             .install(|| cfg.run(&problem.posterior(), None, &Silent, &mut no_observer()).unwrap())
     };
-    for cfg in [
-        (Box::new(TmcmcOptions { samples: 500, seed: 3, ..Default::default() }) as Box<dyn SamplerConfig>),
-        (Box::new(MetropolisOptions { chains: 4, iterations: 500, burn_in: 300, block: 200, ..Default::default() })
-            as Box<dyn SamplerConfig>),
-    ] {
-        same(&run_with(1, &cfg), &run_with(2, &cfg));
-        same(&run_with(1, &cfg), &run_with(3, &cfg));
+    let configs: [Box<dyn SamplerConfig>; 2] = [
+        Box::new(TmcmcOptions { samples: 500, seed: 3, ..Default::default() }),
+        Box::new(MetropolisOptions { chains: 4, iterations: 500, burn_in: 300, block: 200, ..Default::default() }),
+    ];
+    for cfg in configs.iter().map(|c| c.as_ref()) {
+        same(&run_with(1, cfg), &run_with(2, cfg));
+        same(&run_with(1, cfg), &run_with(3, cfg));
     }
 }
 

@@ -79,15 +79,22 @@ pub struct TmcmcStage {
     /// Failed evaluations during the stage.
     pub failures: u64,
     /// Metropolis steps per resampled copy (adaptive kernel: sweeps until decorrelated).
+    /// This and the three below are absent from the summaries of the paper's kernel made
+    /// before the adaptive one (results/smc_style): read back as 0 and NaN.
+    #[serde(default)]
     pub steps: usize,
     /// Adaptive kernel: largest start-to-end correlation of a parameter after the sweeps.
-    #[serde(deserialize_with = "null_as_nan::number")]
+    #[serde(default = "not_recorded", deserialize_with = "null_as_nan::number")]
     pub correlation: f64,
     /// Adaptive kernel: acceptance of the independent and of the random-walk proposals.
-    #[serde(deserialize_with = "null_as_nan::number")]
+    #[serde(default = "not_recorded", deserialize_with = "null_as_nan::number")]
     pub acceptance_independent: f64,
-    #[serde(deserialize_with = "null_as_nan::number")]
+    #[serde(default = "not_recorded", deserialize_with = "null_as_nan::number")]
     pub acceptance_walk: f64,
+}
+
+fn not_recorded() -> f64 {
+    f64::NAN
 }
 
 /// What a finished TMCMC run reports beside its samples and evidence.
