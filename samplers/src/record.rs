@@ -239,19 +239,9 @@ mod tests {
             kind: "correction".into(),
             q: 1.0,
             ln_s: -0.01,
-            log_evidence: 3.0,
-            acceptance: 0.0,
             exact_runs: 500,
-            exact_runs_total: 510,
-            exact_failures: 0,
-            training_runs: 10,
-            emulator_calls: 0,
-            error_bound_before: 0.0,
-            error_bound: 0.0,
-            tmcmc: None,
-            correction_ess: Some(499.0),
-            correction_ess_fraction: Some(0.998),
             correction_accepted: Some(true),
+            ..Default::default()
         };
         let c = StepRecord::new(&correction).summary;
         assert_eq!((c.exponent, c.acceptance, c.ln_s, c.evaluations), (Some(1.0), None, None, 500));

@@ -227,17 +227,8 @@ mod tests {
                 ln_s,
                 log_evidence: -3.0,
                 acceptance,
-                exact_runs: 0,
-                exact_runs_total: 0,
-                exact_failures: 0,
                 training_runs: 10,
-                emulator_calls: 0,
-                error_bound_before: 0.0,
-                error_bound: 0.0,
-                tmcmc: None,
-                correction_ess: None,
-                correction_ess_fraction: None,
-                correction_accepted: None,
+                ..Default::default()
             })
         };
         let s = from_steps(&[step(5, "tempering", 0.4, -2.5), step(5, "correction", 0.0, -0.001)]);

@@ -55,7 +55,7 @@ pub struct SurrogateState {
 }
 
 /// What one step reports.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct SurrogateStage {
     /// TMCMC stage index after the step.
     pub stage: usize,
