@@ -8,7 +8,8 @@
 //! backend sends them to other processes. A backend only decides *where* each point is
 //! evaluated: results come back in input order and each is a pure function of its point,
 //! so the output does not depend on the backend, the number of threads or of processes.
-//! Counting evaluations and turning failures into ln L = −∞ stay in the posterior.
+//! Counting, the run journal and panic containment are layers above the backend
+//! ([`layers`](crate::layers)); the backend is chosen in one place, [`backend_for`].
 
 use crate::{Likelihood, ModelError};
 use rayon::prelude::*;
@@ -28,24 +29,31 @@ pub enum Quantity {
 /// One point's raw result: its values (one for ln L), or why the evaluation failed.
 pub type Outcome = Result<Vec<f64>, ModelError>;
 
-/// Evaluate `what` at `x` in this process. A panicking model is a failed evaluation (its
-/// message kept), never the end of the run.
+/// Evaluate `what` at `x` in this process (what a backend does for each point). A model's
+/// panic is not caught here: the [`Contained`](crate::layers::Contained) layer above the
+/// backend, or [`PanicSafe`](crate::layers::PanicSafe) for a lone call, turns it into a
+/// failed evaluation.
 pub fn evaluate(lik: &dyn Likelihood, what: Quantity, x: &[f64]) -> Outcome {
-    let run = || match what {
+    match what {
         Quantity::LnLikelihood => lik.ln_likelihood(x).map(|v| vec![v]),
         Quantity::ModelOutputs => match lik.factored() {
             Some(f) => f.outputs(x),
             None => lik.ln_likelihood(x).map(|v| vec![v]),
         },
-    };
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|p| {
-        let msg = p
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| p.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "no message".into());
-        Err(ModelError::Evaluation(format!("the model panicked: {msg}")))
-    })
+    }
+}
+
+/// The backend for `lik`, chosen in this one place: [`Concurrent`] for a likelihood that
+/// asks for its own number of evaluations in flight (a remote model), [`Whole`] for one
+/// that evaluates whole batches itself (a vectorised or GPU model), else [`Threads`]. A
+/// process with other resources (MPI ranks) replaces it with
+/// [`Posterior::set_evaluator`](crate::Posterior::set_evaluator).
+pub fn backend_for(lik: &dyn Likelihood) -> Box<dyn Evaluator> {
+    match lik.concurrency() {
+        Some(workers) => Box::new(Concurrent { workers }),
+        None if lik.batched() => Box::new(Whole),
+        None => Box::new(Threads),
+    }
 }
 
 /// What an [`Evaluator`] calls as each point finishes: its index in the batch and its outcome.
@@ -75,6 +83,23 @@ impl Evaluator for Threads {
                 o
             })
             .collect()
+    }
+}
+
+/// The whole batch in one call to the likelihood's own
+/// [`evaluate_batch`](Likelihood::evaluate_batch), for a model that
+/// [evaluates batches](crate::ForwardModel::batched) itself (vectorised over points, on a
+/// GPU); `done` is called for every point when the batch is back.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Whole;
+
+impl Evaluator for Whole {
+    fn evaluate_batch(&self, lik: &dyn Likelihood, what: Quantity, points: &[Vec<f64>], done: &Done) -> Vec<Outcome> {
+        let outs = lik.evaluate_batch(what, points);
+        for (i, o) in outs.iter().enumerate() {
+            done(i, o);
+        }
+        outs
     }
 }
 
@@ -117,7 +142,8 @@ impl Evaluator for Concurrent {
                 })
                 .collect();
             for h in handles {
-                // `evaluate` catches a model's panics; one here is `done`'s own, passed on.
+                // A model's panic is caught above the backend (`Contained`); one that
+                // reaches here is passed on.
                 let mine = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
                 for (i, o) in mine {
                     slots[i] = Some(o);
@@ -177,10 +203,15 @@ mod tests {
         for workers in [1, 4, 8] {
             let lik = Slow::default();
             let calls = Mutex::new(vec![0; points.len()]);
-            let outs = Concurrent { workers }.evaluate_batch(&lik, Quantity::LnLikelihood, &points, &|i, o| {
-                assert_eq!(o.is_ok(), i != 3 && i != 5);
-                calls.lock().unwrap()[i] += 1;
-            });
+            let outs = crate::layers::Contained(Concurrent { workers }).evaluate_batch(
+                &lik,
+                Quantity::LnLikelihood,
+                &points,
+                &|i, o| {
+                    assert_eq!(o.is_ok(), i != 3 && i != 5);
+                    calls.lock().unwrap()[i] += 1;
+                },
+            );
             assert_eq!(*calls.lock().unwrap(), vec![1; points.len()], "done once per point");
             for (i, o) in outs.iter().enumerate() {
                 match (i, o) {

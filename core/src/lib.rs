@@ -12,6 +12,7 @@ pub mod error;
 pub mod failures;
 pub mod file;
 pub mod journal;
+pub mod layers;
 pub mod likelihood;
 pub mod math;
 pub mod model;

@@ -1,5 +1,6 @@
 //! Likelihoods: a forward model with a noise model and data, or an analytic target.
 
+use crate::batch::{Outcome, Quantity};
 use crate::model::ExternalCode;
 use crate::{BuildContext, Dataset, Error, ForwardModel, ModelError, NoiseModel};
 use std::path::Path;
@@ -20,6 +21,20 @@ pub trait Likelihood: Send + Sync + std::fmt::Debug {
     fn concurrency(&self) -> Option<usize> {
         None
     }
+    /// Whether it evaluates whole batches itself ([`evaluate_batch`](Self::evaluate_batch)
+    /// overridden for speed: a vectorised or GPU model), so the backend should hand it each
+    /// batch in one call ([`Whole`](crate::batch::Whole)) instead of point by point on threads.
+    fn batched(&self) -> bool {
+        false
+    }
+    /// `what` at every point, in order. Default: one point after another
+    /// ([`batch::evaluate`](crate::batch::evaluate)); see [`batched`](Self::batched).
+    fn evaluate_batch(&self, what: Quantity, points: &[Vec<f64>]) -> Vec<Outcome> {
+        match (what, self.factored()) {
+            (Quantity::ModelOutputs, Some(f)) => f.outputs_batch(points),
+            _ => points.iter().map(|x| self.ln_likelihood(x).map(|v| vec![v])).collect(),
+        }
+    }
 }
 
 /// A likelihood ln L(θ) = ℓ(g(θ_m), θ_r): an expensive vector function g (a forward model)
@@ -33,6 +48,10 @@ pub trait Factored: Send + Sync {
     /// g(θ_m): the expensive run; `Err` for a failed run (wrong length or non-finite
     /// outputs included).
     fn outputs(&self, model_params: &[f64]) -> Result<Vec<f64>, ModelError>;
+    /// g at every point, in order. Default: [`outputs`](Self::outputs) point by point.
+    fn outputs_batch(&self, model_params: &[Vec<f64>]) -> Vec<Result<Vec<f64>, ModelError>> {
+        model_params.iter().map(|m| self.outputs(m)).collect()
+    }
     /// ℓ(outputs, θ_r).
     fn ln_likelihood_given(&self, outputs: &[f64], rest: &[f64]) -> f64;
     /// A bound on |ℓ(g, θ_r) − ℓ(ĝ, θ_r)| when g = ĝ + ε with independent ε_i ~ N(0, sd_i²).
@@ -117,6 +136,45 @@ impl Likelihood for DataLikelihood {
     fn concurrency(&self) -> Option<usize> {
         self.model.concurrency()
     }
+
+    /// The model's.
+    fn batched(&self) -> bool {
+        self.model.batched()
+    }
+
+    /// The model's outputs for the whole batch in one [`ForwardModel::evaluate_batch`],
+    /// then the noise model at each point.
+    fn evaluate_batch(&self, what: Quantity, points: &[Vec<f64>]) -> Vec<Outcome> {
+        let ms: Vec<Vec<f64>> = points.iter().map(|t| t[..self.n_model].to_vec()).collect();
+        let outs = self.outputs_batch(&ms);
+        match what {
+            Quantity::ModelOutputs => outs,
+            Quantity::LnLikelihood => outs
+                .into_iter()
+                .zip(points)
+                .map(|(o, t)| {
+                    o.map(|pred| vec![self.noise.ln_likelihood(&self.data.values, &pred, &t[self.n_model..])])
+                })
+                .collect(),
+        }
+    }
+}
+
+impl DataLikelihood {
+    /// A model run's outputs checked against the data: as many, all finite.
+    fn checked(&self, pred: Vec<f64>) -> Result<Vec<f64>, ModelError> {
+        if pred.len() != self.data.len() {
+            return Err(ModelError::Evaluation(format!(
+                "model returned {} outputs, expected {}",
+                pred.len(),
+                self.data.len()
+            )));
+        }
+        if let Some(i) = pred.iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::Evaluation(format!("output {} is {}", i + 1, pred[i])));
+        }
+        Ok(pred)
+    }
 }
 
 impl Factored for DataLikelihood {
@@ -129,18 +187,22 @@ impl Factored for DataLikelihood {
     }
 
     fn outputs(&self, model_params: &[f64]) -> Result<Vec<f64>, ModelError> {
-        let pred = self.model.evaluate(model_params)?;
-        if pred.len() != self.data.len() {
-            return Err(ModelError::Evaluation(format!(
-                "model returned {} outputs, expected {}",
-                pred.len(),
-                self.data.len()
-            )));
+        self.checked(self.model.evaluate(model_params)?)
+    }
+
+    /// One [`ForwardModel::evaluate_batch`]; a batch answer of the wrong length fails
+    /// every point (a model's bug, said so).
+    fn outputs_batch(&self, model_params: &[Vec<f64>]) -> Vec<Result<Vec<f64>, ModelError>> {
+        let outs = self.model.evaluate_batch(model_params);
+        if outs.len() != model_params.len() {
+            let e = ModelError::Evaluation(format!(
+                "the model's batch evaluation returned {} results for {} points",
+                outs.len(),
+                model_params.len()
+            ));
+            return model_params.iter().map(|_| Err(e.clone())).collect();
         }
-        if let Some(i) = pred.iter().position(|v| !v.is_finite()) {
-            return Err(ModelError::Evaluation(format!("output {} is {}", i + 1, pred[i])));
-        }
-        Ok(pred)
+        outs.into_iter().map(|o| self.checked(o?)).collect()
     }
 
     fn ln_likelihood_given(&self, outputs: &[f64], rest: &[f64]) -> f64 {

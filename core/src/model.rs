@@ -80,6 +80,18 @@ pub trait ForwardModel: Send + Sync + Debug {
     fn concurrency(&self) -> Option<usize> {
         None
     }
+    /// Run the model at every point of a batch, results in order. Default: `evaluate` one
+    /// point after another. Override it where points share work (a kernel set up once, a
+    /// vectorised or GPU evaluation), and say so with [`batched`](Self::batched).
+    fn evaluate_batch(&self, params: &[Vec<f64>]) -> Vec<Result<Vec<f64>, ModelError>> {
+        params.iter().map(|p| self.evaluate(p)).collect()
+    }
+    /// Whether [`evaluate_batch`](Self::evaluate_batch) should get whole batches (it is
+    /// faster than `evaluate` on threads); then it spreads a batch over the cores itself,
+    /// and its results must still each be a function of their point alone.
+    fn batched(&self) -> bool {
+        false
+    }
 }
 
 /// Where relative paths in a configuration are resolved, and where the files it names

@@ -4,7 +4,11 @@
 //! panics is a failed evaluation, as one that returns an error.
 
 use pisces_core::batch::{Done, Evaluator, Outcome, Quantity, evaluate};
-use pisces_core::{Likelihood, ModelError, Posterior};
+use pisces_core::noise::{GaussianNoise, GroupValue};
+use pisces_core::{
+    DataLikelihood, Dataset, DatasetMeta, ForwardModel, Likelihood, ModelError, OutputLayout, Posterior, ProductPrior,
+    Univariate,
+};
 use pisces_harness::LinearGaussian;
 use pisces_samplers::driver::no_observer;
 use pisces_samplers::{
@@ -153,5 +157,85 @@ fn a_panicking_model_is_a_failed_evaluation() {
         same(&a, &b);
         assert!(b.counts.failures > 0);
         assert!(post.first_failure().unwrap().contains("the model panicked: deliberate test panic"));
+    }
+}
+
+/// y_k = θ_0 + k θ_1 at k = 0..8: evaluated only in whole batches (`batched`), so that a
+/// point-by-point call would fail the test; or, `batched: false`, point by point.
+#[derive(Debug)]
+struct Line {
+    batched: bool,
+    batches: Arc<AtomicU64>,
+    points: Arc<AtomicU64>,
+}
+
+impl Line {
+    fn y(p: &[f64]) -> Vec<f64> {
+        (0..8).map(|k| p[0] + k as f64 * p[1]).collect()
+    }
+    /// The run: failing where a > 1.5.
+    fn run(p: &[f64]) -> Result<Vec<f64>, ModelError> {
+        if p[0] > 1.5 { Err(ModelError::Evaluation("a > 1.5".into())) } else { Ok(Line::y(p)) }
+    }
+}
+
+impl ForwardModel for Line {
+    fn param_names(&self) -> Vec<String> {
+        vec!["a".into(), "b".into()]
+    }
+    fn layout(&self) -> OutputLayout {
+        OutputLayout { channels: vec!["y".into(); 8] }
+    }
+    fn evaluate(&self, p: &[f64]) -> Result<Vec<f64>, ModelError> {
+        assert!(!self.batched, "a batched model is evaluated in batches");
+        Line::run(p)
+    }
+    fn evaluate_batch(&self, ps: &[Vec<f64>]) -> Vec<Result<Vec<f64>, ModelError>> {
+        self.batches.fetch_add(1, Ordering::Relaxed);
+        self.points.fetch_add(ps.len() as u64, Ordering::Relaxed);
+        ps.iter()
+            .map(|p| if p[0] > 1.5 { Err(ModelError::Evaluation("a > 1.5".into())) } else { Ok(Line::y(p)) })
+            .collect()
+    }
+    fn batched(&self) -> bool {
+        self.batched
+    }
+}
+
+fn line_posterior(batched: bool) -> (Posterior, Arc<AtomicU64>, Arc<AtomicU64>) {
+    let (batches, points) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+    let model = Line { batched, batches: batches.clone(), points: points.clone() };
+    let values: Vec<f64> =
+        Line::y(&[0.4, 0.2]).iter().zip([0.1, -0.2, 0.05, 0.3, -0.1, 0.0, 0.15, -0.25]).map(|(y, e)| y + e).collect();
+    let data = Dataset::new(values, vec!["y".into(); 8], DatasetMeta::default()).unwrap();
+    let noise = GaussianNoise::known(&GroupValue::All(0.2), &Default::default(), &data).unwrap();
+    let lik = DataLikelihood::new(Box::new(model), Box::new(noise), data, std::path::Path::new("line")).unwrap();
+    let names = lik.param_names();
+    let mut tables = std::collections::BTreeMap::new();
+    for n in &names {
+        tables.insert(n.clone(), Univariate::Uniform { low: -2.0, high: 2.0 });
+    }
+    let prior = ProductPrior::from_tables(&tables, &names).unwrap();
+    (Posterior::new(Box::new(prior), Box::new(lik)).unwrap(), batches, points)
+}
+
+/// A model that evaluates whole batches gets them (one call per batch, through the same
+/// layers: counted, failures checked) and gives every sampler the bits of the same model
+/// evaluated point by point.
+#[test]
+fn a_batched_model_gets_whole_batches_and_the_same_answer() {
+    for cfg in configs() {
+        let (plain, _, _) = line_posterior(false);
+        let (post, batches, points) = line_posterior(true);
+        let a = cfg.run(&plain, None, &Silent, &mut no_observer()).unwrap();
+        let b = cfg.run(&post, None, &Silent, &mut no_observer()).unwrap();
+        same(&a, &b);
+        assert!(b.counts.failures > 0, "{}: the test needs failed evaluations", cfg.name());
+        assert_eq!(points.load(Ordering::Relaxed), b.counts.evaluations, "{}: every point in a batch", cfg.name());
+        assert!(
+            batches.load(Ordering::Relaxed) < points.load(Ordering::Relaxed),
+            "{}: batches, not points ({batches:?} for {points:?})",
+            cfg.name()
+        );
     }
 }

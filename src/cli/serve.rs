@@ -12,6 +12,7 @@ use super::bad_input;
 use super::config::{LoadedConfig, Overrides};
 use anyhow::Context as _;
 use pisces_core::batch::{Quantity, evaluate};
+use pisces_core::layers::PanicSafe;
 use pisces_core::{Posterior, Problem};
 use serde_json::{Value, json};
 use std::io::Read as _;
@@ -254,7 +255,8 @@ impl Service {
                 None => return Reply::invalid(format!("input 0, value {i}: not a number ({x})")),
             }
         }
-        let lik = self.posterior.likelihood();
+        let safe = PanicSafe::new(self.posterior.likelihood());
+        let lik = &safe;
         let out = match kind {
             Kind::Forward => evaluate(lik, Quantity::ModelOutputs, &theta),
             Kind::Prior => Ok(vec![self.posterior.ln_prior(&theta)]),
@@ -288,7 +290,7 @@ impl Service {
     }
 }
 
-/// ln L through the same panic-catching evaluation the samplers use.
+/// ln L through the evaluation the samplers' backends use (`lik` panic-safe).
 fn ln_likelihood(lik: &dyn pisces_core::Likelihood, theta: &[f64]) -> Result<f64, pisces_core::ModelError> {
     let v = evaluate(lik, Quantity::LnLikelihood, theta)?;
     Ok(v.first().copied().unwrap_or(f64::NAN))

@@ -6,6 +6,7 @@ use super::protocol::{self, Backoff, Ready, Shipment, ToRoot, ToWorker, VERSION}
 use crate::cli::config::LoadedConfig;
 use mpi::topology::{Communicator, SimpleCommunicator};
 use pisces_core::batch::{Outcome, evaluate};
+use pisces_core::layers::PanicSafe;
 use pisces_core::{BuildContext, Posterior};
 use std::sync::Arc;
 use std::sync::mpsc;
@@ -71,7 +72,7 @@ pub fn serve(_session: &Session) -> u8 {
                         in_flight += 1;
                         let (p, tx) = (p.clone(), tx.clone());
                         rayon::spawn(move || {
-                            let _ = tx.send((i, evaluate(p.likelihood(), what, &x)));
+                            let _ = tx.send((i, evaluate(&PanicSafe::new(p.likelihood()), what, &x)));
                         });
                     }
                 }
