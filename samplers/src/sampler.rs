@@ -2,6 +2,7 @@
 
 use crate::record::StepReport;
 pub use crate::record::{RunDiagnostics, StepRecord};
+use crate::target::Target;
 use pisces_core::{EvalCounts, Posterior};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -112,8 +113,10 @@ impl Progress for Silent {
 /// A sampler: `init` makes the first state, `step` advances it, `is_finished` stops the
 /// driver, `finish` turns the last state into a result. State must serialise exactly
 /// (it is the checkpoint), and a step must be a pure function of (options, state), so that
-/// a resumed run reproduces an uninterrupted one bit for bit.
-pub trait Sampler: Sync {
+/// a resumed run reproduces an uninterrupted one bit for bit. `T` is what it samples: a
+/// [`Target`] (TMCMC samples any, the surrogate's stages an emulated one); the driver runs
+/// samplers of the [`Posterior`], whose evaluations it counts and journals.
+pub trait Sampler<T: Target + ?Sized = Posterior>: Sync {
     type State: Clone + Serialize + DeserializeOwned + Send + Sync;
     /// The per-step record (written to the step log and `summary.json`).
     type Diagnostics: StepReport;
@@ -121,11 +124,11 @@ pub trait Sampler: Sync {
     /// Short name, stored in checkpoints and results.
     fn name(&self) -> &'static str;
     /// The first state (e.g. prior samples and their likelihoods).
-    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<Self::State, SamplerError>;
+    fn init(&self, post: &T, progress: &dyn Progress) -> Result<Self::State, SamplerError>;
     /// One step (a TMCMC stage, a block of Metropolis iterations).
     fn step(
         &self,
-        post: &Posterior,
+        post: &T,
         state: Self::State,
         progress: &dyn Progress,
     ) -> Result<(Self::State, Self::Diagnostics), SamplerError>;
@@ -145,7 +148,7 @@ pub trait Sampler: Sync {
     /// step's samples if the sampler [accumulates](Self::accumulates) them (else empty).
     fn finish(
         &self,
-        post: &Posterior,
+        post: &T,
         state: &Self::State,
         diagnostics: &[Self::Diagnostics],
         draws: &[SampleSet],

@@ -6,8 +6,12 @@ use pisces_core::{EvalCounts, Posterior, Stream};
 
 /// A density prior × likelihood that a sampler can explore.
 pub trait Target: Sync {
+    /// Parameter names, in vector order.
+    fn names(&self) -> &[String];
     /// Number of parameters.
-    fn dim(&self) -> usize;
+    fn dim(&self) -> usize {
+        self.names().len()
+    }
     /// Whether θ is in the prior's support.
     fn in_support(&self, theta: &[f64]) -> bool;
     /// Log prior density.
@@ -22,8 +26,8 @@ pub trait Target: Sync {
 }
 
 impl Target for Posterior {
-    fn dim(&self) -> usize {
-        Posterior::dim(self)
+    fn names(&self) -> &[String] {
+        Posterior::names(self)
     }
     fn in_support(&self, theta: &[f64]) -> bool {
         Posterior::in_support(self, theta)

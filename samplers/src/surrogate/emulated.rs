@@ -16,8 +16,8 @@ pub(super) struct Emulated<'a> {
 }
 
 impl Target for Emulated<'_> {
-    fn dim(&self) -> usize {
-        self.post.dim()
+    fn names(&self) -> &[String] {
+        self.post.names()
     }
     fn in_support(&self, theta: &[f64]) -> bool {
         self.post.in_support(theta)

@@ -29,7 +29,7 @@
 //!    emulator, at most `max_refinements` times; then a run whose correction still has
 //!    fewer than `MIN_CORRECTION_ESS` effective samples fails instead of answering.
 //!
-//! Random streams: as TMCMC's (the stages run [`Tmcmc::step_with`]), plus
+//! Random streams: as TMCMC's (the stages run TMCMC's `step` on the emulated target), plus
 //! `stream(seed, stage, CORRECTION_STREAM)` for choosing the correction samples and
 //! resampling. The emulator is rebuilt from the checkpointed training set and lengths,
 //! and every parallel map collects in input order, so the output is bit-identical for any
@@ -126,7 +126,7 @@ impl Sampler for SurrogateTmcmc {
         }
         let emu = self.refit(post, &mut st)?;
         let target = Emulated::new(post, &emu);
-        st.tmcmc = self.tmcmc.init_with(&target, progress)?;
+        st.tmcmc = self.tmcmc.init(&target, progress)?;
         st.tmcmc.init_counts = post.counts();
         st.emulator_calls = target.calls();
         Ok(st)

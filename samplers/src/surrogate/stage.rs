@@ -4,7 +4,7 @@
 use super::acquisition::Refined;
 use super::emulated::Emulated;
 use super::{SurrogateStage, SurrogateState, SurrogateTmcmc};
-use crate::sampler::{Progress, SamplerError};
+use crate::sampler::{Progress, Sampler, SamplerError};
 use pisces_core::{EvalCounts, Posterior};
 
 impl SurrogateTmcmc {
@@ -22,9 +22,10 @@ impl SurrogateTmcmc {
         let Refined { emu, ln_new, off, bound_before, bound, changed, mut calls } = r;
         let mut tm = std::mem::take(&mut st.tmcmc);
         tm.ln_likelihood = ln_new;
+        tm.reweight = changed.then_some(off);
         let target = Emulated::new(post, &emu);
         let q_before = tm.q;
-        let (tm, td) = self.tmcmc.step_with(&target, tm, if changed { Some(&off) } else { None }, progress)?;
+        let (tm, td) = self.tmcmc.step(&target, tm, progress)?;
         calls += target.calls();
         st.tmcmc = tm;
         let tempering = td.q > q_before;

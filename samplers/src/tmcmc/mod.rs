@@ -80,7 +80,6 @@ pub use schedule::{next_exponent, next_exponent_offset};
 
 use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord};
 use crate::target::Target;
-use pisces_core::Posterior;
 use pisces_core::rng::{STAGE_STREAM, stream};
 
 /// The TMCMC sampler.
@@ -138,9 +137,19 @@ impl Tmcmc {
         }
         warnings
     }
+}
 
-    /// Stage 0 on any target (the sampler's `init`).
-    pub fn init_with<T: Target>(&self, post: &T, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
+/// TMCMC samples any target: the posterior, or an emulated one (the surrogate's stages).
+impl<T: Target + ?Sized> Sampler<T> for Tmcmc {
+    type State = TmcmcState;
+    type Diagnostics = TmcmcStage;
+
+    fn name(&self) -> &'static str {
+        "tmcmc"
+    }
+
+    /// Stage 0: prior samples and their likelihoods.
+    fn init(&self, post: &T, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
         let n = self.options.samples;
         let before = post.counts();
         let mut rng = stream(self.options.seed, 0, STAGE_STREAM);
@@ -164,29 +173,17 @@ impl Tmcmc {
             var_parent: 0.0,
             init_counts,
             scale: if self.options.kernel == Kernel::Adaptive { 1.0 } else { self.options.scale },
+            reweight: None,
         })
-    }
-}
-
-impl Sampler for Tmcmc {
-    type State = TmcmcState;
-    type Diagnostics = TmcmcStage;
-
-    fn name(&self) -> &'static str {
-        "tmcmc"
-    }
-
-    fn init(&self, post: &Posterior, progress: &dyn Progress) -> Result<TmcmcState, SamplerError> {
-        self.init_with(post, progress)
     }
 
     fn step(
         &self,
-        post: &Posterior,
+        post: &T,
         st: TmcmcState,
         progress: &dyn Progress,
     ) -> Result<(TmcmcState, TmcmcStage), SamplerError> {
-        self.step_with(post, st, None, progress)
+        self.stage(post, st, progress)
     }
 
     fn is_finished(&self, st: &TmcmcState) -> bool {
@@ -199,7 +196,7 @@ impl Sampler for Tmcmc {
 
     fn finish(
         &self,
-        post: &Posterior,
+        post: &T,
         st: &TmcmcState,
         stages: &[TmcmcStage],
         _: &[SampleSet],
@@ -212,7 +209,7 @@ impl Sampler for Tmcmc {
             )));
         }
         Ok(RunResult {
-            sampler: self.name().into(),
+            sampler: Sampler::<T>::name(self).into(),
             names: post.names().to_vec(),
             posterior: self.snapshot(st),
             log_evidence: Some(evidence_of(st)),

@@ -80,7 +80,7 @@ impl mh::Chain for Chain {
 /// `give_up_below` is given and the first sweep's independent proposals were accepted less
 /// often than that.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn mutate_adaptive<T: Target>(
+pub(super) fn mutate_adaptive<T: Target + ?Sized>(
     post: &T,
     o: &TmcmcOptions,
     (ind, rw): (&Mixture, &Cholesky),
@@ -196,7 +196,7 @@ fn start_correlation(x0: &[Vec<f64>], chains: &[Chain], d: usize) -> f64 {
 /// last `len` states. The chains advance in lockstep, one step each per round, so that
 /// every round's evaluations form one batch.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn run_chains<T: Target>(
+pub(super) fn run_chains<T: Target + ?Sized>(
     post: &T,
     chol: &Cholesky,
     q: f64,

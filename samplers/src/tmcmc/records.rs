@@ -32,6 +32,12 @@ pub struct TmcmcState {
     pub init_counts: EvalCounts,
     /// Proposal scale b for the next stage.
     pub scale: f64,
+    /// Log-weights the next stage adds to the current samples', set by a caller whose
+    /// target's likelihood changed since they were drawn (the surrogate's refined
+    /// emulator): q_j·(ln L_new − ln L_old), with `ln_likelihood` already ln L_new. The
+    /// step consumes it; never in a checkpoint (taken after a step, when it is `None`).
+    #[serde(skip)]
+    pub reweight: Option<Vec<f64>>,
 }
 
 /// What one stage reports.

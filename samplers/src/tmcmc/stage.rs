@@ -59,16 +59,16 @@ fn scaled(cov: &[f64], f: f64) -> Vec<f64> {
 }
 
 impl Tmcmc {
-    /// One stage on any target (the sampler's `step`). `offset`, if given, adds a log-weight
-    /// per current sample: q_j·(ln L_new − ln L_old) when the target's likelihood changed
-    /// since the samples were drawn (their `ln_likelihood` must already be ln L_new).
-    pub fn step_with<T: Target>(
+    /// One stage on any target (the sampler's `step`). The state's `reweight`, if set, adds
+    /// a log-weight per current sample (the target's likelihood changed since they were drawn).
+    pub(super) fn stage<T: Target + ?Sized>(
         &self,
         post: &T,
         mut st: TmcmcState,
-        offset: Option<&[f64]>,
         progress: &dyn Progress,
     ) -> Result<(TmcmcState, TmcmcStage), SamplerError> {
+        let reweight = st.reweight.take();
+        let offset = reweight.as_deref();
         let o = &self.options;
         let n = st.samples.len();
         let before = post.counts();
@@ -148,7 +148,7 @@ impl Tmcmc {
 
     /// One try at the stage's tempering, resampling and mutation: `Ok(Err(acceptance))`
     /// when the adaptive kernel gave up after its first sweep (tried without `lookahead`).
-    fn mutate_stage<T: Target>(
+    fn mutate_stage<T: Target + ?Sized>(
         &self,
         post: &T,
         st: &TmcmcState,
@@ -215,7 +215,7 @@ impl Tmcmc {
     /// random-walk scale, `scale` the samples' largest magnitude (for the jitter).
     /// Returns the chains, their mixing and the proposals' jitter, or `Err(acceptance)`.
     #[allow(clippy::too_many_arguments)]
-    fn mutate_adaptive_stage<T: Target>(
+    fn mutate_adaptive_stage<T: Target + ?Sized>(
         &self,
         post: &T,
         st: &TmcmcState,
