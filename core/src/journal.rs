@@ -10,25 +10,23 @@
 //!
 //! # Format
 //!
-//! The 8-byte magic `PSRUNS01`, the fingerprint of the run (u32 LE length, UTF-8 bytes),
-//! then one record per evaluation: the payload's length (u32 LE), the payload (the
-//! quantity as one byte, the point's length as u32 LE and its f64s, the values' length and
-//! their f64s, all little endian), and the first 8 bytes of the payload's SHA-256. Records
-//! are appended as evaluations finish; a torn or corrupt record (a process killed while
-//! writing) ends the journal, which is cut back to the records before it.
+//! A framed file of kind `RUNS` ([`crate::framed`], where the bytes are laid out): its first
+//! record is the run's fingerprint (UTF-8), then one record per evaluation, whose payload is
+//! the quantity as one byte, the point's length as u32 LE and its f64s, the values' length
+//! and their f64s (all little endian). Records are appended as evaluations finish; a torn
+//! or corrupt record (a process killed while writing) ends the journal, which is cut back
+//! to the records before it. A journal in another format (version 1, `PSRUNS01`, from an
+//! older Pisces) or of another fingerprint is another run's: [`Journal::open`] starts it
+//! empty, and the step's evaluations are run again (only their cost changes).
 
 use crate::Error;
 use crate::batch::Quantity;
-use sha2::{Digest, Sha256};
+use crate::framed::{self, JOURNAL};
 use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
 use std::io::{Seek as _, SeekFrom, Write as _};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-
-const MAGIC: &[u8; 8] = b"PSRUNS01";
-/// A record's payload is never longer than this (a guard against reading garbage lengths).
-const MAX_PAYLOAD: usize = 1 << 30;
 
 type Key = (u8, Vec<u64>);
 
@@ -63,27 +61,17 @@ fn io(path: &Path, e: std::io::Error) -> Error {
     Error::Io { path: path.to_path_buf(), source: e }
 }
 
-fn checksum(payload: &[u8]) -> [u8; 8] {
-    let h = Sha256::digest(payload);
-    let mut c = [0u8; 8];
-    c.copy_from_slice(&h[..8]);
-    c
-}
-
-fn encode(what: Quantity, x: &[f64], values: &[f64]) -> Vec<u8> {
+/// The framed record of an evaluation; `None` if it is over the journal's record limit.
+fn encode(what: Quantity, x: &[f64], values: &[f64]) -> Option<Vec<u8>> {
     let mut p = Vec::with_capacity(9 + 8 * (x.len() + values.len()));
     p.push(tag(what));
     for part in [x, values] {
-        p.extend_from_slice(&(part.len() as u32).to_le_bytes());
+        p.extend_from_slice(&(u32::try_from(part.len()).ok()?).to_le_bytes());
         for v in part {
             p.extend_from_slice(&v.to_le_bytes());
         }
     }
-    let mut rec = Vec::with_capacity(p.len() + 12);
-    rec.extend_from_slice(&(p.len() as u32).to_le_bytes());
-    rec.extend_from_slice(&p);
-    rec.extend_from_slice(&checksum(&p));
-    rec
+    JOURNAL.record(&p).ok()
 }
 
 /// The key and values of a payload, or `None` if it is malformed.
@@ -107,27 +95,29 @@ fn decode(p: &[u8]) -> Option<(Key, Vec<f64>)> {
     rest.is_empty().then(|| ((t, x), v.into_iter().map(f64::from_bits).collect()))
 }
 
-/// The intact records of `bytes` from `at` on, and where they end (at the first torn or
-/// corrupt record, or the end).
-fn records(bytes: &[u8], mut at: usize) -> (Vec<(Key, Vec<f64>)>, usize) {
-    let mut out = Vec::new();
-    while let Some(n) = bytes.get(at..at + 4) {
-        let n = u32::from_le_bytes(n.try_into().expect("4 bytes")) as usize;
-        if n > MAX_PAYLOAD {
-            break;
-        }
-        let (Some(p), Some(c)) = (bytes.get(at + 4..at + 4 + n), bytes.get(at + 4 + n..at + 12 + n)) else { break };
-        let Some(r) = decode(p).filter(|_| c == checksum(p)) else { break };
-        out.push(r);
-        at += 12 + n;
+/// The evaluations of a journal file of this fingerprint (`None` if it is not one), and
+/// where its intact records end (at the first torn, corrupt or malformed record, or the end).
+fn records(bytes: &[u8], fingerprint: &str) -> Option<(Vec<(Key, Vec<f64>)>, u64)> {
+    let mut r = framed::Reader::from_slice(bytes, JOURNAL).ok()?;
+    if r.next_record().ok()??.as_slice() != fingerprint.as_bytes() {
+        return None;
     }
-    (out, at)
+    let mut out = Vec::new();
+    while let Ok(Some(p)) = r.next_record() {
+        let Some(rec) = decode(&p) else {
+            // Framed intact but not an evaluation: the journal ends before it.
+            return Some((out, r.position() - (framed::RECORD_HEADER_LEN + p.len()) as u64));
+        };
+        out.push(rec);
+    }
+    Some((out, r.position()))
 }
 
+/// The journal's header: the magic and the fingerprint's record.
 fn header(fingerprint: &str) -> Vec<u8> {
-    let mut h = MAGIC.to_vec();
-    h.extend_from_slice(&(fingerprint.len() as u32).to_le_bytes());
-    h.extend_from_slice(fingerprint.as_bytes());
+    let mut h = JOURNAL.magic(framed::VERSION).to_vec();
+    // A fingerprint is a short hash; one over the record limit is never a run's.
+    let _ = JOURNAL.push_record(&mut h, fingerprint.as_bytes());
     h
 }
 
@@ -142,10 +132,10 @@ impl Journal {
         if keep
             && let Ok(bytes) = std::fs::read(path)
             && bytes.starts_with(&head)
+            && let Some((records, end)) = records(&bytes, fingerprint)
         {
-            let (records, end) = records(&bytes, head.len());
             entries.extend(records);
-            good = end as u64;
+            good = end;
         }
         // Never through a link planted at the journal's name (it would write outside the run).
         let mut file =
@@ -198,7 +188,10 @@ impl Journal {
         if g.error.is_some() {
             return;
         }
-        let rec = encode(what, x, values);
+        let Some(rec) = encode(what, x, values) else {
+            g.error = Some(format!("{}: an evaluation too large to journal", self.path.display()));
+            return;
+        };
         match g.file.write_all(&rec) {
             Ok(()) => {
                 g.entries.insert(key(what, x), values.to_vec());
@@ -239,12 +232,10 @@ impl Journal {
 /// or corrupt): for tests and diagnostics.
 pub fn count_records(path: &Path) -> Option<usize> {
     let bytes = std::fs::read(path).ok()?;
-    if !bytes.starts_with(MAGIC) {
-        return None;
-    }
-    let n = u32::from_le_bytes(bytes.get(8..12)?.try_into().ok()?) as usize;
-    let (records, end) = records(&bytes, 12 + n);
-    (end == bytes.len()).then_some(records.len())
+    let mut r = framed::Reader::from_slice(&bytes, JOURNAL).ok()?;
+    let fingerprint = String::from_utf8(r.next_record().ok()??).ok()?;
+    let (records, end) = records(&bytes, &fingerprint)?;
+    (end == bytes.len() as u64).then_some(records.len())
 }
 
 #[cfg(test)]
@@ -325,12 +316,63 @@ mod tests {
         assert_eq!(count_records(&p), Some(3));
         // A flipped bit in the second record: only the first is kept.
         let mut bytes = std::fs::read(&p).unwrap();
-        let first_end = 12 + 2 + 12 + (1 + 4 + 8 + 4 + 8);
+        let first_end = 8 + 16 + 2 + 16 + (1 + 4 + 8 + 4 + 8);
         bytes[first_end + 10] ^= 1;
         std::fs::write(&p, &bytes).unwrap();
         let j = Journal::open(&p, "fp", true).unwrap();
         assert_eq!(j.len(), 1);
         assert_eq!(j.get(Quantity::ModelOutputs, &[0.0]), Some(vec![0.0]));
+    }
+
+    /// A damaged length (huge, or past the end) ends the journal at that record without
+    /// allocating for it; so does a record that is framed intact but no evaluation.
+    #[test]
+    fn a_damaged_length_ends_the_journal_there() {
+        let d = dir();
+        let p = d.path().join("j");
+        let j = Journal::open(&p, "fp", true).unwrap();
+        for i in 0..3 {
+            j.record(Quantity::LnLikelihood, &[i as f64], &[-(i as f64)]);
+        }
+        drop(j);
+        let good = std::fs::read(&p).unwrap();
+        let rec = 16 + (1 + 4 + 8 + 4 + 8);
+        let third = 8 + 16 + 2 + 2 * rec;
+        for len in [u64::MAX, 1 << 40, 1 << 20] {
+            let mut bytes = good.clone();
+            bytes[third..third + 8].copy_from_slice(&len.to_le_bytes());
+            std::fs::write(&p, &bytes).unwrap();
+            assert_eq!(count_records(&p), None, "not a whole journal");
+            let j = Journal::open(&p, "fp", true).unwrap();
+            assert_eq!(j.len(), 2, "length {len}");
+            drop(j);
+            assert_eq!(std::fs::metadata(&p).unwrap().len(), third as u64, "cut back to the intact records");
+        }
+        let mut bytes = good[..third].to_vec();
+        JOURNAL.push_record(&mut bytes, &[7, 1, 2]).unwrap();
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(Journal::open(&p, "fp", true).unwrap().len(), 2);
+    }
+
+    /// A journal of the earlier format (version 1) or another version is another run's.
+    #[test]
+    fn a_journal_of_another_format_is_not_this_runs() {
+        let d = dir();
+        let p = d.path().join("j");
+        let mut v1 = b"PSRUNS01".to_vec();
+        v1.extend_from_slice(&2u32.to_le_bytes());
+        v1.extend_from_slice(b"fp");
+        std::fs::write(&p, &v1).unwrap();
+        assert!(!Journal::is_of(&p, "fp"));
+        assert!(Journal::open(&p, "fp", true).unwrap().is_empty());
+        assert!(Journal::is_of(&p, "fp"), "rewritten in this format");
+        let mut v3 = std::fs::read(&p).unwrap();
+        v3[6..8].copy_from_slice(b"03");
+        std::fs::write(&p, &v3).unwrap();
+        assert!(!Journal::is_of(&p, "fp"));
+        assert_eq!(count_records(&p), None);
+        assert!(Journal::open(&p, "fp", true).unwrap().is_empty());
+        assert_eq!(count_records(&p), Some(0));
     }
 
     #[test]

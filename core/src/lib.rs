@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod error;
 pub mod failures;
 pub mod file;
+pub mod framed;
 pub mod journal;
 pub mod likelihood;
 pub mod math;
