@@ -4,22 +4,30 @@
 //! # Checkpoint file
 //!
 //! `DIR/checkpoint.bin`, replaced atomically ([`pisces_core::file::write_atomic`]:
-//! `DIR/.checkpoint.bin.tmp`, fsynced, renamed, directory fsynced). Layout: the 8-byte magic
-//! `PSCKPT01`, the payload length (u64, little endian), the SHA-256 of the payload (32
-//! bytes), the payload. The payload is postcard (a compact binary serde format that keeps
-//! every f64 bit for bit, −∞ and NaN included): a header (format 2, sampler name,
-//! fingerprint, steps done, evaluation counts, and the length and SHA-256 of the step log's
-//! part that belongs to the checkpoint) followed by the sampler's state. Its size does not
-//! grow with the number of steps.
+//! `DIR/.checkpoint.bin.tmp`, fsynced, renamed, directory fsynced): a framed file of kind
+//! `CKPT` with one record ([`pisces_core::framed`] lays out the bytes of all three checkpoint
+//! files, and the version-1 layout committed run directories hold, which is read too). The
+//! record is postcard (a compact binary serde format that keeps every f64 bit for bit, −∞
+//! and NaN included): a header (payload format 2, sampler name, fingerprint, steps done,
+//! evaluation counts, and the length and SHA-256 of the step log's part that belongs to the
+//! checkpoint) followed by the sampler's state. Its size does not grow with the number of
+//! steps.
 //!
 //! # Step log
 //!
-//! `DIR/checkpoint.steps`, append-only: the 8-byte magic `PSSTEP01`, then one record per step
-//! (its length as u64 LE, then postcard of the step's diagnostics and, for a sampler that
+//! `DIR/checkpoint.steps`, append-only: a framed file of kind `STEP`, one record per step
+//! (postcard of the step's diagnostics and, for a sampler that
 //! [accumulates](Sampler::accumulates) its result over the steps, the samples the step
 //! added). Each record is written and fsynced before the checkpoint that counts it; on
-//! resume the log is checked against the checkpoint's length and checksum and cut back to
-//! that length (records of a step the checkpoint does not count are dropped).
+//! resume the log is checked against the checkpoint and cut back to its part (records of a
+//! step the checkpoint does not count are dropped, a torn one included).
+//!
+//! The checkpoint names its part of the log by the length and SHA-256 of those records'
+//! canonical encoding, `PSSTEP01` then each record as its payload length (u64 LE) and
+//! payload: the bytes of a version-1 log. The numbers thus mean the same whatever the log's
+//! version, so a version-1 run continues: its log is rewritten in the current format before
+//! its first new record (a finished run resumed to re-summarise it rewrites neither file),
+//! and its checkpoint with the next step.
 //!
 //! # Run journal
 //!
@@ -35,6 +43,7 @@
 //! the checkpoint's, so `RunResult::counts` covers the whole run either way.
 
 use crate::sampler::{Progress, RunResult, SampleSet, Sampler, SamplerError, StepRecord};
+use pisces_core::framed::{self, CHECKPOINT, FramedError, STEP_LOG};
 use pisces_core::{EvalCounts, Journal, Posterior};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -64,9 +73,10 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 pub const STEP_LOG_FILE: &str = "checkpoint.steps";
 /// File name of the run journal inside the run directory.
 pub const JOURNAL_FILE: &str = "checkpoint.runs";
-const MAGIC: &[u8; 8] = b"PSCKPT01";
-const LOG_MAGIC: &[u8; 8] = b"PSSTEP01";
-/// Format 2: diagnostics and accumulated samples moved from the checkpoint to the step log.
+/// The start of the step log's canonical encoding (the checkpoint's `log_len`, `log_sha256`).
+const CANONICAL_LOG_START: &[u8; 8] = b"PSSTEP01";
+/// Payload format 2: diagnostics and accumulated samples moved from the checkpoint to the
+/// step log (the framing's version is in the file's magic).
 const FORMAT: u32 = 2;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -76,7 +86,8 @@ struct Header {
     fingerprint: String,
     steps_done: u64,
     counts: EvalCounts,
-    /// Bytes of the step log that belong to this checkpoint, and their SHA-256.
+    /// The canonical length of the step log's part that belongs to this checkpoint, and
+    /// its SHA-256 (module docs).
     log_len: u64,
     log_sha256: [u8; 32],
 }
@@ -182,12 +193,41 @@ fn open_log(path: &Path, options: &mut std::fs::OpenOptions) -> Result<std::fs::
     pisces_core::file::open_no_follow(options, path).map_err(|e| io_err(path, e))
 }
 
-/// The step log being written: its file, length and running SHA-256.
+/// The step log being written: its file, length, and the canonical length and running
+/// SHA-256 of its records (module docs).
 struct StepLog {
     path: PathBuf,
-    file: std::fs::File,
-    len: u64,
+    /// `None` until a version-1 log is rewritten in the current format (`pending`).
+    file: Option<std::fs::File>,
+    canonical_len: u64,
     hash: Sha256,
+    /// The checkpointed part of a version-1 log in the current format, written over it
+    /// before the first new record.
+    pending: Option<Vec<u8>>,
+}
+
+/// Where the checkpointed part of a step log ends ([`read_log`]), to continue it.
+struct LogEnd {
+    /// Bytes of the file that belong to the checkpoint.
+    file_len: u64,
+    canonical_len: u64,
+    hash: Sha256,
+    /// For a version-1 log: its checkpointed part in the current format.
+    pending: Option<Vec<u8>>,
+}
+
+/// A canonical hash and length started: [`CANONICAL_LOG_START`].
+fn canonical_start() -> (Sha256, u64) {
+    let mut hash = Sha256::new();
+    hash.update(CANONICAL_LOG_START);
+    (hash, CANONICAL_LOG_START.len() as u64)
+}
+
+/// Add one record's payload to a canonical hash and length.
+fn canonical_add(hash: &mut Sha256, len: &mut u64, payload: &[u8]) {
+    hash.update((payload.len() as u64).to_le_bytes());
+    hash.update(payload);
+    *len += 8 + payload.len() as u64;
 }
 
 impl StepLog {
@@ -195,37 +235,48 @@ impl StepLog {
     fn create(dir: &Path) -> Result<StepLog, SamplerError> {
         let path = step_log_path(dir);
         let mut file = open_log(&path, std::fs::OpenOptions::new().write(true).create(true).truncate(true))?;
-        file.write_all(LOG_MAGIC).map_err(|e| io_err(&path, e))?;
-        let mut hash = Sha256::new();
-        hash.update(LOG_MAGIC);
-        let mut log = StepLog { path, file, len: LOG_MAGIC.len() as u64, hash };
+        file.write_all(&STEP_LOG.magic(framed::VERSION)).map_err(|e| io_err(&path, e))?;
+        let (hash, canonical_len) = canonical_start();
+        let mut log = StepLog { path, file: Some(file), canonical_len, hash, pending: None };
         log.sync()?;
         Ok(log)
     }
 
     /// The log of a loaded checkpoint: cut back to the checkpoint's part, appended to after it.
-    fn reopen(dir: &Path, len: u64, hash: Sha256) -> Result<StepLog, SamplerError> {
+    fn reopen(dir: &Path, end: LogEnd) -> Result<StepLog, SamplerError> {
         let path = step_log_path(dir);
-        let file = open_log(&path, std::fs::OpenOptions::new().append(true))?;
-        file.set_len(len).map_err(|e| io_err(&path, e))?;
-        Ok(StepLog { path, file, len, hash })
+        let file = match end.pending {
+            Some(_) => None,
+            None => {
+                let file = open_log(&path, std::fs::OpenOptions::new().append(true))?;
+                file.set_len(end.file_len).map_err(|e| io_err(&path, e))?;
+                Some(file)
+            }
+        };
+        Ok(StepLog { path, file, canonical_len: end.canonical_len, hash: end.hash, pending: end.pending })
     }
 
     /// Append one step's record.
     fn append<D: Serialize>(&mut self, diagnostics: &D, draws: &SampleSet) -> Result<(), SamplerError> {
         let body = postcard::to_stdvec(&(diagnostics, draws))
             .map_err(|e| cp_err(&self.path, format!("cannot encode a step: {e}")))?;
-        let mut rec = Vec::with_capacity(8 + body.len());
-        rec.extend_from_slice(&(body.len() as u64).to_le_bytes());
-        rec.extend_from_slice(&body);
-        self.file.write_all(&rec).map_err(|e| io_err(&self.path, e))?;
-        self.hash.update(&rec);
-        self.len += rec.len() as u64;
+        let rec = STEP_LOG.record(&body).map_err(|e| cp_err(&self.path, format!("cannot record a step: {e}")))?;
+        if let Some(bytes) = self.pending.take() {
+            // A version-1 log continued: the checkpoint's part in this format first.
+            pisces_core::file::write_atomic(&self.path, &bytes).map_err(|e| io_err(&self.path, e))?;
+            self.file = Some(open_log(&self.path, std::fs::OpenOptions::new().append(true))?);
+        }
+        let file = self.file.as_mut().ok_or_else(|| cp_err(&self.path, "the step log is not open"))?;
+        file.write_all(&rec).map_err(|e| io_err(&self.path, e))?;
+        canonical_add(&mut self.hash, &mut self.canonical_len, &body);
         self.sync()
     }
 
     fn sync(&mut self) -> Result<(), SamplerError> {
-        self.file.sync_data().map_err(|e| io_err(&self.path, e))
+        match &self.file {
+            Some(f) => f.sync_data().map_err(|e| io_err(&self.path, e)),
+            None => Ok(()),
+        }
     }
 
     fn digest(&self) -> [u8; 32] {
@@ -249,18 +300,13 @@ fn save<S: Sampler>(
         fingerprint: cp.fingerprint.clone(),
         steps_done: steps_done as u64,
         counts,
-        log_len: log.len,
+        log_len: log.canonical_len,
         log_sha256: log.digest(),
     };
     let mut payload = postcard::to_stdvec(&header).map_err(|e| cp_err(&path, format!("cannot encode: {e}")))?;
     let body = postcard::to_stdvec(state).map_err(|e| cp_err(&path, format!("cannot encode: {e}")))?;
     payload.extend_from_slice(&body);
-    let digest = Sha256::digest(&payload);
-    let mut bytes = Vec::with_capacity(48 + payload.len());
-    bytes.extend_from_slice(MAGIC);
-    bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&digest);
-    bytes.extend_from_slice(&payload);
+    let bytes = CHECKPOINT.single(&payload).map_err(|e| cp_err(&path, format!("cannot encode: {e}")))?;
     pisces_core::file::write_atomic(&path, &bytes).map_err(|e| io_err(&path, e))?;
     Ok(())
 }
@@ -268,7 +314,7 @@ fn save<S: Sampler>(
 /// Read `dir`'s checkpoint and its step log: `Ok(None)` if there is no checkpoint; an
 /// error if either is truncated, corrupt, or from another sampler or fingerprint.
 pub fn load<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<Loaded<S>>, SamplerError> {
-    Ok(read(cp, sampler)?.map(|(l, _, _)| l))
+    Ok(read(cp, sampler)?.map(|(l, _)| l))
 }
 
 /// The steps the checkpoint in `cp.dir` holds after checking it ([`load`]), `None` when
@@ -277,31 +323,33 @@ pub fn steps_done<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<
     Ok(load(cp, sampler)?.map(|l| l.steps_done))
 }
 
-/// [`load`], plus the checkpoint's part of the log: its length and running hash.
-fn read<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<(Loaded<S>, u64, Sha256)>, SamplerError> {
+/// A damaged checkpoint file's message.
+fn damaged(e: FramedError) -> String {
+    match e {
+        FramedError::ShortMagic { len } => format!("truncated ({len} bytes); {UNUSABLE}"),
+        FramedError::NotKind { .. } => format!("not a Pisces checkpoint; {UNUSABLE}"),
+        FramedError::Torn { .. } => format!("truncated or damaged: {e}; {UNUSABLE}"),
+        FramedError::Checksum { .. } => format!("corrupt: checksum mismatch; {UNUSABLE}"),
+        e => format!("corrupt: {e}; {UNUSABLE}"),
+    }
+}
+
+/// [`load`], plus where the checkpoint's part of the log ends.
+fn read<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<(Loaded<S>, LogEnd)>, SamplerError> {
     let path = checkpoint_path(&cp.dir);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(io_err(&path, e)),
     };
-    if bytes.len() < 48 || &bytes[..8] != MAGIC {
-        if bytes.len() < 8 && MAGIC.starts_with(&bytes) {
-            return Err(cp_err(&path, format!("truncated ({} bytes); {UNUSABLE}", bytes.len())));
-        }
-        return Err(cp_err(&path, format!("not a Pisces checkpoint of this version (or truncated); {UNUSABLE}")));
+    let payload = match CHECKPOINT.version_of(&bytes) {
+        Ok(1) => framed::v1::read_checkpoint(&bytes).map(<[u8]>::to_vec),
+        Ok(framed::VERSION) => CHECKPOINT.read_single(&bytes),
+        Ok(found) => Err(FramedError::Version { found, supported: "01, 02" }),
+        Err(e) => Err(e),
     }
-    let len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
-    let payload = &bytes[48..];
-    if payload.len() != len {
-        return Err(cp_err(
-            &path,
-            format!("truncated or damaged: {} payload bytes where the header says {len}; {UNUSABLE}", payload.len()),
-        ));
-    }
-    if Sha256::digest(payload).as_slice() != &bytes[16..48] {
-        return Err(cp_err(&path, format!("corrupt: checksum mismatch; {UNUSABLE}")));
-    }
+    .map_err(|e| cp_err(&path, damaged(e)))?;
+    let payload = payload.as_slice();
     let (format, _): (u32, &[u8]) =
         postcard::take_from_bytes(payload).map_err(|e| cp_err(&path, format!("corrupt header: {e}; {UNUSABLE}")))?;
     if format != FORMAT {
@@ -322,7 +370,7 @@ fn read<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<(Loaded<S>
     let state: S::State =
         postcard::from_bytes(rest).map_err(|e| cp_err(&path, format!("corrupt state: {e}; {UNUSABLE}")))?;
     let steps_done = header.steps_done as usize;
-    let (diagnostics, draws, hash) = read_log::<S>(&cp.dir, &header)?;
+    let (diagnostics, draws, end) = read_log::<S>(&cp.dir, &header)?;
     if diagnostics.len() != steps_done {
         return Err(cp_err(
             &step_log_path(&cp.dir),
@@ -330,47 +378,79 @@ fn read<S: Sampler>(cp: &Checkpointing, sampler: &S) -> Result<Option<(Loaded<S>
         ));
     }
     let draws = if sampler.accumulates() { draws } else { Vec::new() };
-    Ok(Some((Loaded { steps_done, counts: header.counts, state, diagnostics, draws }, header.log_len, hash)))
+    Ok(Some((Loaded { steps_done, counts: header.counts, state, diagnostics, draws }, end)))
 }
 
-/// The records of the step log's first `header.log_len` bytes, checked against the header.
+/// The records of the step log's part that `header` counts (canonical length and hash
+/// checked), from a log of either version, and where that part ends.
 fn read_log<S: Sampler>(
     dir: &Path,
     header: &Header,
-) -> Result<(Vec<S::Diagnostics>, Vec<SampleSet>, Sha256), SamplerError> {
+) -> Result<(Vec<S::Diagnostics>, Vec<SampleSet>, LogEnd), SamplerError> {
     let path = step_log_path(dir);
-    let mut bytes = std::fs::read(&path).map_err(|e| {
+    let bytes = std::fs::read(&path).map_err(|e| {
         cp_err(&path, format!("cannot read the step log that {CHECKPOINT_FILE} refers to ({e}); {UNUSABLE}"))
     })?;
-    let len = header.log_len as usize;
-    if bytes.len() < len {
-        return Err(cp_err(
-            &path,
-            format!("truncated: {} bytes where {CHECKPOINT_FILE} counts {len}; {UNUSABLE}", bytes.len()),
-        ));
-    }
-    bytes.truncate(len);
-    let mut hash = Sha256::new();
-    hash.update(&bytes);
-    if hash.clone().finalize().as_slice() != header.log_sha256 {
-        return Err(cp_err(&path, format!("corrupt: it does not match the checksum in {CHECKPOINT_FILE}; {UNUSABLE}")));
-    }
-    if !bytes.starts_with(LOG_MAGIC) {
-        return Err(cp_err(&path, format!("not a Pisces step log; {UNUSABLE}")));
-    }
+    let want = header.log_len;
+    let mismatch =
+        || cp_err(&path, format!("corrupt: it does not match the checksum in {CHECKPOINT_FILE}; {UNUSABLE}"));
+    let short =
+        |have: String| cp_err(&path, format!("truncated: {have} where {CHECKPOINT_FILE} counts more; {UNUSABLE}"));
+    let (mut hash, mut canonical_len) = canonical_start();
+    let mut payloads: Vec<Vec<u8>> = Vec::new();
+    let (file_len, pending) = match STEP_LOG.version_of(&bytes) {
+        Ok(1) => {
+            // The canonical encoding is the file itself.
+            let len = usize::try_from(want).unwrap_or(usize::MAX);
+            if bytes.len() < len {
+                return Err(short(format!("{} bytes", bytes.len())));
+            }
+            if Sha256::digest(&bytes[..len]).as_slice() != header.log_sha256 {
+                return Err(mismatch());
+            }
+            for rec in framed::v1::step_records(&bytes[..len]) {
+                let (p, _) = rec.map_err(|e| cp_err(&path, format!("corrupt record: {e}; {UNUSABLE}")))?;
+                canonical_add(&mut hash, &mut canonical_len, p);
+                payloads.push(p.to_vec());
+            }
+            let mut current = STEP_LOG.magic(framed::VERSION).to_vec();
+            for p in &payloads {
+                STEP_LOG.push_record(&mut current, p).map_err(|e| cp_err(&path, format!("{e}; {UNUSABLE}")))?;
+            }
+            (len as u64, Some(current))
+        }
+        Ok(framed::VERSION) => {
+            let mut r = framed::Reader::from_slice(&bytes, STEP_LOG).map_err(|e| cp_err(&path, e.to_string()))?;
+            while canonical_len < want {
+                match r.next_record() {
+                    Ok(Some(p)) => {
+                        canonical_add(&mut hash, &mut canonical_len, &p);
+                        payloads.push(p);
+                    }
+                    Ok(None) => return Err(short(format!("{} step(s)", payloads.len()))),
+                    Err(e @ FramedError::Torn { .. }) => return Err(cp_err(&path, format!("{e}; {UNUSABLE}"))),
+                    Err(e) => return Err(cp_err(&path, format!("corrupt: {e}; {UNUSABLE}"))),
+                }
+            }
+            if canonical_len != want || hash.clone().finalize().as_slice() != header.log_sha256 {
+                return Err(mismatch());
+            }
+            (r.position(), None)
+        }
+        Ok(found) => {
+            let e = FramedError::Version { found, supported: "01, 02" };
+            return Err(cp_err(&path, format!("{e}; {UNUSABLE}")));
+        }
+        Err(_) => return Err(cp_err(&path, format!("not a Pisces step log; {UNUSABLE}"))),
+    };
     let corrupt = |what: String| cp_err(&path, format!("corrupt record: {what}; {UNUSABLE}"));
     let (mut diagnostics, mut draws) = (Vec::new(), Vec::new());
-    let mut at = LOG_MAGIC.len();
-    while at < len {
-        let n = bytes.get(at..at + 8).ok_or_else(|| corrupt("cut short".into()))?;
-        let n = u64::from_le_bytes(n.try_into().unwrap()) as usize;
-        let rec = bytes.get(at + 8..at + 8 + n).ok_or_else(|| corrupt("cut short".into()))?;
-        let (d, s): (S::Diagnostics, SampleSet) = postcard::from_bytes(rec).map_err(|e| corrupt(e.to_string()))?;
+    for p in &payloads {
+        let (d, s): (S::Diagnostics, SampleSet) = postcard::from_bytes(p).map_err(|e| corrupt(e.to_string()))?;
         diagnostics.push(d);
         draws.push(s);
-        at += 8 + n;
     }
-    Ok((diagnostics, draws, hash))
+    Ok((diagnostics, draws, LogEnd { file_len, canonical_len, hash, pending }))
 }
 
 /// A model found unavailable in this step ends the run before the step is kept: its
@@ -403,11 +483,11 @@ pub fn run<S: Sampler>(
     }
     let mut journal = checkpoint.map(|cp| Attached::open(post, cp, progress)).transpose()?;
     let (mut state, mut diagnostics, mut draws, mut step, mut log) = match loaded {
-        Some((l, log_len, hash)) => {
+        Some((l, end)) => {
             post.set_counts(l.counts);
             progress.end(&format!("resumed from the checkpoint after {} step(s)", l.steps_done));
             let log = match checkpoint {
-                Some(cp) => Some(StepLog::reopen(&cp.dir, log_len, hash)?),
+                Some(cp) => Some(StepLog::reopen(&cp.dir, end)?),
                 None => None,
             };
             (l.state, l.diagnostics, l.draws, l.steps_done, log)

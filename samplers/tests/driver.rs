@@ -423,3 +423,88 @@ fn observer_sees_every_step_and_can_stop_the_run() {
     });
     assert!(e.unwrap_err().to_string().contains("stop"));
 }
+
+/// Rewrite a run directory's checkpoint and step log in the version-1 layout (as committed
+/// run directories hold them, `pisces_core::framed`): the same payloads, framed the old way.
+fn to_version_one(dir: &std::path::Path) {
+    use pisces_core::framed::{self, CHECKPOINT, STEP_LOG};
+    use sha2::Digest as _;
+    let payload = CHECKPOINT.read_single(&std::fs::read(checkpoint_path(dir)).unwrap()).unwrap();
+    let mut cp = b"PSCKPT01".to_vec();
+    cp.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    cp.extend_from_slice(&sha2::Sha256::digest(&payload));
+    cp.extend_from_slice(&payload);
+    std::fs::write(checkpoint_path(dir), cp).unwrap();
+    let log = std::fs::read(step_log_path(dir)).unwrap();
+    let mut r = framed::Reader::from_slice(&log, STEP_LOG).unwrap();
+    let mut old = b"PSSTEP01".to_vec();
+    while let Some(p) = r.next_record().unwrap() {
+        old.extend_from_slice(&(p.len() as u64).to_le_bytes());
+        old.extend_from_slice(&p);
+    }
+    std::fs::write(step_log_path(dir), old).unwrap();
+}
+
+fn magic(p: std::path::PathBuf) -> Vec<u8> {
+    std::fs::read(p).unwrap()[..8].to_vec()
+}
+
+/// A run directory of the version-1 layout resumes: an unfinished run continues to the
+/// uninterrupted run's bits and leaves both files in the current format; a finished one
+/// re-summarises without rewriting either.
+#[test]
+fn a_version_one_run_directory_resumes() {
+    let problem = failing_problem();
+    let s = metropolis();
+    {
+        let reference = driver::run(&s, &problem.posterior(), None, &Silent, &mut no_observer()).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "v1".into(), resume: true };
+        let stop = Interrupt { inner: s.clone(), left: AtomicUsize::new(2) };
+        assert!(driver::run(&stop, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).is_err());
+        to_version_one(dir.path());
+        assert_eq!(magic(checkpoint_path(dir.path())), b"PSCKPT01");
+        assert_eq!(driver::load(&cp, &s).unwrap().unwrap().steps_done, 2);
+        let resumed = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).unwrap();
+        same(&reference, &resumed);
+        assert_eq!(magic(checkpoint_path(dir.path())), b"PSCKPT02");
+        assert_eq!(magic(step_log_path(dir.path())), b"PSSTEP02");
+
+        // Finished, in version 1: re-summarised from it, neither file rewritten.
+        to_version_one(dir.path());
+        let before = (std::fs::read(checkpoint_path(dir.path())).unwrap(), std::fs::read(step_log_path(dir.path())));
+        let again = driver::run(&s, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).unwrap();
+        same(&reference, &again);
+        let after = (std::fs::read(checkpoint_path(dir.path())).unwrap(), std::fs::read(step_log_path(dir.path())));
+        assert!(before.0 == after.0 && before.1.unwrap() == after.1.unwrap(), "a re-summarise rewrote a file");
+    }
+}
+
+/// A checkpoint or step log with a huge record length, or of a version this Pisces does not
+/// know, is refused with a message naming it (no allocation of the length, no panic).
+#[test]
+fn damaged_lengths_and_unknown_versions_are_refused() {
+    let problem = LinearGaussian::new(2, 6, 0.5, 1);
+    let s = metropolis();
+    let dir = tempfile::tempdir().unwrap();
+    let cp = Checkpointing { dir: dir.path().to_path_buf(), fingerprint: "h".into(), resume: true };
+    let stop = Interrupt { inner: s.clone(), left: AtomicUsize::new(2) };
+    assert!(driver::run(&stop, &problem.posterior(), Some(&cp), &Silent, &mut no_observer()).is_err());
+    let load = || driver::load(&cp, &s).map(|l| l.map(|l| l.steps_done));
+    for (path, name) in [(checkpoint_path(dir.path()), CHECKPOINT_FILE), (step_log_path(dir.path()), STEP_LOG_FILE)] {
+        let good = std::fs::read(&path).unwrap();
+        for (at, bytes, what) in [
+            (8, u64::MAX.to_le_bytes().to_vec(), "over the limit"),
+            (8, (1u64 << 31).to_le_bytes().to_vec(), "truncated"),
+            (6, b"09".to_vec(), "format version 9"),
+        ] {
+            let mut bad = good.clone();
+            bad[at..at + bytes.len()].copy_from_slice(&bytes);
+            std::fs::write(&path, &bad).unwrap();
+            let e = load().unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains(what), "{e}");
+        }
+        std::fs::write(&path, &good).unwrap();
+        assert_eq!(load().unwrap(), Some(2));
+    }
+}
