@@ -1,7 +1,8 @@
 //! Pisces: Bayesian uncertainty quantification for expensive simulators.
 //!
-//! A thin facade over the workspace crates, plus the command line's modules, its pictures
-//! ([`plot`]) and simulation-based calibration of the samplers ([`sbc`]).
+//! A thin facade over the workspace crates, plus the run directory's files ([`run_dir`]),
+//! the command line's modules, its pictures ([`plot`]) and simulation-based calibration of
+//! the samplers ([`sbc`]).
 
 pub use pisces_core as core;
 pub use pisces_models as models;
@@ -9,4 +10,5 @@ pub use pisces_samplers as samplers;
 
 pub mod cli;
 pub mod plot;
+pub mod run_dir;
 pub mod sbc;

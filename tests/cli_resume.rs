@@ -54,15 +54,15 @@ fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
     let args = |out: &'static str| ["run", "slow.toml", "--out", out, "--threads", "1", "-q"];
     assert_ok(&run_in(d, &args("ref")));
     let mut child = spawn_in(d, &args("cut"));
-    // Wait for stage 1's files and for records in the journal (its header is 8 + 4 + 64
-    // bytes, a record of a 3-parameter point 53), then kill the run in the middle of a stage.
+    // Wait for stage 1's files and for records in the journal (its header is 8 + 16 + 64
+    // bytes, a record of a 3-parameter point 57), then kill the run in the middle of a stage.
     let journal = d.join("cut/checkpoint.runs");
     let deadline = Instant::now() + Duration::from_secs(300);
     let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
     wait_until(
         &mut child,
         deadline,
-        || d.join("cut/stages/stage_001.csv").exists() && size(&journal) > 76 + 5 * 53,
+        || d.join("cut/stages/stage_001.csv").exists() && size(&journal) > 88 + 5 * 57,
         "the run ended before its journal held a stage's runs",
         "no journal records appeared",
     );
@@ -97,7 +97,7 @@ fn a_run_killed_before_its_first_checkpoint_keeps_its_time() {
     wait_until(
         &mut child,
         deadline,
-        || timing.exists() && size(&journal) > 76 + 5 * 53,
+        || timing.exists() && size(&journal) > 88 + 5 * 57,
         "the run ended before its first step had journaled runs",
         "no timing record or journal records appeared",
     );
@@ -272,7 +272,7 @@ fn damaged_checkpoints_are_reported() {
     let log = d.join("r/checkpoint.steps");
     let steps = std::fs::read(&log).unwrap();
     let mut changed = steps.clone();
-    changed[10] ^= 1;
+    changed[30] ^= 1; // in the first record's payload
     std::fs::write(&log, &changed).unwrap();
     expect_refused(d, &["run", "line.toml", "--out", "r", "--resume"], &["r/checkpoint.steps", "checksum"]);
     std::fs::remove_file(&log).unwrap();
@@ -297,4 +297,46 @@ fn earlier_runs_are_not_overwritten_without_force() {
     // A different seed with --force gives different samples.
     assert_ok(&run_in(d, &["run", "line.toml", "--out", "r", "--force", "-q", "--seed", "9"]));
     assert!(before != snapshot(&d.join("r")));
+}
+
+/// A committed run directory holds its checkpoint and step log in the version-1 layout
+/// (`PSCKPT01`, `PSSTEP01`; pisces_core::framed): results/plain/e1_01 (plain TMCMC on the
+/// swimmer, finished) resumes with this binary, re-summarised from the checkpoint to the
+/// committed summary.json, samples.csv and stage files bit for bit, neither checkpoint
+/// file rewritten (as `results/run.sh` re-summarises it).
+#[test]
+fn a_committed_version_one_run_directory_resumes() {
+    let committed = root().join("results/plain/e1_01");
+    assert_eq!(&std::fs::read(committed.join("checkpoint.bin")).unwrap()[..8], b"PSCKPT01");
+    assert_eq!(&std::fs::read(committed.join("checkpoint.steps")).unwrap()[..8], b"PSSTEP01");
+    // At the committed directory's depth below the repository: config.toml's `base_dir` is
+    // relative to it, and the fingerprint covers the text. The configuration beside the
+    // run directory, since a run never reads a file it writes.
+    let scratch = root().join("target").join(format!("resume-v1-{}", std::process::id()));
+    let (run, cfg) = (scratch.join("e1_01"), scratch.join("cfg"));
+    std::fs::create_dir_all(run.join("stages")).unwrap();
+    std::fs::create_dir_all(&cfg).unwrap();
+    let mut files = vec![];
+    for sub in ["", "stages"] {
+        for e in std::fs::read_dir(committed.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_file() {
+                let rel = Path::new(sub).join(p.file_name().unwrap());
+                std::fs::copy(&p, run.join(&rel)).unwrap();
+                files.push(rel);
+            }
+        }
+    }
+    std::fs::copy(committed.join("config.toml"), cfg.join("e1_01.toml")).unwrap();
+    let o = run_in(&scratch, &["run", "cfg/e1_01.toml", "--out", "e1_01", "--resume", "-q"]);
+    assert_ok(&o);
+    for rel in &files {
+        assert!(
+            std::fs::read(committed.join(rel)).unwrap() == std::fs::read(run.join(rel)).unwrap(),
+            "{} changed",
+            rel.display()
+        );
+    }
+    assert!(files.iter().any(|f| f.ends_with("checkpoint.steps")) && files.len() > 8);
+    std::fs::remove_dir_all(&scratch).unwrap();
 }

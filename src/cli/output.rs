@@ -1,62 +1,16 @@
-//! The run directory: file names, sample CSV files.
-//!
-//! ```text
-//! DIR/config.toml        effective configuration (after --set, --seed, --bridge)
-//! DIR/samples.csv        posterior samples
-//! DIR/stages/stage_NNN.csv  the samples after step NNN (1-based)
-//! DIR/summary.json       statistics, evidence, diagnostics (reproducible)
-//! DIR/timing.json        wall-clock times, threads (not reproducible)
-//! ```
-//! plus the sampler driver's checkpoint (`checkpoint.bin` and its step log
-//! `checkpoint.steps`, kept after the run finishes:
-//! `--resume` of a finished run rewrites the same files), its run journal
-//! (`checkpoint.runs`, while a run is unfinished), `stages/checksums.sha256`
-//! (the SHA-256 of each stage file, checked by `--resume`; `sha256sum -c` reads it) and
-//! `.pisces.lock` (locked while a run writes the directory).
+//! What the command line writes: sample CSV files, JSON text, output paths the user names.
+//! The run directory's names, stage files, checksums, timing record and lock are
+//! [`crate::run_dir`]'s (re-exported here for the subcommands).
 
+pub use crate::run_dir::stages::{CHECKSUMS, STAGES, read_checksums, write_checksums};
+pub use crate::run_dir::{
+    CONFIG, DirLock, LOCK, LockError, SAMPLES, SUMMARY, TIMING, lock_dir, result_files, sha256_hex,
+};
 pub use pisces_core::file::{temp_path, write_atomic};
 use pisces_samplers::SampleSet;
 use std::fmt::Write as _;
 use std::io;
 use std::path::{Path, PathBuf};
-
-/// Effective configuration.
-pub const CONFIG: &str = "config.toml";
-/// Posterior samples.
-pub const SAMPLES: &str = "samples.csv";
-/// Statistics and diagnostics; written last, so its presence marks a finished run.
-pub const SUMMARY: &str = "summary.json";
-/// Wall-clock information (not reproducible).
-pub const TIMING: &str = "timing.json";
-/// Directory of per-step sample files.
-pub const STAGES: &str = "stages";
-
-/// SHA-256 of each stage file (`sha256sum` format), in `stages/`.
-pub const CHECKSUMS: &str = "checksums.sha256";
-/// Lock file of a run directory: held exclusively while a run writes it.
-pub const LOCK: &str = ".pisces.lock";
-
-/// Hex SHA-256 of `bytes`.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    use sha2::Digest as _;
-    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// The stage checksums of `dir` (file name → hex digest); `None` when there is no file.
-pub fn read_checksums(dir: &Path) -> Option<std::collections::BTreeMap<String, String>> {
-    let text = std::fs::read_to_string(dir.join(STAGES).join(CHECKSUMS)).ok()?;
-    Some(
-        text.lines()
-            .filter_map(|l| l.split_once("  ").map(|(h, n)| (n.trim().to_string(), h.trim().to_string())))
-            .collect(),
-    )
-}
-
-/// Write the stage checksums of `dir` atomically.
-pub fn write_checksums(dir: &Path, sums: &std::collections::BTreeMap<String, String>) -> io::Result<()> {
-    let text: String = sums.iter().map(|(n, h)| format!("{h}  {n}\n")).collect();
-    write_atomic(&dir.join(STAGES).join(CHECKSUMS), text.as_bytes())
-}
 
 /// Write `contents` to an output file the user named (`compare --json`, `synth --out`):
 /// `-` is standard output; otherwise [`pisces_core::file::write_named`] (a regular file or
@@ -73,48 +27,6 @@ pub fn write_named(path: &Path, contents: &[u8]) -> io::Result<()> {
 /// How an output path is named in messages: `standard output` for `-`.
 pub fn named(path: &Path) -> String {
     if path.as_os_str() == "-" { "standard output".to_string() } else { path.display().to_string() }
-}
-
-/// An exclusive lock on a run directory, released when dropped (or the process dies).
-#[derive(Debug)]
-pub struct DirLock {
-    _file: std::fs::File,
-}
-
-/// Why a run directory could not be locked.
-#[derive(Debug)]
-pub enum LockError {
-    /// Another process holds it; its note (`pid N`) if it could be read.
-    Held(String),
-    Io(io::Error),
-}
-
-/// Lock `dir` (which must exist) for writing, recording this process's id in the lock file.
-pub fn lock_dir(dir: &Path) -> Result<DirLock, LockError> {
-    use std::io::Write as _;
-    let path = dir.join(LOCK);
-    // Never through a link planted at the lock's name (it would write outside DIR).
-    let mut f = pisces_core::file::open_no_follow(
-        std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(false),
-        &path,
-    )
-    .map_err(LockError::Io)?;
-    match f.try_lock() {
-        Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => {
-            let note = std::fs::read_to_string(&path).unwrap_or_default().trim().to_string();
-            return Err(LockError::Held(note));
-        }
-        Err(std::fs::TryLockError::Error(e)) => return Err(LockError::Io(e)),
-    }
-    f.set_len(0).map_err(LockError::Io)?;
-    writeln!(f, "pid {}", std::process::id()).map_err(LockError::Io)?;
-    Ok(DirLock { _file: f })
-}
-
-/// The file of step `index` (0-based, as the driver's observer counts): `stages/stage_001.csv` for 0.
-pub fn stage_file(dir: &Path, index: usize) -> PathBuf {
-    dir.join(STAGES).join(format!("stage_{:03}.csv", index + 1))
 }
 
 /// Shortest text that parses back to the same `f64`: plain decimal for moderate
@@ -182,12 +94,6 @@ pub fn read_samples_csv(path: &Path) -> Result<(Vec<String>, SampleSet), String>
 /// `serde_json` pretty text plus a final newline.
 pub fn json_text<T: serde::Serialize>(v: &T) -> String {
     serde_json::to_string_pretty(v).expect("JSON serialisation of plain data") + "\n"
-}
-
-/// The result files `pisces run` writes (not the checkpoint), in the order they are removed
-/// by `--force`.
-pub fn result_files(dir: &Path) -> Vec<PathBuf> {
-    [SUMMARY, SAMPLES, TIMING, CONFIG].iter().map(|f| dir.join(f)).collect()
 }
 
 /// Relative path from directory `from` to `to` (both absolute and normalised); `None`

@@ -16,10 +16,12 @@
 
 use super::bad_input;
 use super::config::LoadedConfig;
-use super::output::{self, SAMPLES, STAGES, SUMMARY, TIMING};
+use super::output::{self, SAMPLES, SUMMARY};
 use super::summary::{Summary, fmt_g};
 use crate::plot::corner::{self, CornerData, CornerOptions};
 use crate::plot::stages::{self, StagePlot};
+use crate::run_dir::stages as run_stages;
+use crate::run_dir::timing::Timing;
 use anyhow::Context as _;
 use pisces_core::{DataConfig, Dataset, NoiseConfig, NoiseParam, NoiseRole};
 use pisces_samplers::SampleSet;
@@ -73,23 +75,13 @@ pub struct RunData {
     /// The estimated noise parameters of the run's noise model (the other parameters are
     /// the model's).
     pub noise: Vec<NoiseParam>,
-    /// `timing.json`, when present.
-    pub timing: Option<serde_json::Value>,
+    /// `timing.json`, when present (and readable).
+    pub timing: Option<Timing>,
 }
 
 /// Stage files `stages/stage_NNN.csv` of a run, in stage order.
 pub fn stage_files(dir: &Path) -> Vec<PathBuf> {
-    let mut files: Vec<(usize, PathBuf)> = std::fs::read_dir(dir.join(STAGES))
-        .into_iter()
-        .flatten()
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter_map(|p| {
-            let n = p.file_name()?.to_str()?.strip_prefix("stage_")?.strip_suffix(".csv")?.parse().ok()?;
-            Some((n, p))
-        })
-        .collect();
-    files.sort();
-    files.into_iter().map(|(_, p)| p).collect()
+    run_stages::files(dir)
 }
 
 fn read_samples(path: &Path) -> anyhow::Result<(Vec<String>, SampleSet)> {
@@ -175,7 +167,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunData> {
             (vec![None; names.len()], Vec::new())
         }
     };
-    let timing = std::fs::read_to_string(dir.join(TIMING)).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let timing = Timing::read(dir).ok().flatten();
     Ok(RunData { dir: dir.to_path_buf(), names, samples, samples_file, summary, nominal, noise, timing })
 }
 
@@ -204,13 +196,13 @@ fn draw_run(run: &RunData, out: &Path, args: &Args) -> anyhow::Result<Vec<PathBu
     let n_stages = stages_list.len();
     match args.stage {
         Some(n) => {
-            let f = output::stage_file(&run.dir, n.checked_sub(1).ok_or_else(|| bad_input("--stage counts from 1"))?);
+            let f = run_stages::path(&run.dir, n.checked_sub(1).ok_or_else(|| bad_input("--stage counts from 1"))?);
             if !f.exists() {
                 return Err(bad_input(format!("--stage {n}: {} does not exist ({n_stages} stages)", f.display())));
             }
             let (names, set) = read_samples(&f)?;
             let data = corner_data(run, &names, &set, &format!("stage {n} of {n_stages}"));
-            written.extend(corner::write_corner(&out.join(format!("corner_stage_{n:03}")), &data, &opts)?);
+            written.extend(corner::write_corner(&out.join(format!("corner_{}", run_stages::stem(n))), &data, &opts)?);
         }
         None => {
             let what = if run.samples_file.ends_with(SAMPLES) {
@@ -226,7 +218,11 @@ fn draw_run(run: &RunData, out: &Path, args: &Args) -> anyhow::Result<Vec<PathBu
         for (i, f) in stages_list.iter().enumerate() {
             let (names, set) = read_samples(f)?;
             let data = corner_data(run, &names, &set, &format!("stage {} of {n_stages}", i + 1));
-            written.extend(corner::write_corner(&out.join(format!("corner_stage_{:03}", i + 1)), &data, &opts)?);
+            written.extend(corner::write_corner(
+                &out.join(format!("corner_{}", run_stages::stem(i + 1))),
+                &data,
+                &opts,
+            )?);
         }
     }
     match &run.summary {
@@ -415,18 +411,16 @@ pub fn table_text(runs: &[RunData], reference: &BTreeMap<String, ReferenceEntry>
         let wall = run
             .timing
             .as_ref()
-            .and_then(|t| {
-                let secs = t.get("total_seconds")?.as_f64()?;
+            .map(|t| {
+                let secs = t.total_seconds;
                 // Records with `invocations` add up every invocation of a resumed run; older
                 // ones hold only the last invocation.
-                let n = t.get("invocations").and_then(|v| v.as_array()).map(|v| v.len());
-                let resumed = t.get("resume_option").and_then(|v| v.as_bool()).unwrap_or(false);
-                Some(match n {
+                match t.invocations.as_ref().map(Vec::len) {
                     Some(n) if n > 1 => format!("{} ({n} invocations)", fmt_duration(secs)),
                     Some(_) => fmt_duration(secs),
-                    None if resumed => format!("{} (last invocation)", fmt_duration(secs)),
+                    None if t.resume_option => format!("{} (last invocation)", fmt_duration(secs)),
                     None => fmt_duration(secs),
-                })
+                }
             })
             .unwrap_or_else(|| "-".into());
         lines.push(RunLine {

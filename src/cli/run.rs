@@ -6,11 +6,14 @@
 
 use super::bad_input;
 use super::config::{EvidenceConfig, LoadedConfig, Overrides};
-use super::output::{self, CHECKSUMS, CONFIG, LOCK, SAMPLES, STAGES, SUMMARY, TIMING};
+use super::output::{self, CONFIG, LOCK, SAMPLES, SUMMARY, TIMING};
 use super::progress::{Mode, StepProgress};
 use super::summary::{self, Summary};
+use crate::run_dir::stages::{self, CHECKSUMS, STAGES};
+use crate::run_dir::timing::{Invocation, StepTime, Timing};
+use crate::run_dir::{self, CHECKPOINT_FILE};
 use anyhow::Context as _;
-use pisces_samplers::driver::{CHECKPOINT_FILE, Checkpointing, JOURNAL_FILE, STEP_LOG_FILE, continues_journal};
+use pisces_samplers::driver::{Checkpointing, continues_journal};
 use pisces_samplers::{MemoryEstimate, RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -191,10 +194,9 @@ fn check_inputs(out: &Path, inputs: &[PathBuf]) -> anyhow::Result<()> {
             continue;
         };
         let written = if parent == dir {
-            [CONFIG, SAMPLES, SUMMARY, TIMING, CHECKPOINT_FILE, STEP_LOG_FILE, JOURNAL_FILE, LOCK].contains(&name)
-                || (name.starts_with('.') && name.ends_with(".tmp"))
+            run_dir::OWN_FILES.contains(&name) || (name.starts_with('.') && name.ends_with(".tmp"))
         } else {
-            parent == stages && (name.starts_with("stage_") || name.starts_with('.') || name == CHECKSUMS)
+            parent == stages && (name.starts_with(stages::PREFIX) || name.starts_with('.') || name == CHECKSUMS)
         };
         if written {
             return Err(bad_input(format!(
@@ -215,16 +217,16 @@ fn check_stages(out: &Path, steps: usize) -> anyhow::Result<()> {
     if steps == 0 {
         return Ok(());
     }
-    let checksums = out.join(STAGES).join(CHECKSUMS);
-    let Some(sums) = output::read_checksums(out) else {
+    let checksums = stages::checksums_path(out);
+    let Some(sums) = stages::read_checksums(out) else {
         return Err(bad_input(format!(
             "--resume: {} is missing (or unreadable), so the {steps} stage file(s) the checkpoint counts cannot be checked; {advice}",
             checksums.display()
         )));
     };
     for i in 0..steps {
-        let p = output::stage_file(out, i);
-        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+        let p = stages::path(out, i);
+        let name = stages::file_name(i + 1);
         let bytes = std::fs::read(&p).map_err(|e| {
             bad_input(format!("--resume: {}: {e}; the checkpoint counts {steps} step(s), so {advice}", p.display()))
         })?;
@@ -238,31 +240,26 @@ fn check_stages(out: &Path, steps: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The step number of a stage file name (`stage_007.csv` → 7).
-fn stage_number(name: &str) -> Option<usize> {
-    name.strip_prefix("stage_")?.strip_suffix(".csv")?.parse().ok()
-}
-
 /// Remove the stage files a run will not write over (all of them on a fresh start, those
 /// after step `keep` on a resume) and return the checksums of the ones kept, which
 /// [`check_stages`] has checked.
 fn clean_stages(out: &Path, keep: usize) -> anyhow::Result<std::collections::BTreeMap<String, String>> {
     let stages = out.join(STAGES);
-    let mut sums = if keep > 0 { output::read_checksums(out).unwrap_or_default() } else { BTreeMap::new() };
+    let mut sums = if keep > 0 { stages::read_checksums(out).unwrap_or_default() } else { BTreeMap::new() };
     if stages.is_dir() {
         for entry in std::fs::read_dir(&stages).with_context(|| format!("cannot read {}", stages.display()))? {
             let p = entry?.path();
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("").to_string();
-            let stale = match stage_number(&name) {
+            let stale = match stages::number(&name) {
                 Some(n) => n > keep,
-                None => name.starts_with(".stage_") || (keep == 0 && name == CHECKSUMS),
+                None => stages::is_temp(&name) || (keep == 0 && name == CHECKSUMS),
             };
             if stale {
                 std::fs::remove_file(&p).with_context(|| format!("cannot remove {}", p.display()))?;
             }
         }
     }
-    sums.retain(|n, _| stage_number(n).is_some_and(|k| k <= keep));
+    sums.retain(|n, _| stages::number(n).is_some_and(|k| k <= keep));
     Ok(sums)
 }
 
@@ -377,12 +374,7 @@ fn check_out_dir(
 
 /// Remove what an earlier run left (only Pisces's own files).
 fn clear_out_dir(out: &Path) -> anyhow::Result<()> {
-    let mut files = output::result_files(out);
-    files.push(out.join(CHECKPOINT_FILE));
-    files.push(output::temp_path(&out.join(CHECKPOINT_FILE)));
-    files.push(out.join(STEP_LOG_FILE));
-    files.push(out.join(JOURNAL_FILE));
-    for f in files {
+    for f in run_dir::result_files(out).into_iter().chain(run_dir::checkpoint_files(out)) {
         if f.exists() {
             std::fs::remove_file(&f).with_context(|| format!("cannot remove {}", f.display()))?;
         }
@@ -392,92 +384,12 @@ fn clear_out_dir(out: &Path) -> anyhow::Result<()> {
         for entry in std::fs::read_dir(&stages).with_context(|| format!("cannot read {}", stages.display()))? {
             let p = entry?.path();
             let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            if name.starts_with("stage_") || name.starts_with(".stage_") {
+            if stages::is_own(name) {
                 std::fs::remove_file(&p).with_context(|| format!("cannot remove {}", p.display()))?;
             }
         }
     }
     Ok(())
-}
-
-/// Per-step wall-clock times of this invocation (for `timing.json`).
-#[derive(serde::Serialize, Clone)]
-struct StepTime {
-    step: usize,
-    seconds: f64,
-}
-
-/// One `pisces run` invocation on a run directory: a run killed and resumed has several.
-#[derive(serde::Serialize, serde::Deserialize, Clone)]
-struct Invocation {
-    started_unix_seconds: f64,
-    seconds: f64,
-    /// Threads of this process (rank 0 under MPI).
-    threads: usize,
-    /// MPI ranks (1 without MPI) and the threads of each other rank.
-    #[serde(default = "one")]
-    ranks: usize,
-    #[serde(default)]
-    worker_threads: Vec<usize>,
-    /// Sampler steps this invocation ran (0: a finished run re-summarised with bridge
-    /// sampling, which runs the model; without it a re-summarise is not recorded).
-    steps_run: usize,
-}
-
-fn one() -> usize {
-    1
-}
-
-#[derive(serde::Serialize)]
-struct Timing {
-    note: &'static str,
-    /// Wall-clock seconds of all invocations together (the cost of the run).
-    total_seconds: f64,
-    invocations: Vec<Invocation>,
-    /// Threads of this process (rank 0 under MPI).
-    threads: usize,
-    /// Rank 0's messages to and from the workers (with more than one rank).
-    #[cfg(feature = "mpi")]
-    #[serde(skip_serializing_if = "Option::is_none")]
-    mpi: Option<super::mpi::TrafficReport>,
-    started_unix_seconds: f64,
-    resume_option: bool,
-    /// This invocation's steps.
-    steps: Vec<StepTime>,
-    bridge_seconds: Option<f64>,
-    /// This invocation's first failed evaluation and its failures by reason.
-    first_failure: Option<String>,
-    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
-    failures_by_reason: BTreeMap<String, u64>,
-}
-
-impl Timing {
-    const NOTE: &'static str = "wall-clock times of every invocation (total_seconds: all together; steps: the last one); not reproducible (summary.json is)";
-
-    /// The record after `current`, carrying the earlier invocations of a resumed run.
-    fn new(previous: &[Invocation], current: Invocation, resume: bool, steps: Vec<StepTime>) -> Timing {
-        let mut invocations = previous.to_vec();
-        invocations.push(current.clone());
-        Timing {
-            note: Self::NOTE,
-            total_seconds: invocations.iter().map(|i| i.seconds).sum(),
-            invocations,
-            threads: current.threads,
-            #[cfg(feature = "mpi")]
-            mpi: None,
-            started_unix_seconds: current.started_unix_seconds,
-            resume_option: resume,
-            steps,
-            bridge_seconds: None,
-            first_failure: None,
-            failures_by_reason: BTreeMap::new(),
-        }
-    }
-
-    fn set_failures(&mut self, f: &pisces_core::Failures) {
-        self.first_failure = f.first.clone();
-        self.failures_by_reason = f.by_reason.clone();
-    }
 }
 
 /// While a step makes progress, `timing.json` is rewritten at its first finished evaluation
@@ -510,7 +422,7 @@ impl TimingRecord {
     }
 
     fn write(&self, timing: &Timing) -> std::io::Result<()> {
-        output::write_atomic(&self.path, output::json_text(timing).as_bytes())
+        output::write_atomic(&self.path, timing.to_json().as_bytes())
     }
 
     /// Step `step` (counted from 1) ended after `seconds`.
@@ -537,29 +449,10 @@ impl TimingRecord {
     }
 }
 
-/// The invocations recorded in a run directory's `timing.json` (a file from before
+/// The invocations recorded in a run directory's `timing.json` (a record from before
 /// invocations were recorded counts as one); none if it is missing or unreadable.
 fn previous_invocations(out: &Path) -> Vec<Invocation> {
-    let Some(t) =
-        std::fs::read_to_string(out.join(TIMING)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
-        return Vec::new();
-    };
-    if let Some(list) = t.get("invocations") {
-        return serde_json::from_value(list.clone()).unwrap_or_default();
-    }
-    let num = |k: &str| t.get(k).and_then(|v| v.as_f64());
-    match num("total_seconds") {
-        Some(seconds) => vec![Invocation {
-            started_unix_seconds: num("started_unix_seconds").unwrap_or(0.0),
-            seconds,
-            threads: num("threads").unwrap_or(0.0) as usize,
-            ranks: 1,
-            worker_threads: vec![],
-            steps_run: t.get("steps").and_then(|s| s.as_array()).map_or(0, |s| s.len()),
-        }],
-        None => Vec::new(),
-    }
+    Timing::read(out).ok().flatten().map(|t| t.all_invocations()).unwrap_or_default()
 }
 
 /// Run the subcommand.
@@ -644,16 +537,13 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     let mut last = Instant::now();
     let mut observer = |step: usize, set: &SampleSet, diag: &StepRecord| -> Result<(), SamplerError> {
         progress.step_done(diag);
-        let path = output::stage_file(out, step);
+        let path = stages::path(out, step);
         let text = output::samples_csv(&names, set);
         output::write_atomic(&path, text.as_bytes())
             .map_err(|source| SamplerError::Io { path: path.display().to_string(), source })?;
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        sums.insert(name, output::sha256_hex(text.as_bytes()));
-        output::write_checksums(out, &sums).map_err(|source| SamplerError::Io {
-            path: out.join(STAGES).join(CHECKSUMS).display().to_string(),
-            source,
-        })?;
+        sums.insert(stages::file_name(step + 1), run_dir::sha256_hex(text.as_bytes()));
+        stages::write_checksums(out, &sums)
+            .map_err(|source| SamplerError::Io { path: stages::checksums_path(out).display().to_string(), source })?;
         timing.step_done(step + 1, last.elapsed().as_secs_f64())?;
         last = Instant::now();
         Ok(())
@@ -781,8 +671,8 @@ pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String
 mod tests {
     use super::*;
 
-    fn read(path: &Path) -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    fn read(dir: &Path) -> Timing {
+        Timing::read(dir).unwrap().unwrap()
     }
 
     /// A record written within a step holds this invocation's time so far beside the
@@ -816,23 +706,24 @@ mod tests {
         };
         std::thread::sleep(std::time::Duration::from_millis(20));
         rec.beat();
-        let t = read(&rec.path);
-        let inv = t["invocations"].as_array().unwrap();
-        assert_eq!(inv.len(), 2, "{t}");
-        let now = inv[1]["seconds"].as_f64().unwrap();
-        assert!(now >= 0.02, "{t}");
-        assert_eq!(inv[1]["steps_run"], 0, "{t}");
-        assert!((t["total_seconds"].as_f64().unwrap() - (5.0 + now)).abs() < 1e-9, "{t}");
+        let t = read(&dir);
+        let inv = t.invocations.clone().unwrap();
+        assert_eq!(inv.len(), 2, "{t:?}");
+        let now = inv[1].seconds;
+        assert!(now >= 0.02, "{t:?}");
+        assert_eq!(inv[1].steps_run, 0, "{t:?}");
+        assert!((t.total_seconds - (5.0 + now)).abs() < 1e-9, "{t:?}");
 
         rec.step_done(4, 0.5).unwrap();
-        let t = read(&rec.path);
-        assert_eq!(t["invocations"][1]["steps_run"], 1, "{t}");
-        assert_eq!(t["steps"][0]["step"], 4, "{t}");
+        let t = read(&dir);
+        assert_eq!(t.invocations.as_ref().unwrap()[1].steps_run, 1, "{t:?}");
+        assert_eq!(t.steps[0].step, 4, "{t:?}");
         rec.finish(|t| t.bridge_seconds = Some(0.25)).unwrap();
-        let t = read(&rec.path);
-        assert_eq!(t["invocations"].as_array().unwrap().len(), 2, "{t}");
-        assert_eq!(t["bridge_seconds"], 0.25, "{t}");
-        assert!(t["invocations"][1]["seconds"].as_f64().unwrap() >= now, "{t}");
+        let t = read(&dir);
+        let inv = t.invocations.clone().unwrap();
+        assert_eq!(inv.len(), 2, "{t:?}");
+        assert_eq!(t.bridge_seconds, Some(0.25), "{t:?}");
+        assert!(inv[1].seconds >= now, "{t:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -29,19 +29,8 @@ pub struct Traffic {
     busy_ns: AtomicU64,
 }
 
-/// [`Traffic`] as plain numbers.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct TrafficReport {
-    pub messages_sent: u64,
-    pub messages_received: u64,
-    pub bytes_sent: u64,
-    pub bytes_received: u64,
-    pub remote_evaluations: u64,
-    pub local_evaluations: u64,
-    pub busy_seconds: f64,
-    /// `busy_seconds` per remote evaluation, in microseconds.
-    pub busy_us_per_remote_evaluation: f64,
-}
+/// [`Traffic`] as plain numbers: a field of the run directory's timing record.
+pub use crate::run_dir::timing::TrafficReport;
 
 impl Traffic {
     pub fn report(&self) -> TrafficReport {
