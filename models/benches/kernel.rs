@@ -2,14 +2,17 @@
 //! `cargo bench -p pisces-models --bench kernel`
 //! `-- --path NAME` (scalar, avx2, avx512) forces a code path of the pair loop;
 //! `-- --path avx512-rows` times the earlier row-by-row AVX-512 loop instead (kept in
-//! `kernel_rows/`, not in the library) and checks it against the library's result.
+//! `kernel_rows/`, not in the library) and checks it against the library's result;
+//! `-- --path avx2-rows` likewise the earlier row-by-row AVX2 loop (`old_avx2/`).
 //! Also checks the set-up requirement (median under 10 ms), which a test cannot do
 //! reliably on a shared machine.
 
 mod kernel_rows;
+mod old_avx2;
 
 use kernel_rows::Rows;
-use pisces_models::swimmer::kernel::{Brinkmanlet, FluidKernel};
+use old_avx2::OldAvx2;
+use pisces_models::swimmer::kernel::{Brinkmanlet, CodePath, FluidKernel};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -93,17 +96,27 @@ fn main() {
     let alpha = 1.0;
     let mut kern = Brinkmanlet::new(alpha, delta).unwrap();
     let mut rows = None;
+    let mut old = None;
     match path.as_deref() {
+        Some("avx2-rows") => match OldAvx2::new(alpha, delta) {
+            Some(o) => old = Some(o),
+            None => eprintln!("--path avx2-rows: this CPU lacks avx2 or fma; using {}", kern.code_path()),
+        },
         Some("avx512-rows") => match Rows::new(alpha, delta) {
             Some(r) => rows = Some(r),
             None => eprintln!("--path avx512-rows: this CPU lacks avx512f; using {}", kern.code_path()),
         },
-        Some(p) if !kern.set_code_path(p) => {
+        Some(p) if !p.parse::<CodePath>().is_ok_and(|c| kern.set_code_path(c)) => {
             eprintln!("--path {p}: unknown, or this CPU lacks it; using {}", kern.code_path())
         }
         _ => {}
     }
-    println!("code path: {}", if rows.is_some() { "avx512-rows (bench copy)" } else { kern.code_path() });
+    let name = match (&rows, &old) {
+        (Some(_), _) => "avx512-rows (bench copy)",
+        (None, Some(_)) => "avx2-rows (bench copy)",
+        _ => kern.code_path(),
+    };
+    println!("code path: {name}");
     for nsw in [1usize, 2] {
         let (mut x, mut y) = (Vec::new(), Vec::new());
         for s in 0..nsw {
@@ -122,13 +135,14 @@ fn main() {
             let c = cpu_now();
             let t = Instant::now();
             for _ in 0..reps {
-                match rows.as_mut() {
-                    Some(r) => {
+                match (rows.as_mut(), &old) {
+                    (Some(r), _) => {
                         r.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v)
                     }
-                    None => {
-                        kern.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v)
+                    (None, Some(o)) => {
+                        o.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v)
                     }
+                    _ => kern.velocities(black_box(&x), black_box(&y), black_box(&fx), black_box(&fy), &mut u, &mut v),
                 }
                 black_box(&u);
             }
@@ -152,13 +166,13 @@ fn main() {
         }
         let scale = ue.iter().chain(&ve).fold(0.0f64, |m, a| m.max(a.abs()));
         let err = u.iter().zip(&ue).chain(v.iter().zip(&ve)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
-        if rows.is_some() {
-            // The bench's copy of the old loop must agree with the library's detected path.
+        if rows.is_some() || old.is_some() {
+            // The bench's copy of an old loop must agree with the library's detected path.
             let (mut ul, mut vl) = (vec![0.0; n], vec![0.0; n]);
             kern.velocities(&x, &y, &fx, &fy, &mut ul, &mut vl);
             let diff =
                 u.iter().zip(&ul).chain(v.iter().zip(&vl)).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
-            assert!(diff < 1e-13, "avx512-rows differs from the library's {} path by {diff:.2e}", kern.code_path());
+            assert!(diff < 1e-13, "{name} differs from the library's {} path by {diff:.2e}", kern.code_path());
         }
         println!(
             "velocities N = {n:3} ({nsw} swimmer(s), alpha = {alpha}): {:.2} us/call (cpu median; wall min {:.2}), {:.3} ns/pair, {:.3e} pairs/s, 200k steps: {:.3} s; max |u - u_exact| / max |u_exact| = {err:.2e}",

@@ -6,7 +6,7 @@ mod kernel_reference;
 
 use kernel_reference as reference;
 use pisces_core::ModelError;
-use pisces_models::swimmer::kernel::{Brinkmanlet, FluidKernel, Stokeslet};
+use pisces_models::swimmer::kernel::{Brinkmanlet, CodePath, FluidKernel, Stokeslet};
 use reference::{Rng, force_free, rel_err};
 
 /// Heavy loops are trimmed in debug builds (same checks, fewer samples).
@@ -266,12 +266,16 @@ fn code_paths_agree_and_are_deterministic() {
         let (mut ut, mut vt) = (vec![0.0; n], vec![0.0; n]);
         k.velocities_at(&x, &y, &x, &y, &fx, &fy, &mut ut, &mut vt);
         assert!(rel_err(&ut, &vt, &u, &v) < 1e-13, "velocities_at vs velocities");
-        for path in ["scalar", "avx2", "avx512"] {
+        // every path this CPU has gives the same bits (docs/performance.md, "One result on
+        // every path")
+        for path in [CodePath::Scalar, CodePath::Avx2, CodePath::Avx512] {
             if !k.set_code_path(path) {
+                eprintln!("code_paths_agree: this CPU lacks {path}: skipped");
                 continue;
             }
             let (us, vs) = vel(&k, &x, &y, &fx, &fy);
-            assert!(rel_err(&us, &vs, &u, &v) < 1e-13, "{path} path differs at n = {n}");
+            let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert!(bits(&us) == bits(&u) && bits(&vs) == bits(&v), "{path} path differs in its bits at n = {n}");
         }
     }
 }
@@ -326,8 +330,15 @@ fn code_path_is_detected_once_and_overridden_explicitly() {
     let mut k = Brinkmanlet::new(1.0, 0.045).unwrap();
     let detected = k.code_path();
     assert_eq!(Brinkmanlet::new(2.0, 0.045).unwrap().code_path(), detected);
-    assert!(k.set_code_path("scalar"));
+    assert!(k.set_code_path(CodePath::Scalar));
     assert_eq!(k.code_path(), "scalar");
-    assert!(!k.set_code_path("sse9"), "an unknown path is refused");
-    assert_eq!(k.code_path(), "scalar", "a refused override changes nothing");
+    assert!("sse9".parse::<CodePath>().is_err(), "an unknown path is refused");
+    for p in [CodePath::Avx2, CodePath::Avx512] {
+        if !p.available() {
+            assert!(!k.set_code_path(p), "{p}: a path the CPU lacks is refused");
+            assert_eq!(k.code_path(), "scalar", "a refused override changes nothing");
+        }
+    }
+    assert!(k.set_code_path(CodePath::Auto));
+    assert_eq!(k.code_path(), detected);
 }

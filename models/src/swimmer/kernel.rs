@@ -13,6 +13,69 @@ use table::Table;
 
 use pisces_core::ModelError;
 
+/// Which implementation of the pair loop runs: every path gives the same bits for finite
+/// input (docs/performance.md, "One result on every path"), so the choice is one of speed
+/// only. `Auto` (the default) is the fastest path this CPU has, detected once per process;
+/// the others are for tests and benchmarks (`pisces simulate --code-path`, the benches'
+/// `--path`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CodePath {
+    #[default]
+    Auto,
+    Scalar,
+    Avx2,
+    Avx512,
+}
+
+impl CodePath {
+    /// Every path, `Auto` first.
+    pub const ALL: [CodePath; 4] = [CodePath::Auto, CodePath::Scalar, CodePath::Avx2, CodePath::Avx512];
+
+    /// The path's name: "auto", "scalar", "avx2", "avx512".
+    pub fn name(self) -> &'static str {
+        match self {
+            CodePath::Auto => "auto",
+            CodePath::Scalar => "scalar",
+            CodePath::Avx2 => "avx2",
+            CodePath::Avx512 => "avx512",
+        }
+    }
+
+    /// Whether this CPU has every feature the path's loop is compiled for (`Auto` and
+    /// `Scalar` always).
+    pub fn available(self) -> bool {
+        self.resolve().is_some()
+    }
+
+    /// The names of the paths this CPU has, `auto` first.
+    pub fn available_names() -> Vec<&'static str> {
+        CodePath::ALL.iter().filter(|p| p.available()).map(|p| p.name()).collect()
+    }
+
+    fn resolve(self) -> Option<Path> {
+        match self {
+            CodePath::Auto => Some(Path::detect()),
+            other => Path::named(other.name()),
+        }
+    }
+}
+
+impl std::fmt::Display for CodePath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for CodePath {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        CodePath::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown code path `{s}` (auto, scalar, avx2, avx512)"))
+    }
+}
+
 /// A 2-D fluid: velocity (and pressure) of regularized point forces. Forces passed in are
 /// already multiplied by the quadrature weight ds. Points are structure-of-arrays.
 ///
@@ -41,6 +104,16 @@ pub trait FluidKernel: Send + Sync + std::fmt::Debug {
         v: &mut [f64],
     ) {
         pair_velocities(self, tx, ty, x, y, fx, fy, u, v)
+    }
+    /// Run the pair loops on `path` (for tests and benchmarks). False, and nothing changed,
+    /// when this kernel or this CPU lacks it. A kernel with one loop (the provided
+    /// default) has only the scalar path.
+    fn set_code_path(&mut self, path: CodePath) -> bool {
+        matches!(path, CodePath::Auto | CodePath::Scalar)
+    }
+    /// The code path of the pair loops in use: "scalar", "avx2" or "avx512".
+    fn code_path(&self) -> &'static str {
+        "scalar"
     }
     /// Pressure at targets (tx, ty) from sources (x, y) with forces (fx, fy); overwrites p.
     #[allow(clippy::too_many_arguments)]
@@ -151,7 +224,8 @@ impl FluidKernel for Stokeslet {
 ///
 /// Built once per (α, δ): a piecewise-polynomial table of H1, H2 in s = r² (relative error
 /// ~1e-13 of the local variation) for s < 2^21 (r < 1448); beyond that the slow exact
-/// evaluation. The pair loop's code path is detected once per process (`fast::Path`).
+/// evaluation. The pair loop's code path is detected once per process (`fast::Path`;
+/// [`FluidKernel::set_code_path`] picks another).
 #[derive(Debug, Clone)]
 pub struct Brinkmanlet {
     alpha: f64,
@@ -171,22 +245,6 @@ impl Brinkmanlet {
     }
     pub fn delta(&self) -> f64 {
         self.delta
-    }
-    /// The code path of the pair loop in use ("scalar", "avx2", "avx512").
-    pub fn code_path(&self) -> &'static str {
-        self.path.name()
-    }
-    /// The one override of the detected code path ("scalar", "avx2", "avx512"),
-    /// for tests and benches; false (nothing changed) when this CPU lacks it.
-    #[doc(hidden)]
-    pub fn set_code_path(&mut self, name: &str) -> bool {
-        match fast::Path::named(name) {
-            Some(p) => {
-                self.path = p;
-                true
-            }
-            None => false,
-        }
     }
     /// Slow exact (H1, H2) at r (adaptive quadrature; α < 1e-20: closed form). For checks.
     pub fn coefficients_exact(&self, r: f64) -> (f64, f64) {
@@ -240,6 +298,18 @@ impl FluidKernel for Brinkmanlet {
     }
     fn pressure_coefficient(&self, s: f64) -> f64 {
         blob_pressure(self.delta, s)
+    }
+    fn set_code_path(&mut self, path: CodePath) -> bool {
+        match path.resolve() {
+            Some(p) => {
+                self.path = p;
+                true
+            }
+            None => false,
+        }
+    }
+    fn code_path(&self) -> &'static str {
+        self.path.name()
     }
     fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
         let n = x.len();

@@ -5,7 +5,7 @@ use super::body::{BodyConfig, StandardBody};
 use super::energy::{Body, Elastic, Points, TravelingWave};
 use super::geometry::{Layout, Shape};
 use super::integrate::{Simulation, State};
-use super::kernel::{Brinkmanlet, FluidKernel, Stokeslet};
+use super::kernel::{Brinkmanlet, CodePath, FluidKernel, Stokeslet};
 use super::observe::{Distances, Frame, HeadVelocity, Observable, Trajectory};
 use pisces_core::{BuildContext, ForwardModel, ModelConfig, ModelError, OutputLayout};
 use serde::{Deserialize, Serialize};
@@ -325,6 +325,10 @@ pub struct SwimmerModel {
     /// Number of observations.
     n_obs: usize,
     length_limits: [f64; 2],
+    /// The fluid's pair-loop code path (`Auto` unless [`SwimmerModel::set_code_path`]).
+    code_path: CodePath,
+    /// The name of the path that runs ("scalar", "avx2", "avx512").
+    code_path_name: &'static str,
 }
 
 fn whole_ratio(num: f64, den: f64) -> Option<usize> {
@@ -380,7 +384,7 @@ impl SwimmerModel {
         let fluid_names = fluid.names();
         let fluid_values = fluid.values();
         // Building the kernel once validates the fluid's values (set-up is cheap).
-        fluid.build(&fluid_values)?;
+        let code_path_name = fluid.build(&fluid_values)?.code_path();
         let body = c.body.clone_box();
         let body_names = body.names();
         let body_values = body.values();
@@ -431,7 +435,32 @@ impl SwimmerModel {
             obs_every,
             n_obs,
             length_limits: c.length_limits,
+            code_path: CodePath::Auto,
+            code_path_name,
         })
+    }
+
+    /// Run the fluid's pair loop on `path` (for tests and benchmarks: every path gives the
+    /// same bits, docs/performance.md). A config error (field `code_path`) when this CPU or
+    /// this fluid lacks it.
+    pub fn set_code_path(&mut self, path: CodePath) -> Result<(), ModelError> {
+        let mut kernel = self.fluid.build(&self.fluid_values)?;
+        if !kernel.set_code_path(path) {
+            let have: Vec<&str> =
+                CodePath::ALL.into_iter().filter(|&p| kernel.set_code_path(p)).map(CodePath::name).collect();
+            return Err(ModelError::config(
+                "code_path",
+                format!("`{path}` is not available with this fluid on this CPU (available: {})", have.join(", ")),
+            ));
+        }
+        self.code_path = path;
+        self.code_path_name = kernel.code_path();
+        Ok(())
+    }
+
+    /// The code path the fluid's pair loop runs on: "scalar", "avx2" or "avx512".
+    pub fn code_path(&self) -> &'static str {
+        self.code_path_name
     }
 
     /// Index layout of one swimmer's points (the output layout is
@@ -490,10 +519,13 @@ impl SwimmerModel {
         if let Some((field, reason)) = values.invalid(self.swimmers) {
             return Err(ModelError::Evaluation(format!("parameter `{field}` {reason}")));
         }
-        let kernel = self.fluid.build(&fluid_values).map_err(|e| match e {
+        let mut kernel = self.fluid.build(&fluid_values).map_err(|e| match e {
             ModelError::Config { field, reason } => ModelError::Evaluation(format!("parameter `{field}` {reason}")),
             other => other,
         })?;
+        if !kernel.set_code_path(self.code_path) {
+            return Err(ModelError::Evaluation(format!("the fluid has no code path `{}` here", self.code_path)));
+        }
         let v = |name: &str| values.get(name);
         let shape = Shape {
             layout: self.layout,

@@ -1,11 +1,14 @@
 //! The hot loops: pair sums over a `Table` (docs/kernel.md §4).
 //!
-//! `velocities`: upper-triangle pairs (i < j). With AVX-512 + FMA, tiles of 8 × 8 points
-//! (`sym_tiled`); with AVX2 + FMA, row by row in chunks of 4 reading zero-force padding
-//! past the end, u_i in a register, u_j in memory; scalar otherwise. (The earlier
-//! row-by-row AVX-512 loop lives on in the kernel bench, `benches/kernel_rows/`.) Self terms are H1(0) f_i. The order of every sum is fixed,
-//! so results are bitwise reproducible on a given machine (the code path is detected once
-//! per process; `Brinkmanlet::set_code_path` overrides it for tests and benches).
+//! `velocities`: upper-triangle pairs (i < j), one algorithm on every path: tiles of 8 × 8
+//! points and the n mod 8 last points row by row (`x86::sym_tiled`, AVX-512 + FMA, the
+//! reference). The AVX2 + FMA path (`x86::sym_avx2`) runs each of its 8-lane vectors as two
+//! 4-lane halves, and the scalar path (`sym_scalar`) lane by lane with `f64::mul_add`, with
+//! the same operations in the same order per lane, so all three give the same bits for
+//! finite input (docs/performance.md, "One result on every path"). (The earlier row-by-row
+//! AVX-512 and AVX2 loops live on in the benches, `benches/kernel_rows/`,
+//! `benches/old_avx2/`.) Self terms are H1(0) f_i. The code path is detected once per
+//! process; `FluidKernel::set_code_path` overrides it for one kernel.
 
 use super::table::{HALF, NC, SHIFT, STRIDE, Table};
 use std::sync::OnceLock;
@@ -121,12 +124,6 @@ pub fn with_scratch<R>(n: usize, f: impl FnOnce(Scratch<'_>) -> R) -> R {
     }
 }
 
-/// Scalar table evaluation.
-#[inline(always)]
-fn eval(tab: &Table, s: f64) -> (f64, f64) {
-    tab.eval(s)
-}
-
 /// Symmetric pair sum; `sc` holds n points, padded; on return sc.u, sc.v hold Σ_j S f_j
 /// without the tabulated constant (the caller adds h1_const Σ f).
 pub fn velocities_sym(path: Path, tab: &Table, n: usize, sc: &mut Scratch<'_>) {
@@ -160,27 +157,135 @@ fn check_scratch(tab: &Table, n: usize, sc: &Scratch<'_>) {
     assert!(!(d2 >= tab.s_max()), "a pair distance lies beyond the table (s = {d2})");
 }
 
+// ---------------------------------------------------------------------------------------
+// The scalar path: the tiled AVX-512 loop (`x86::sym_tiled`) lane by lane, with the same
+// operations in the same order (`f64::mul_add` for every fused multiply-add), so that it
+// gives the same bits. Lanes the vector loop masks off are skipped: a masked lane adds
+// exactly +0 to an accumulator that is never −0 (every accumulator starts at +0, and in
+// round-to-nearest a sum or fused multiply-add gives −0 only from −0 operands), so skipping
+// it changes no bit of a finite result.
+// ---------------------------------------------------------------------------------------
+
+/// Pass 1 of one lane (`index8`): the line offset (in doubles) and t = s − centre.
+#[inline(always)]
+fn index1(tab: &Table, s: f64) -> (usize, f64) {
+    // vmaxpd(s, s_lo): s when s > s_lo, else s_lo (also for a NaN s)
+    let scl = if s > tab.s_lo { s } else { tab.s_lo };
+    let hi = scl.to_bits() >> SHIFT;
+    let k = (hi.wrapping_sub(tab.base) << 3) as usize;
+    let c = f64::from_bits((hi << SHIFT) | HALF);
+    (k, s - c)
+}
+
+/// (A, 2A') of one lane from its line (`lines8::<true>`): A = E(u) + t O(u), u = t²,
+/// 2A' = 2O + 4t E'(u) + 4u O'(u).
+#[inline(always)]
+fn poly1(c: &[f64; STRIDE], t: f64) -> (f64, f64) {
+    let u = t * t;
+    let t2 = t + t;
+    let t4 = t2 + t2;
+    let u4 = t2 * t2;
+    let mut e = c[6].mul_add(u, c[4]);
+    let mut de = c[6].mul_add(u, e);
+    e = e.mul_add(u, c[2]);
+    de = de.mul_add(u, e);
+    e = e.mul_add(u, c[0]);
+    let mut o = c[7].mul_add(u, c[5]);
+    let mut dod = c[7].mul_add(u, o);
+    o = o.mul_add(u, c[3]);
+    dod = dod.mul_add(u, o);
+    o = o.mul_add(u, c[1]);
+    let a = t.mul_add(o, e);
+    let w2 = u4.mul_add(dod, t4.mul_add(de, o + o));
+    (a, w2)
+}
+
+/// (A, 2A') of the pair at (dx, dy), as one lane of the vector loops computes it.
+#[inline(always)]
+fn aw1(tab: &Table, dx: f64, dy: f64) -> (f64, f64) {
+    let s = dx.mul_add(dx, dy * dy);
+    let (k, t) = index1(tab, s);
+    poly1(&tab.coef[k / STRIDE].0, t)
+}
+
+/// One accumulator's update by its partner's force (fx, fy):
+/// (u, v) += A f + 2A' (x^⊥·f) x^⊥, as `fma(a, fx, fnmadd(w, dy, u))`, `fma(a, fy, fma(w, dx, v))`
+/// with w = 2A' · fmsub(dx, fy, dy fx).
+#[inline(always)]
+fn update1(a: f64, w2: f64, dx: f64, dy: f64, fx: f64, fy: f64, u: &mut f64, v: &mut f64) {
+    let w = w2 * dx.mul_add(fy, -(dy * fx));
+    *u = a.mul_add(fx, (-w).mul_add(dy, *u));
+    *v = a.mul_add(fy, w.mul_add(dx, *v));
+}
+
+/// The tiled symmetric sum of `x86::sym_tiled`, lane by lane (see there): tiles of 8
+/// points, rotation r pairs lane l's point (l + r) mod 8 of tile I with point l of tile J;
+/// the I accumulators per rotation, un-rotated and summed in order r = 0..8; the n mod 8
+/// last points row by row with the AVX-512 horizontal-sum order.
 fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
-    let (a0, _) = eval(tab, 0.0);
-    for i in 0..n {
-        let (xi, yi, fxi, fyi) = (sc.x[i], sc.y[i], sc.fx[i], sc.fy[i]);
-        let mut au = 0.0;
-        let mut av = 0.0;
-        for j in i + 1..n {
-            let dx = xi - sc.x[j];
-            let dy = yi - sc.y[j];
-            let s = dx * dx + dy * dy;
-            let (a, w2) = eval_aw(tab, s);
-            let qj = dx * sc.fy[j] - dy * sc.fx[j];
-            let qi = dx * fyi - dy * fxi;
-            au += a * sc.fx[j] - w2 * qj * dy;
-            av += a * sc.fy[j] + w2 * qj * dx;
-            sc.u[j] += a * fxi - w2 * qi * dy;
-            sc.v[j] += a * fyi + w2 * qi * dx;
+    let (h10, _) = tab.eval(0.0);
+    let nt = n / 8;
+    let (x, y, fx, fy) = (&*sc.x, &*sc.y, &*sc.fx, &*sc.fy);
+    let (pu, pv) = (&mut *sc.u, &mut *sc.v);
+    for ti in 0..nt {
+        let i0 = 8 * ti;
+        // I accumulators: [r][l] for point i0 + (l + r) mod 8
+        let mut ru = [[0.0f64; 8]; 8];
+        let mut rv = [[0.0f64; 8]; 8];
+        // diagonal tile: pairs {l, l + r}, r = 1, 2, 3, and l < 4 for r = 4; J = I unrotated
+        for r in 1..5 {
+            for l in 0..if r == 4 { 4 } else { 8 } {
+                let (i, j) = (i0 + ((l + r) & 7), i0 + l);
+                let (dx, dy) = (x[i] - x[j], y[i] - y[j]);
+                let (a, w2) = aw1(tab, dx, dy);
+                update1(a, w2, dx, dy, fx[j], fy[j], &mut ru[r][l], &mut rv[r][l]);
+                update1(a, w2, dx, dy, fx[i], fy[i], &mut pu[j], &mut pv[j]);
+            }
         }
-        sc.u[i] += au + a0 * fxi;
-        sc.v[i] += av + a0 * fyi;
+        for tj in ti + 1..nt {
+            let j0 = 8 * tj;
+            for r in 0..8 {
+                for l in 0..8 {
+                    let (i, j) = (i0 + ((l + r) & 7), j0 + l);
+                    let (dx, dy) = (x[i] - x[j], y[i] - y[j]);
+                    let (a, w2) = aw1(tab, dx, dy);
+                    update1(a, w2, dx, dy, fx[j], fy[j], &mut ru[r][l], &mut rv[r][l]);
+                    update1(a, w2, dx, dy, fx[i], fy[i], &mut pu[j], &mut pv[j]);
+                }
+            }
+        }
+        // un-rotate: point m gets lane (m − r) mod 8 of rotation r, in order r = 0..8
+        for m in 0..8 {
+            let (mut su, mut sv) = (pu[i0 + m], pv[i0 + m]);
+            for r in 0..8 {
+                su += ru[r][(m + 8 - r) & 7];
+                sv += rv[r][(m + 8 - r) & 7];
+            }
+            pu[i0 + m] = h10.mul_add(fx[i0 + m], su);
+            pv[i0 + m] = h10.mul_add(fy[i0 + m], sv);
+        }
     }
+    // the n mod 8 points past the last full tile: row i against every j < i, lane j mod 8
+    for i in 8 * nt..n {
+        let mut au = [0.0f64; 8];
+        let mut av = [0.0f64; 8];
+        for j in 0..i {
+            let (dx, dy) = (x[i] - x[j], y[i] - y[j]);
+            let (a, w2) = aw1(tab, dx, dy);
+            update1(a, w2, dx, dy, fx[j], fy[j], &mut au[j & 7], &mut av[j & 7]);
+            update1(a, w2, dx, dy, fx[i], fy[i], &mut pu[j], &mut pv[j]);
+        }
+        pu[i] += reduce8(&au) + h10 * fx[i];
+        pv[i] += reduce8(&av) + h10 * fy[i];
+    }
+}
+
+/// The horizontal sum of 8 lanes in the order of `_mm512_reduce_add_pd` (halves, then
+/// quarters, then the two last lanes): ((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7)).
+#[inline(always)]
+fn reduce8(l: &[f64; 8]) -> f64 {
+    let q = [l[0] + l[4], l[1] + l[5], l[2] + l[6], l[3] + l[7]];
+    (q[0] + q[2]) + (q[1] + q[3])
 }
 
 /// (A(s), 2 A'(s)): S f = A f + 2A' (x^⊥·f) x^⊥ with x^⊥ = (−y, x).
@@ -229,82 +334,281 @@ mod x86 {
     use super::*;
     use std::arch::x86_64::*;
 
+    // -----------------------------------------------------------------------------------
+    // AVX2: the tiled AVX-512 loop (`sym_tiled`) with every 8-lane vector as two 4-lane
+    // halves, lanes 0..4 and 4..8, and the same operations in the same order per lane
+    // (see docs/performance.md, "One result on every path"). Halves the AVX-512 loop masks
+    // off entirely are skipped, partly masked ones are masked as there (zeroed A, 2A').
+    // -----------------------------------------------------------------------------------
+
+    /// Line offsets of 4 half-vectors' pairs, 32-byte aligned.
+    #[repr(C, align(32))]
+    #[derive(Clone, Copy)]
+    struct Idx4([u64; 4]);
+
+    /// `index8` on 4 lanes: line offsets (in doubles) and t = s − centre.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn index4(s_lo: __m256d, base: __m256i, half: __m256i, s: __m256d) -> (__m256i, __m256d) {
+        let scl = _mm256_max_pd(s, s_lo);
+        let hi = _mm256_srli_epi64::<{ SHIFT as i32 }>(_mm256_castpd_si256(scl));
+        let k = _mm256_slli_epi64::<3>(_mm256_sub_epi64(hi, base));
+        let c = _mm256_castsi256_pd(_mm256_or_si256(_mm256_slli_epi64::<{ SHIFT as i32 }>(hi), half));
+        (k, _mm256_sub_pd(s, c))
+    }
+
+    /// `lines8::<true>` on 4 lanes: (A, 2A') from 4 line offsets in memory at kp. The lines
+    /// are read as 16-byte pairs (c_2q, c_2q+1) and transposed by one insert and two unpacks
+    /// per pair of coefficients.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn lines4(cf: *const f64, kp: *const u64, t: __m256d) -> (__m256d, __m256d) {
+        // SAFETY: the caller passes 4 readable line offsets at kp, each the start of a 64-byte aligned line of
+        // the table at cf (from `index4` on s inside the table), so every 16-byte load is aligned and in bounds.
+        unsafe {
+            let ld = |m: usize| cf.add(std::ptr::read_volatile(kp.add(m)) as usize);
+            let (p0, p1, p2, p3) = (ld(0), ld(1), ld(2), ld(3));
+            let pair = |q: usize| {
+                let a = _mm256_insertf128_pd::<1>(
+                    _mm256_castpd128_pd256(_mm_load_pd(p0.add(2 * q))),
+                    _mm_load_pd(p2.add(2 * q)),
+                );
+                let b = _mm256_insertf128_pd::<1>(
+                    _mm256_castpd128_pd256(_mm_load_pd(p1.add(2 * q))),
+                    _mm_load_pd(p3.add(2 * q)),
+                );
+                (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b))
+            };
+            let (c0, c1) = pair(0);
+            let (c2, c3) = pair(1);
+            let (c4, c5) = pair(2);
+            let (c6, c7) = pair(3);
+            let u = _mm256_mul_pd(t, t);
+            let t2 = _mm256_add_pd(t, t);
+            let t4 = _mm256_add_pd(t2, t2);
+            let u4 = _mm256_mul_pd(t2, t2);
+            let mut e = _mm256_fmadd_pd(c6, u, c4);
+            let mut de = _mm256_fmadd_pd(c6, u, e);
+            e = _mm256_fmadd_pd(e, u, c2);
+            de = _mm256_fmadd_pd(de, u, e);
+            e = _mm256_fmadd_pd(e, u, c0);
+            let mut o = _mm256_fmadd_pd(c7, u, c5);
+            let mut dod = _mm256_fmadd_pd(c7, u, o);
+            o = _mm256_fmadd_pd(o, u, c3);
+            dod = _mm256_fmadd_pd(dod, u, o);
+            o = _mm256_fmadd_pd(o, u, c1);
+            let a = _mm256_fmadd_pd(t, o, e);
+            let w2 = _mm256_fmadd_pd(u4, dod, _mm256_fmadd_pd(t4, de, _mm256_add_pd(o, o)));
+            (a, w2)
+        }
+    }
+
+    /// `_mm512_reduce_add_pd` of the 8 lanes (lo, hi): ((l0 + l4) + (l2 + l6)) + ((l1 + l5) + (l3 + l7)).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn reduce8(lo: __m256d, hi: __m256d) -> f64 {
+        let q = _mm256_add_pd(lo, hi);
+        let h = _mm_add_pd(_mm256_castpd256_pd128(q), _mm256_extractf128_pd::<1>(q));
+        _mm_cvtsd_f64(h) + _mm_cvtsd_f64(_mm_unpackhi_pd(h, h))
+    }
+
+    /// The tiled symmetric sum of [`sym_tiled`] on AVX2, lane for lane: each rotation's
+    /// vector of 8 pairs as two halves (lanes 0..4, 4..8, done one after the other; lanes
+    /// are independent), each block of 8 half-vectors in two passes (offsets, t, dx, dy;
+    /// then lines, polynomial, updates). The rotated I data and accumulators live in aligned
+    /// stack arrays; the J accumulators of a half in registers. Same buffer requirements as
+    /// [`sym_tiled`].
+    ///
     /// # Safety
     /// The CPU has avx2 and fma; the buffers meet [`check_scratch`].
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn sym_avx2(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
+        /// Per component, [r][lane] of rotation r: lane l is point (l + r) mod 8 of the tile.
+        #[repr(C, align(64))]
+        struct Rot([[f64; 8]; 8]);
+        /// Pass-1 results of a block of 8 half-vectors.
+        #[repr(C, align(64))]
+        struct Blk([__m256d; 8]);
         let (h10, _) = tab.eval(0.0);
         let cf = tab.ptr();
         let s_lo = _mm256_set1_pd(tab.s_lo);
-        let s_hi = _mm256_set1_pd(tab.s_hi);
         let base = _mm256_set1_epi64x(tab.base as i64);
         let half = _mm256_set1_epi64x(HALF as i64);
-        let stride = _mm256_set1_epi64x(STRIDE as i64);
+        let nt = n / 8;
+        let nr = n.div_ceil(8);
+        assert!(sc.x.len() >= 8 * nr && sc.y.len() >= 8 * nr && sc.fx.len() >= 8 * nr && sc.fy.len() >= 8 * nr);
+        assert!(sc.u.len() >= 8 * nr && sc.v.len() >= 8 * nr);
         let px = sc.x.as_ptr();
         let py = sc.y.as_ptr();
         let pfx = sc.fx.as_ptr();
         let pfy = sc.fy.as_ptr();
         let pu = sc.u.as_mut_ptr();
         let pv = sc.v.as_mut_ptr();
-        for i in 0..n {
-            // SAFETY: i < n and the 4-wide loads at j < n end before n + 4 ≤ n + PAD (lengths checked by
-            // `check_scratch`); the gathers read table lines of s clamped to [s_lo, s_hi]; the caller has avx2
-            // and fma.
+        let zero = Rot([[0.0; 8]; 8]);
+        let (mut rx, mut ry, mut rfx, mut rfy) =
+            (Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]));
+        let (mut ru, mut rv) = (Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]));
+        let mut kb = [Idx4([0; 4]); 8];
+        let mut tb = Blk([_mm256_setzero_pd(); 8]);
+        let mut db = Blk([_mm256_setzero_pd(); 8]);
+        let mut eb = Blk([_mm256_setzero_pd(); 8]);
+        // pass 1 of slot b: rotation r, half at lane h4 (0 or 4), against J data (xj, yj)
+        macro_rules! prep {
+            ($b:expr, $r:expr, $h4:expr, $xj:expr, $yj:expr) => {{
+                let (b, r, h4) = ($b, $r, $h4);
+                let dx = _mm256_sub_pd(_mm256_load_pd(rx.0[r].as_ptr().add(h4)), $xj);
+                let dy = _mm256_sub_pd(_mm256_load_pd(ry.0[r].as_ptr().add(h4)), $yj);
+                let s = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+                let (k, t) = index4(s_lo, base, half, s);
+                _mm256_store_si256(kb[b].0.as_mut_ptr() as *mut __m256i, k);
+                tb.0[b] = t;
+                db.0[b] = dx;
+                eb.0[b] = dy;
+            }};
+        }
+        // pass 2 of slot b: the pair updates of rotation r's half h4
+        macro_rules! pair {
+            ($b:expr, $r:expr, $h4:expr, $fxj:expr, $fyj:expr, $auj:ident, $avj:ident) => {{
+                let (b, r, h4) = ($b, $r, $h4);
+                let (dx, dy) = (db.0[b], eb.0[b]);
+                let (a, w2) = lines4(cf, kb[b].0.as_ptr(), tb.0[b]);
+                let fxr = _mm256_load_pd(rfx.0[r].as_ptr().add(h4));
+                let fyr = _mm256_load_pd(rfy.0[r].as_ptr().add(h4));
+                let wj = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, $fyj, _mm256_mul_pd(dy, $fxj)));
+                let wi = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyr, _mm256_mul_pd(dy, fxr)));
+                let pru = ru.0[r].as_mut_ptr().add(h4);
+                let prv = rv.0[r].as_mut_ptr().add(h4);
+                _mm256_store_pd(pru, _mm256_fmadd_pd(a, $fxj, _mm256_fnmadd_pd(wj, dy, _mm256_load_pd(pru))));
+                _mm256_store_pd(prv, _mm256_fmadd_pd(a, $fyj, _mm256_fmadd_pd(wj, dx, _mm256_load_pd(prv))));
+                $auj = _mm256_fmadd_pd(a, fxr, _mm256_fnmadd_pd(wi, dy, $auj));
+                $avj = _mm256_fmadd_pd(a, fyr, _mm256_fmadd_pd(wi, dx, $avj));
+            }};
+        }
+        for ti in 0..nt {
+            let i0 = 8 * ti;
+            // SAFETY: the tile loads stay below 8 ⌈n/8⌉ ≤ n + PAD (asserted above); the stack arrays are
+            // indexed by r < 8 and h4 + 4 ≤ 8; line offsets come from `index4` on pair distances inside the
+            // table (the caller's range check); the caller has avx2 and fma.
+            unsafe {
+                for l in 0..8 {
+                    for r in 0..8 {
+                        let p = i0 + ((l + r) & 7);
+                        rx.0[r][l] = *px.add(p);
+                        ry.0[r][l] = *py.add(p);
+                        rfx.0[r][l] = *pfx.add(p);
+                        rfy.0[r][l] = *pfy.add(p);
+                    }
+                }
+                ru.0 = zero.0;
+                rv.0 = zero.0;
+                for h4 in [0, 4] {
+                    let xi = _mm256_loadu_pd(px.add(i0 + h4));
+                    let yi = _mm256_loadu_pd(py.add(i0 + h4));
+                    let fxi = _mm256_loadu_pd(pfx.add(i0 + h4));
+                    let fyi = _mm256_loadu_pd(pfy.add(i0 + h4));
+                    // diagonal tile: pairs {l, l + r}, r = 1, 2, 3, and l < 4 for r = 4 (lanes 4..8 of r = 4
+                    // are masked off: that half is skipped)
+                    let mut auj = _mm256_loadu_pd(pu.add(i0 + h4));
+                    let mut avj = _mm256_loadu_pd(pv.add(i0 + h4));
+                    let rmax = if h4 == 0 { 5 } else { 4 };
+                    for r in 1..rmax {
+                        prep!(r, r, h4, xi, yi);
+                    }
+                    for r in 1..rmax {
+                        pair!(r, r, h4, fxi, fyi, auj, avj);
+                    }
+                    _mm256_storeu_pd(pu.add(i0 + h4), auj);
+                    _mm256_storeu_pd(pv.add(i0 + h4), avj);
+                }
+                for tj in ti + 1..nt {
+                    let j0 = 8 * tj;
+                    for h4 in [0, 4] {
+                        let xj = _mm256_loadu_pd(px.add(j0 + h4));
+                        let yj = _mm256_loadu_pd(py.add(j0 + h4));
+                        let fxj = _mm256_loadu_pd(pfx.add(j0 + h4));
+                        let fyj = _mm256_loadu_pd(pfy.add(j0 + h4));
+                        let mut auj = _mm256_loadu_pd(pu.add(j0 + h4));
+                        let mut avj = _mm256_loadu_pd(pv.add(j0 + h4));
+                        for r in 0..8 {
+                            prep!(r, r, h4, xj, yj);
+                        }
+                        for r in 0..8 {
+                            pair!(r, r, h4, fxj, fyj, auj, avj);
+                        }
+                        _mm256_storeu_pd(pu.add(j0 + h4), auj);
+                        _mm256_storeu_pd(pv.add(j0 + h4), avj);
+                    }
+                }
+                // un-rotate the tile's accumulators (lane l of rotation r is point l + r), in order r = 0..8
+                for m in 0..8 {
+                    let (mut su, mut sv) = (*pu.add(i0 + m), *pv.add(i0 + m));
+                    for r in 0..8 {
+                        su += ru.0[r][(m + 8 - r) & 7];
+                        sv += rv.0[r][(m + 8 - r) & 7];
+                    }
+                    *pu.add(i0 + m) = h10.mul_add(*pfx.add(i0 + m), su);
+                    *pv.add(i0 + m) = h10.mul_add(*pfy.add(i0 + m), sv);
+                }
+            }
+        }
+        // the n mod 8 points past the last full tile: row by row against every earlier point (chunks of 8 as
+        // two halves, lanes j ≥ i masked; a half with no lane j < i skipped), u_j through memory
+        let iota = _mm256_set_epi64x(3, 2, 1, 0);
+        for i in 8 * nt..n {
+            // SAFETY: the loads at j0 + 4 ≤ 8 ⌈i/8⌉ stay below 8 ⌈n/8⌉ ≤ n + PAD (asserted above); line offsets
+            // come from `index4` on pair distances inside the table (the caller's range check); the caller has
+            // avx2 and fma.
             unsafe {
                 let xi = _mm256_set1_pd(*px.add(i));
                 let yi = _mm256_set1_pd(*py.add(i));
                 let fxi = _mm256_set1_pd(*pfx.add(i));
                 let fyi = _mm256_set1_pd(*pfy.add(i));
-                let mut au = _mm256_setzero_pd();
-                let mut av = _mm256_setzero_pd();
-                let mut j = i + 1;
-                while j < n {
-                    let dx = _mm256_sub_pd(xi, _mm256_loadu_pd(px.add(j)));
-                    let dy = _mm256_sub_pd(yi, _mm256_loadu_pd(py.add(j)));
-                    let s = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
-                    let scl = _mm256_max_pd(_mm256_min_pd(s, s_hi), s_lo);
-                    let hi = _mm256_srli_epi64::<{ SHIFT as i32 }>(_mm256_castpd_si256(scl));
-                    let k = _mm256_sub_epi64(hi, base);
-                    let idx = _mm256_mul_epu32(k, stride);
-                    let c = _mm256_castsi256_pd(_mm256_or_si256(_mm256_slli_epi64::<{ SHIFT as i32 }>(hi), half));
-                    let t = _mm256_sub_pd(s, c);
-                    let mut a = _mm256_i64gather_pd::<8>(cf.add(NC - 1), idx);
-                    let mut d = a;
-                    a = _mm256_fmadd_pd(a, t, _mm256_i64gather_pd::<8>(cf.add(NC - 2), idx));
-                    let mut m = NC - 2;
-                    while m > 0 {
-                        m -= 1;
-                        d = _mm256_fmadd_pd(d, t, a);
-                        a = _mm256_fmadd_pd(a, t, _mm256_i64gather_pd::<8>(cf.add(m), idx));
+                let mut au = [_mm256_setzero_pd(); 2];
+                let mut av = [_mm256_setzero_pd(); 2];
+                let nh = i.div_ceil(4); // halves with a lane j < i
+                let mut h0 = 0;
+                while h0 < nh {
+                    let h1 = (h0 + 8).min(nh);
+                    for h in h0..h1 {
+                        let j0 = 4 * h;
+                        let dx = _mm256_sub_pd(xi, _mm256_loadu_pd(px.add(j0)));
+                        let dy = _mm256_sub_pd(yi, _mm256_loadu_pd(py.add(j0)));
+                        let s = _mm256_fmadd_pd(dx, dx, _mm256_mul_pd(dy, dy));
+                        let (k, t) = index4(s_lo, base, half, s);
+                        _mm256_store_si256(kb[h - h0].0.as_mut_ptr() as *mut __m256i, k);
+                        tb.0[h - h0] = t;
+                        db.0[h - h0] = dx;
+                        eb.0[h - h0] = dy;
                     }
-                    let w2 = _mm256_add_pd(d, d);
-                    let fxj = _mm256_loadu_pd(pfx.add(j));
-                    let fyj = _mm256_loadu_pd(pfy.add(j));
-                    let wj = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyj, _mm256_mul_pd(dy, fxj)));
-                    let wi = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyi, _mm256_mul_pd(dy, fxi)));
-                    au = _mm256_fmadd_pd(a, fxj, _mm256_fnmadd_pd(wj, dy, au));
-                    av = _mm256_fmadd_pd(a, fyj, _mm256_fmadd_pd(wj, dx, av));
-                    let uj = _mm256_loadu_pd(pu.add(j));
-                    let vj = _mm256_loadu_pd(pv.add(j));
-                    _mm256_storeu_pd(pu.add(j), _mm256_fmadd_pd(a, fxi, _mm256_fnmadd_pd(wi, dy, uj)));
-                    _mm256_storeu_pd(pv.add(j), _mm256_fmadd_pd(a, fyi, _mm256_fmadd_pd(wi, dx, vj)));
-                    j += 4;
+                    for h in h0..h1 {
+                        let j0 = 4 * h;
+                        let fxj = _mm256_loadu_pd(pfx.add(j0));
+                        let fyj = _mm256_loadu_pd(pfy.add(j0));
+                        let (dx, dy) = (db.0[h - h0], eb.0[h - h0]);
+                        let (mut a, mut w2) = lines4(cf, kb[h - h0].0.as_ptr(), tb.0[h - h0]);
+                        if j0 + 4 > i {
+                            let m = _mm256_castsi256_pd(_mm256_cmpgt_epi64(_mm256_set1_epi64x((i - j0) as i64), iota));
+                            a = _mm256_and_pd(a, m);
+                            w2 = _mm256_and_pd(w2, m);
+                        }
+                        let wj = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyj, _mm256_mul_pd(dy, fxj)));
+                        let wi = _mm256_mul_pd(w2, _mm256_fmsub_pd(dx, fyi, _mm256_mul_pd(dy, fxi)));
+                        let lane = h & 1;
+                        au[lane] = _mm256_fmadd_pd(a, fxj, _mm256_fnmadd_pd(wj, dy, au[lane]));
+                        av[lane] = _mm256_fmadd_pd(a, fyj, _mm256_fmadd_pd(wj, dx, av[lane]));
+                        let uj = _mm256_loadu_pd(pu.add(j0));
+                        let vj = _mm256_loadu_pd(pv.add(j0));
+                        _mm256_storeu_pd(pu.add(j0), _mm256_fmadd_pd(a, fxi, _mm256_fnmadd_pd(wi, dy, uj)));
+                        _mm256_storeu_pd(pv.add(j0), _mm256_fmadd_pd(a, fyi, _mm256_fmadd_pd(wi, dx, vj)));
+                    }
+                    h0 = h1;
                 }
-                let su = hsum256(au);
-                let sv = hsum256(av);
+                let su = reduce8(au[0], au[1]);
+                let sv = reduce8(av[0], av[1]);
                 *pu.add(i) += su + h10 * *pfx.add(i);
                 *pv.add(i) += sv + h10 * *pfy.add(i);
             }
         }
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn hsum256(a: __m256d) -> f64 {
-        let lo = _mm256_castpd256_pd128(a);
-        let hi = _mm256_extractf128_pd::<1>(a);
-        let s = _mm_add_pd(lo, hi);
-        let h = _mm_unpackhi_pd(s, s);
-        _mm_cvtsd_f64(_mm_add_sd(s, h))
     }
 
     #[repr(C, align(64))]
