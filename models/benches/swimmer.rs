@@ -1,17 +1,22 @@
 //! Swimmer model timings (release, one thread):
 //! `CARGO_TARGET_DIR=... cargo bench -p pisces-models --bench swimmer`.
 //!
-//! For 1 and 2 swimmers: median time of a full run (`evaluate` at α = 1, K_C = 8), time
-//! per Euler step, the kernel's set-up time, the share of a step spent in
-//! `FluidKernel::velocities`, the energy gradient's share, and pair interactions per
-//! second. Every time is given as wall-clock and as this thread's CPU time (from
+//! For 1 and 2 swimmers: best and median time of a full run (set-up and every Euler step
+//! at α = 1, K_C = 8), time per Euler step, the kernel's set-up time, the share of a step
+//! spent in `FluidKernel::velocities`, the energy gradient's share, and pair interactions
+//! per second. `-- --path NAME` (repeatable; default `auto`) picks the pair loop: `auto`,
+//! `scalar`, `avx2`, `avx512`, or `avx2-rows`, the earlier AVX2 row loop kept in
+//! `old_avx2/` as a baseline; several paths are timed alternately in one run, and each
+//! says whether its final positions have the same bits as the first path's. Every time is given as wall-clock and as this thread's CPU time (from
 //! `/proc/thread-self/schedstat`, Linux): on a shared, loaded machine the CPU time is the
 //! better estimate of the time on an idle core. Environment: `SWIMMER_BENCH_T` (final
 //! time, default 20), `SWIMMER_BENCH_REPS` (runs per case, default 3).
 
-use pisces_core::ForwardModel;
-use pisces_models::swimmer::integrate::Workspace;
-use pisces_models::swimmer::kernel::Brinkmanlet;
+mod old_avx2;
+
+use old_avx2::OldAvx2;
+use pisces_models::swimmer::integrate::{Simulation, State, Workspace};
+use pisces_models::swimmer::kernel::{Brinkmanlet, CodePath};
 use pisces_models::swimmer::{Observe, SwimmerConfig, SwimmerModel};
 use std::hint::black_box;
 use std::time::Instant;
@@ -58,10 +63,47 @@ fn us(x: (f64, f64)) -> String {
     format!("{:.2} µs wall / {:.2} µs cpu", x.0 * 1e6, x.1 * 1e6)
 }
 
+/// The `--path NAME` arguments (repeatable; default `auto`): a library code path (auto,
+/// scalar, avx2, avx512) or `avx2-rows`, the earlier AVX2 row loop (benches/old_avx2/).
+fn path_args() -> Vec<String> {
+    let args: Vec<String> = std::env::args().collect();
+    let mut paths: Vec<String> = args.windows(2).filter(|w| w[0] == "--path").map(|w| w[1].clone()).collect();
+    if paths.is_empty() {
+        paths.push("auto".into());
+    }
+    paths
+}
+
+/// A run's simulation on `path`, or why not.
+fn simulation(model: &SwimmerModel, params: &[f64], path: &str) -> Result<(Simulation, State), String> {
+    let (mut sim, state) = model.instance(params).map_err(|e| e.to_string())?;
+    if path == "avx2-rows" {
+        let old = OldAvx2::new(params[0], 0.045).ok_or("this CPU lacks avx2 or fma")?;
+        sim.set_kernel(Box::new(old));
+    } else {
+        let p: CodePath = path.parse()?;
+        if !sim.kernel_mut().set_code_path(p) {
+            return Err(format!("this CPU lacks the {p} path"));
+        }
+    }
+    Ok((sim, state))
+}
+
+/// Best and median of a sample.
+fn best_median(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[0], v[v.len() / 2])
+}
+
 fn main() {
     let t_final: f64 = env("SWIMMER_BENCH_T", 20.0);
     let reps: usize = env("SWIMMER_BENCH_REPS", 3).max(1);
-    println!("swimmer bench: T = {t_final}, dt = 1e-4, {reps} runs per case, α = 1, K_C = 8, one thread");
+    let paths = path_args();
+    println!(
+        "swimmer bench: T = {t_final}, dt = 1e-4, {reps} runs per case and path (paths alternating), α = 1, K_C = 8, \
+         one thread; paths: {}",
+        paths.join(", ")
+    );
 
     let setup = median_of(9, 1.0, &mut || {
         black_box(Brinkmanlet::new(1.0, 0.045).unwrap());
@@ -77,40 +119,73 @@ fn main() {
             ..Default::default()
         };
         let model = SwimmerModel::new(&cfg).unwrap();
+        let params = [1.0, 8.0];
         let steps = model.steps();
-        let run = median_of(reps, 1.0, &mut || {
-            black_box(model.evaluate(&[1.0, 8.0]).unwrap());
-        });
-        let step = (run.0 / steps as f64, run.1 / steps as f64);
-
-        // The parts of a step, timed alone on a representative (mid-beat) state.
-        let (sim, mut state) = model.instance(&[1.0, 8.0]).unwrap();
-        sim.run(&mut state, steps.min(5000), usize::MAX, |_, _, _, _| {}).unwrap();
-        let n = state.x.len();
-        let mut ws = Workspace::new(n);
-        let t_mid = state.step as f64 * sim.dt();
-        let k = 20_000;
-        let forces = median_of(5, k as f64, &mut || {
-            for _ in 0..k {
-                sim.forces(black_box(&state.x), &state.y, t_mid, &mut ws.fx, &mut ws.fy);
-            }
-        });
-        let kern = median_of(5, k as f64, &mut || {
-            for _ in 0..k {
-                sim.kernel().velocities(black_box(&state.x), &state.y, &ws.fx, &ws.fy, &mut ws.u, &mut ws.v);
-            }
-        });
-        let pairs = (n * (n + 1) / 2) as f64; // i ≤ j: each pair once, self terms included
+        let n = model.point_layout().len() * swimmers;
         println!("{swimmers} swimmer(s), {n} points, {steps} steps:");
-        println!("  run        {:.3} s wall / {:.3} s cpu", run.0, run.1);
-        println!("  per step   {}", us(step));
-        println!(
-            "  kernel     {}  ({:.0} % of a step by cpu; {:.2e} pair interactions/s by cpu)",
-            us(kern),
-            100.0 * kern.1 / step.1,
-            pairs / kern.1
-        );
-        println!("  forces     {}  ({:.0} % of a step by cpu)", us(forces), 100.0 * forces.1 / step.1);
-        println!("  rest       {:.2} µs cpu (Euler update, checks, observation)", (step.1 - kern.1 - forces.1) * 1e6);
+        let paths: Vec<&String> = paths
+            .iter()
+            .filter(|p| match simulation(&model, &params, p) {
+                Ok(_) => true,
+                Err(e) => {
+                    println!("  --path {p}: {e}: skipped");
+                    false
+                }
+            })
+            .collect();
+        // whole runs (set-up, every step, no observation), the paths alternating
+        let mut runs: Vec<(Vec<f64>, Vec<f64>, Vec<u64>)> = vec![(Vec::new(), Vec::new(), Vec::new()); paths.len()];
+        for _ in 0..reps {
+            for (k, p) in paths.iter().enumerate() {
+                let mut end = Vec::new();
+                let (w, c) = measure(&mut || {
+                    let (sim, mut state) = simulation(&model, &params, p).unwrap();
+                    sim.run(&mut state, steps, usize::MAX, |_, _, _, _| {}).unwrap();
+                    end = state.x;
+                });
+                runs[k].0.push(w);
+                runs[k].1.push(c);
+                runs[k].2 = end.iter().map(|x| x.to_bits()).collect();
+            }
+        }
+        for (k, p) in paths.iter().enumerate() {
+            let (wb, wm) = best_median(runs[k].0.clone());
+            let (cb, cm) = best_median(runs[k].1.clone());
+            let step = (wm / steps as f64, cm / steps as f64);
+            let same = if runs[k].2 == runs[0].2 { "same bits as" } else { "other bits than" };
+
+            // The parts of a step, timed alone on a representative (mid-beat) state.
+            let (sim, mut state) = simulation(&model, &params, p).unwrap();
+            sim.run(&mut state, steps.min(5000), usize::MAX, |_, _, _, _| {}).unwrap();
+            let mut ws = Workspace::new(n);
+            let t_mid = state.step as f64 * sim.dt();
+            let k_calls = 20_000;
+            let forces = median_of(5, k_calls as f64, &mut || {
+                for _ in 0..k_calls {
+                    sim.forces(black_box(&state.x), &state.y, t_mid, &mut ws.fx, &mut ws.fy);
+                }
+            });
+            let kern = median_of(5, k_calls as f64, &mut || {
+                for _ in 0..k_calls {
+                    sim.kernel().velocities(black_box(&state.x), &state.y, &ws.fx, &ws.fy, &mut ws.u, &mut ws.v);
+                }
+            });
+            let pairs = (n * (n + 1) / 2) as f64; // i ≤ j: each pair once, self terms included
+            println!("  --path {p} ({}):", sim.kernel().code_path());
+            println!(
+                "    run        best {cb:.3} s / median {cm:.3} s cpu (wall best {wb:.3} s / median {wm:.3} s); final \
+                 positions: {same} --path {}",
+                paths[0]
+            );
+            println!("    per step   {} (median run)", us(step));
+            println!(
+                "    kernel     {}  ({:.0} % of a step by cpu; {:.2e} pair interactions/s by cpu)",
+                us(kern),
+                100.0 * kern.1 / step.1,
+                pairs / kern.1
+            );
+            println!("    forces     {}  ({:.0} % of a step by cpu)", us(forces), 100.0 * forces.1 / step.1);
+            println!("    rest       {:.2} µs cpu (Euler update, checks)", (step.1 - kern.1 - forces.1) * 1e6);
+        }
     }
 }

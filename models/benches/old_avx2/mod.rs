@@ -45,6 +45,9 @@ impl FluidKernel for OldAvx2 {
     fn pressure_coefficient(&self, s: f64) -> f64 {
         self.lib.pressure_coefficient(s)
     }
+    fn code_path(&self) -> &'static str {
+        "avx2-rows"
+    }
     fn velocities(&self, x: &[f64], y: &[f64], fx: &[f64], fy: &[f64], u: &mut [f64], v: &mut [f64]) {
         let n = x.len();
         assert!(n > 0 && n + PAD <= STACK && [y.len(), fx.len(), fy.len(), u.len(), v.len()].iter().all(|&l| l == n));

@@ -79,6 +79,14 @@ impl Simulation {
     pub fn kernel(&self) -> &dyn FluidKernel {
         self.kernel.as_ref()
     }
+    /// The fluid, to change (e.g. its code path, [`FluidKernel::set_code_path`]).
+    pub fn kernel_mut(&mut self) -> &mut dyn FluidKernel {
+        self.kernel.as_mut()
+    }
+    /// Replace the fluid (benchmarks: another implementation of the same kernel).
+    pub fn set_kernel(&mut self, kernel: Box<dyn FluidKernel>) {
+        self.kernel = kernel;
+    }
     /// The swimmers' elastic bodies.
     pub fn bodies(&self) -> &[Body] {
         &self.bodies

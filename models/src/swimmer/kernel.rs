@@ -330,7 +330,17 @@ impl FluidKernel for Brinkmanlet {
             sc.y[n..].fill(yl);
             fast::velocities_sym(self.path, &self.table, n, &mut sc);
             let c = self.table.h1_const;
-            let (cu, cv) = if c != 0.0 { (c * fx.iter().sum::<f64>(), c * fy.iter().sum::<f64>()) } else { (0.0, 0.0) };
+            let (cu, cv) = if c != 0.0 {
+                // the two sums of `Iterator::sum` (from −0.0, in order) in one pass
+                let (mut sx, mut sy) = (-0.0f64, -0.0f64);
+                for (a, b) in fx.iter().zip(fy) {
+                    sx += a;
+                    sy += b;
+                }
+                (c * sx, c * sy)
+            } else {
+                (0.0, 0.0)
+            };
             for i in 0..n {
                 u[i] = sc.u[i] + cu;
                 v[i] = sc.v[i] + cv;

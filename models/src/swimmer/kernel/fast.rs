@@ -368,6 +368,8 @@ mod x86 {
         unsafe {
             let ld = |m: usize| cf.add(std::ptr::read_volatile(kp.add(m)) as usize);
             let (p0, p1, p2, p3) = (ld(0), ld(1), ld(2), ld(3));
+            // (the same speed on the EPYC as two 32-byte loads per line and two 4 × 4 transposes, with fewer
+            // shuffles)
             let pair = |q: usize| {
                 let a = _mm256_insertf128_pd::<1>(
                     _mm256_castpd128_pd256(_mm_load_pd(p0.add(2 * q))),
@@ -413,9 +415,9 @@ mod x86 {
     }
 
     /// The tiled symmetric sum of [`sym_tiled`] on AVX2, lane for lane: each rotation's
-    /// vector of 8 pairs as two halves (lanes 0..4, 4..8, done one after the other; lanes
-    /// are independent), each block of 8 half-vectors in two passes (offsets, t, dx, dy;
-    /// then lines, polynomial, updates). The rotated I data and accumulators live in aligned
+    /// vector of 8 pairs as two halves (lanes 0..4, 4..8; lanes are independent, so the
+    /// halves' chains are interleaved), each block of 16 half-vectors in two passes
+    /// (offsets, t, dx, dy; then lines, polynomial, updates). The rotated I data and accumulators live in aligned
     /// stack arrays; the J accumulators of a half in registers. Same buffer requirements as
     /// [`sym_tiled`].
     ///
@@ -426,9 +428,9 @@ mod x86 {
         /// Per component, [r][lane] of rotation r: lane l is point (l + r) mod 8 of the tile.
         #[repr(C, align(64))]
         struct Rot([[f64; 8]; 8]);
-        /// Pass-1 results of a block of 8 half-vectors.
+        /// Pass-1 results of a block of 16 half-vectors.
         #[repr(C, align(64))]
-        struct Blk([__m256d; 8]);
+        struct Blk([__m256d; 16]);
         let (h10, _) = tab.eval(0.0);
         let cf = tab.ptr();
         let s_lo = _mm256_set1_pd(tab.s_lo);
@@ -448,10 +450,10 @@ mod x86 {
         let (mut rx, mut ry, mut rfx, mut rfy) =
             (Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]));
         let (mut ru, mut rv) = (Rot([[0.0; 8]; 8]), Rot([[0.0; 8]; 8]));
-        let mut kb = [Idx4([0; 4]); 8];
-        let mut tb = Blk([_mm256_setzero_pd(); 8]);
-        let mut db = Blk([_mm256_setzero_pd(); 8]);
-        let mut eb = Blk([_mm256_setzero_pd(); 8]);
+        let mut kb = [Idx4([0; 4]); 16];
+        let mut tb = Blk([_mm256_setzero_pd(); 16]);
+        let mut db = Blk([_mm256_setzero_pd(); 16]);
+        let mut eb = Blk([_mm256_setzero_pd(); 16]);
         // pass 1 of slot b: rotation r, half at lane h4 (0 or 4), against J data (xj, yj)
         macro_rules! prep {
             ($b:expr, $r:expr, $h4:expr, $xj:expr, $yj:expr) => {{
@@ -468,7 +470,7 @@ mod x86 {
         }
         // pass 2 of slot b: the pair updates of rotation r's half h4
         macro_rules! pair {
-            ($b:expr, $r:expr, $h4:expr, $fxj:expr, $fyj:expr, $auj:ident, $avj:ident) => {{
+            ($b:expr, $r:expr, $h4:expr, $fxj:expr, $fyj:expr, $auj:expr, $avj:expr) => {{
                 let (b, r, h4) = ($b, $r, $h4);
                 let (dx, dy) = (db.0[b], eb.0[b]);
                 let (a, w2) = lines4(cf, kb[b].0.as_ptr(), tb.0[b]);
@@ -484,60 +486,78 @@ mod x86 {
                 $avj = _mm256_fmadd_pd(a, fyr, _mm256_fmadd_pd(wi, dx, $avj));
             }};
         }
+        // the tile's points twice over: rotation r is the 8 doubles from r on
+        let mut dbl = Rot([[0.0; 8]; 8]);
         for ti in 0..nt {
             let i0 = 8 * ti;
             // SAFETY: the tile loads stay below 8 ⌈n/8⌉ ≤ n + PAD (asserted above); the stack arrays are
-            // indexed by r < 8 and h4 + 4 ≤ 8; line offsets come from `index4` on pair distances inside the
-            // table (the caller's range check); the caller has avx2 and fma.
+            // indexed by r < 8, slots < 16 and h4 + 4 ≤ 8 (dbl, 64 doubles, at 16 c + r + 8 ≤ 64 for c < 4); line offsets
+            // come from `index4` on pair distances inside the table (the caller's range check); the caller has
+            // avx2 and fma.
             unsafe {
-                for l in 0..8 {
-                    for r in 0..8 {
-                        let p = i0 + ((l + r) & 7);
-                        rx.0[r][l] = *px.add(p);
-                        ry.0[r][l] = *py.add(p);
-                        rfx.0[r][l] = *pfx.add(p);
-                        rfy.0[r][l] = *pfy.add(p);
+                for (c, p) in [px, py, pfx, pfy].into_iter().enumerate() {
+                    let lo = _mm256_loadu_pd(p.add(i0));
+                    let hi = _mm256_loadu_pd(p.add(i0 + 4));
+                    let d = (dbl.0.as_mut_ptr() as *mut f64).add(16 * c);
+                    _mm256_store_pd(d, lo);
+                    _mm256_store_pd(d.add(4), hi);
+                    _mm256_store_pd(d.add(8), lo);
+                    _mm256_store_pd(d.add(12), hi);
+                }
+                for r in 0..8 {
+                    for (c, rot) in [&mut rx, &mut ry, &mut rfx, &mut rfy].into_iter().enumerate() {
+                        let d = (dbl.0.as_ptr() as *const f64).add(16 * c + r);
+                        _mm256_store_pd(rot.0[r].as_mut_ptr(), _mm256_loadu_pd(d));
+                        _mm256_store_pd(rot.0[r].as_mut_ptr().add(4), _mm256_loadu_pd(d.add(4)));
                     }
                 }
                 ru.0 = zero.0;
                 rv.0 = zero.0;
-                for h4 in [0, 4] {
-                    let xi = _mm256_loadu_pd(px.add(i0 + h4));
-                    let yi = _mm256_loadu_pd(py.add(i0 + h4));
-                    let fxi = _mm256_loadu_pd(pfx.add(i0 + h4));
-                    let fyi = _mm256_loadu_pd(pfy.add(i0 + h4));
-                    // diagonal tile: pairs {l, l + r}, r = 1, 2, 3, and l < 4 for r = 4 (lanes 4..8 of r = 4
-                    // are masked off: that half is skipped)
-                    let mut auj = _mm256_loadu_pd(pu.add(i0 + h4));
-                    let mut avj = _mm256_loadu_pd(pv.add(i0 + h4));
-                    let rmax = if h4 == 0 { 5 } else { 4 };
-                    for r in 1..rmax {
-                        prep!(r, r, h4, xi, yi);
+                // diagonal tile: pairs {l, l + r}, r = 1, 2, 3, and l < 4 for r = 4 (lanes 4..8 of r = 4 are
+                // masked off: that half is skipped); J = the tile unrotated
+                let xi = [_mm256_loadu_pd(px.add(i0)), _mm256_loadu_pd(px.add(i0 + 4))];
+                let yi = [_mm256_loadu_pd(py.add(i0)), _mm256_loadu_pd(py.add(i0 + 4))];
+                let fxi = [_mm256_loadu_pd(pfx.add(i0)), _mm256_loadu_pd(pfx.add(i0 + 4))];
+                let fyi = [_mm256_loadu_pd(pfy.add(i0)), _mm256_loadu_pd(pfy.add(i0 + 4))];
+                let mut auj = [_mm256_loadu_pd(pu.add(i0)), _mm256_loadu_pd(pu.add(i0 + 4))];
+                let mut avj = [_mm256_loadu_pd(pv.add(i0)), _mm256_loadu_pd(pv.add(i0 + 4))];
+                for r in 1..5 {
+                    prep!(r, r, 0, xi[0], yi[0]);
+                    if r < 4 {
+                        prep!(8 + r, r, 4, xi[1], yi[1]);
                     }
-                    for r in 1..rmax {
-                        pair!(r, r, h4, fxi, fyi, auj, avj);
-                    }
-                    _mm256_storeu_pd(pu.add(i0 + h4), auj);
-                    _mm256_storeu_pd(pv.add(i0 + h4), avj);
                 }
+                for r in 1..5 {
+                    pair!(r, r, 0, fxi[0], fyi[0], auj[0], avj[0]);
+                    if r < 4 {
+                        pair!(8 + r, r, 4, fxi[1], fyi[1], auj[1], avj[1]);
+                    }
+                }
+                _mm256_storeu_pd(pu.add(i0), auj[0]);
+                _mm256_storeu_pd(pu.add(i0 + 4), auj[1]);
+                _mm256_storeu_pd(pv.add(i0), avj[0]);
+                _mm256_storeu_pd(pv.add(i0 + 4), avj[1]);
                 for tj in ti + 1..nt {
                     let j0 = 8 * tj;
-                    for h4 in [0, 4] {
-                        let xj = _mm256_loadu_pd(px.add(j0 + h4));
-                        let yj = _mm256_loadu_pd(py.add(j0 + h4));
-                        let fxj = _mm256_loadu_pd(pfx.add(j0 + h4));
-                        let fyj = _mm256_loadu_pd(pfy.add(j0 + h4));
-                        let mut auj = _mm256_loadu_pd(pu.add(j0 + h4));
-                        let mut avj = _mm256_loadu_pd(pv.add(j0 + h4));
-                        for r in 0..8 {
-                            prep!(r, r, h4, xj, yj);
-                        }
-                        for r in 0..8 {
-                            pair!(r, r, h4, fxj, fyj, auj, avj);
-                        }
-                        _mm256_storeu_pd(pu.add(j0 + h4), auj);
-                        _mm256_storeu_pd(pv.add(j0 + h4), avj);
+                    let xj = [_mm256_loadu_pd(px.add(j0)), _mm256_loadu_pd(px.add(j0 + 4))];
+                    let yj = [_mm256_loadu_pd(py.add(j0)), _mm256_loadu_pd(py.add(j0 + 4))];
+                    let fxj = [_mm256_loadu_pd(pfx.add(j0)), _mm256_loadu_pd(pfx.add(j0 + 4))];
+                    let fyj = [_mm256_loadu_pd(pfy.add(j0)), _mm256_loadu_pd(pfy.add(j0 + 4))];
+                    let mut auj = [_mm256_loadu_pd(pu.add(j0)), _mm256_loadu_pd(pu.add(j0 + 4))];
+                    let mut avj = [_mm256_loadu_pd(pv.add(j0)), _mm256_loadu_pd(pv.add(j0 + 4))];
+                    for r in 0..8 {
+                        prep!(r, r, 0, xj[0], yj[0]);
+                        prep!(8 + r, r, 4, xj[1], yj[1]);
                     }
+                    // the two halves of rotation r interleaved (independent chains)
+                    for r in 0..8 {
+                        pair!(r, r, 0, fxj[0], fyj[0], auj[0], avj[0]);
+                        pair!(8 + r, r, 4, fxj[1], fyj[1], auj[1], avj[1]);
+                    }
+                    _mm256_storeu_pd(pu.add(j0), auj[0]);
+                    _mm256_storeu_pd(pu.add(j0 + 4), auj[1]);
+                    _mm256_storeu_pd(pv.add(j0), avj[0]);
+                    _mm256_storeu_pd(pv.add(j0 + 4), avj[1]);
                 }
                 // un-rotate the tile's accumulators (lane l of rotation r is point l + r), in order r = 0..8
                 for m in 0..8 {
