@@ -201,17 +201,23 @@ impl<P: Profile> EnergyTerm for Bending<P> {
                 let a = a + first;
                 let (x, y) = (&p.x[a..a + m + 2], &p.y[a..a + m + 2]);
                 let (gx, gy) = (&mut g.x[a..a + m + 2], &mut g.y[a..a + m + 2]);
+                // Point k + 2 gets += (triple k), then −= (k + 1), then += (k + 2): the same
+                // operations in the same order as updating gx in place, with the two points
+                // still open carried in registers (g0 for k, g1 for k + 1), not through memory.
+                let (mut g0x, mut g0y, mut g1x, mut g1y) = (gx[0], gy[0], gx[1], gy[1]);
                 for k in 0..m {
                     let (ax, ay) = (x[k + 2] - x[k], y[k + 2] - y[k]);
                     let (bx, by) = (x[k + 2] - 2.0 * x[k + 1] + x[k], y[k + 2] - 2.0 * y[k + 1] + y[k]);
                     let (dax, day, dbx, dby) = bend_partials(prof, w, zeta[k], ax, ay, bx, by);
-                    gx[k + 2] += dax + dbx;
-                    gy[k + 2] += day + dby;
-                    gx[k + 1] -= 2.0 * dbx;
-                    gy[k + 1] -= 2.0 * dby;
-                    gx[k] += dbx - dax;
-                    gy[k] += dby - day;
+                    let g2x = gx[k + 2] + (dax + dbx);
+                    let g2y = gy[k + 2] + (day + dby);
+                    g1x -= 2.0 * dbx;
+                    g1y -= 2.0 * dby;
+                    gx[k] = g0x + (dbx - dax);
+                    gy[k] = g0y + (dby - day);
+                    (g0x, g0y, g1x, g1y) = (g1x, g1y, g2x, g2y);
                 }
+                (gx[m], gy[m], gx[m + 1], gy[m + 1]) = (g0x, g0y, g1x, g1y);
                 continue;
             }
             for (&[m, i, q], &z) in chunk.iter().zip(zeta.iter()) {

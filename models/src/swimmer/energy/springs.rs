@@ -64,14 +64,18 @@ impl EnergyTerm for Springs {
             let (x, y) = (&p.x[a..a + m + 1], &p.y[a..a + m + 1]);
             let (gx, gy) = (&mut g.x[a..a + m + 1], &mut g.y[a..a + m + 1]);
             let inv_rest = &self.inv_rest[..m];
+            // Point k + 1 gets −= (spring k), then += (spring k + 1): the same operations in
+            // the same order as updating gx in place, the open point carried in a register.
+            let (mut g0x, mut g0y) = (gx[0], gy[0]);
             for k in 0..m {
                 let (dx, dy) = (x[k] - x[k + 1], y[k] - y[k + 1]);
                 let c = k2 * (inv_rest[k] - 1.0 / (dx * dx + dy * dy).sqrt());
-                gx[k] += c * dx;
-                gy[k] += c * dy;
-                gx[k + 1] -= c * dx;
-                gy[k + 1] -= c * dy;
+                gx[k] = g0x + c * dx;
+                gy[k] = g0y + c * dy;
+                g0x = gx[k + 1] - c * dx;
+                g0y = gy[k + 1] - c * dy;
             }
+            (gx[m], gy[m]) = (g0x, g0y);
             return;
         }
         for (&[i, j], &inv_l0) in self.pairs.iter().zip(&self.inv_rest) {
