@@ -1,4 +1,4 @@
-//! `pisces simulate CONFIG.toml --out DIR [--set model.field=value ...]`: run the
+//! `pisces simulate CONFIG.toml --out DIR [--set model.field=value ...] [--code-path PATH]`: run the
 //! micro-swimmer model once, at the configuration's values, and write
 //!
 //! ```text
@@ -21,6 +21,7 @@ use crate::plot::swimmer::{
 };
 use anyhow::Context;
 use pisces_core::{Dataset, DatasetMeta, ForwardModel, ModelError};
+use pisces_models::swimmer::kernel::CodePath;
 use pisces_models::swimmer::observe::Trajectory;
 use pisces_models::swimmer::{SwimmerConfig, SwimmerModel};
 use std::collections::BTreeMap;
@@ -50,6 +51,11 @@ pub struct Args {
     /// Do not print the summary.
     #[arg(long, short)]
     pub quiet: bool,
+    /// The fluid's pair-loop code path: `auto` (the fastest this CPU has), `scalar`,
+    /// `avx2` or `avx512`. Every path gives the same bits (docs/performance.md); a path
+    /// this CPU lacks is an error (exit code 2). For tests and benchmarks.
+    #[arg(long, value_name = "PATH", default_value = "auto", value_parser = ["auto", "scalar", "avx2", "avx512"])]
+    pub code_path: String,
 }
 
 /// Read the `[model]` table of `file` (after `sets`) as a swimmer configuration.
@@ -97,9 +103,14 @@ fn step_of(t: f64, dt: f64) -> usize {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let file = &args.config;
     let cfg = load_swimmer_config(file, &args.overrides.set)?;
-    let model = SwimmerModel::new(&cfg).map_err(|e| match e {
+    let mut model = SwimmerModel::new(&cfg).map_err(|e| match e {
         ModelError::Config { field, reason } => bad_input(format!("{}: model.{field}: {reason}", file.display())),
         other => bad_input(format!("{}: {other}", file.display())),
+    })?;
+    let code_path: CodePath = args.code_path.parse().map_err(|e: String| bad_input(format!("--code-path: {e}")))?;
+    model.set_code_path(code_path).map_err(|e| match e {
+        ModelError::Config { reason, .. } => bad_input(format!("--code-path {code_path}: {reason}")),
+        other => bad_input(format!("--code-path {code_path}: {other}")),
     })?;
     let names = model.param_names();
     let params = model.nominal().unwrap_or_default();
@@ -241,13 +252,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let theta: Vec<String> = names.iter().zip(&params).map(|(n, v)| format!("{n} = {v}")).collect();
         let _ = writeln!(
             text,
-            "simulated {} swimmer(s), T = {}, dt = {} ({} steps) at {} in {:.2?}",
+            "simulated {} swimmer(s), T = {}, dt = {} ({} steps) at {} in {:.2?} (code path {})",
             traj.swimmers,
             model.t_final(),
             dt,
             model.steps(),
             if theta.is_empty() { "the configured values".to_string() } else { theta.join(", ") },
-            elapsed
+            elapsed,
+            model.code_path()
         );
         for (i, c) in centres.iter().enumerate() {
             let (a, b) = (c[0], c[c.len() - 1]);
