@@ -88,7 +88,8 @@ fn trace_every(model: &SwimmerModel, pos_every: usize) -> usize {
     let target = (0.01_f64).max(model.t_final() / 20000.0);
     let mut best = 1;
     for d in 1..=obs_every {
-        if obs_every % d == 0 && pos_every % d == 0 && d as f64 * model.dt() <= target * (1.0 + 1e-9) {
+        if obs_every.is_multiple_of(d) && pos_every.is_multiple_of(d) && d as f64 * model.dt() <= target * (1.0 + 1e-9)
+        {
             best = d;
         }
     }
@@ -171,7 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Positions at every frame time (multiples of pos_every steps).
     let mut pos = Trajectory::with_capacity(traj.layout, traj.swimmers, traj.len() / (pos_every / every).max(1) + 1);
     for f in 0..traj.len() {
-        if step_of(traj.times[f], dt) % pos_every == 0 {
+        if step_of(traj.times[f], dt).is_multiple_of(pos_every) {
             let fr = traj.frame(f);
             pos.push(traj.times[f], fr.x, fr.y);
         }

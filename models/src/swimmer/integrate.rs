@@ -176,7 +176,7 @@ impl Simulation {
                 )));
             }
             self.check(&state.x, &state.y, t_new)?;
-            if state.step % every == 0 {
+            if state.step.is_multiple_of(every) {
                 on_frame(state.step, t_new, &state.x, &state.y);
             }
         }

@@ -212,7 +212,7 @@ fn aw1(tab: &Table, dx: f64, dy: f64) -> (f64, f64) {
 /// (u, v) += A f + 2A' (x^⊥·f) x^⊥, as `fma(a, fx, fnmadd(w, dy, u))`, `fma(a, fy, fma(w, dx, v))`
 /// with w = 2A' · fmsub(dx, fy, dy fx).
 #[inline(always)]
-fn update1(a: f64, w2: f64, dx: f64, dy: f64, fx: f64, fy: f64, u: &mut f64, v: &mut f64) {
+fn update1(a: f64, w2: f64, dx: f64, dy: f64, (fx, fy): (f64, f64), (u, v): (&mut f64, &mut f64)) {
     let w = w2 * dx.mul_add(fy, -(dy * fx));
     *u = a.mul_add(fx, (-w).mul_add(dy, *u));
     *v = a.mul_add(fy, w.mul_add(dx, *v));
@@ -238,8 +238,8 @@ fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
                 let (i, j) = (i0 + ((l + r) & 7), i0 + l);
                 let (dx, dy) = (x[i] - x[j], y[i] - y[j]);
                 let (a, w2) = aw1(tab, dx, dy);
-                update1(a, w2, dx, dy, fx[j], fy[j], &mut ru[r][l], &mut rv[r][l]);
-                update1(a, w2, dx, dy, fx[i], fy[i], &mut pu[j], &mut pv[j]);
+                update1(a, w2, dx, dy, (fx[j], fy[j]), (&mut ru[r][l], &mut rv[r][l]));
+                update1(a, w2, dx, dy, (fx[i], fy[i]), (&mut pu[j], &mut pv[j]));
             }
         }
         for tj in ti + 1..nt {
@@ -249,8 +249,8 @@ fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
                     let (i, j) = (i0 + ((l + r) & 7), j0 + l);
                     let (dx, dy) = (x[i] - x[j], y[i] - y[j]);
                     let (a, w2) = aw1(tab, dx, dy);
-                    update1(a, w2, dx, dy, fx[j], fy[j], &mut ru[r][l], &mut rv[r][l]);
-                    update1(a, w2, dx, dy, fx[i], fy[i], &mut pu[j], &mut pv[j]);
+                    update1(a, w2, dx, dy, (fx[j], fy[j]), (&mut ru[r][l], &mut rv[r][l]));
+                    update1(a, w2, dx, dy, (fx[i], fy[i]), (&mut pu[j], &mut pv[j]));
                 }
             }
         }
@@ -272,8 +272,8 @@ fn sym_scalar(tab: &Table, n: usize, sc: &mut Scratch<'_>) {
         for j in 0..i {
             let (dx, dy) = (x[i] - x[j], y[i] - y[j]);
             let (a, w2) = aw1(tab, dx, dy);
-            update1(a, w2, dx, dy, fx[j], fy[j], &mut au[j & 7], &mut av[j & 7]);
-            update1(a, w2, dx, dy, fx[i], fy[i], &mut pu[j], &mut pv[j]);
+            update1(a, w2, dx, dy, (fx[j], fy[j]), (&mut au[j & 7], &mut av[j & 7]));
+            update1(a, w2, dx, dy, (fx[i], fy[i]), (&mut pu[j], &mut pv[j]));
         }
         pu[i] += reduce8(&au) + h10 * fx[i];
         pv[i] += reduce8(&av) + h10 * fy[i];
