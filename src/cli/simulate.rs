@@ -1,4 +1,4 @@
-//! `pisces simulate CONFIG.toml --out DIR [--set model.field=value ...]`: run the
+//! `pisces simulate CONFIG.toml --out DIR [--set model.field=value ...] [--code-path PATH]`: run the
 //! micro-swimmer model once, at the configuration's values, and write
 //!
 //! ```text
@@ -21,6 +21,7 @@ use crate::plot::swimmer::{
 };
 use anyhow::Context;
 use pisces_core::{Dataset, DatasetMeta, ForwardModel, ModelError};
+use pisces_models::swimmer::kernel::CodePath;
 use pisces_models::swimmer::observe::Trajectory;
 use pisces_models::swimmer::{SwimmerConfig, SwimmerModel};
 use std::collections::BTreeMap;
@@ -50,6 +51,11 @@ pub struct Args {
     /// Do not print the summary.
     #[arg(long, short)]
     pub quiet: bool,
+    /// The fluid's pair-loop code path: `auto` (the fastest this CPU has), `scalar`,
+    /// `avx2` or `avx512`. Every path gives the same bits (docs/performance.md); a path
+    /// this CPU lacks is an error (exit code 2). For tests and benchmarks.
+    #[arg(long, value_name = "PATH", default_value = "auto", value_parser = ["auto", "scalar", "avx2", "avx512"])]
+    pub code_path: String,
 }
 
 /// Read the `[model]` table of `file` (after `sets`) as a swimmer configuration.
@@ -82,7 +88,8 @@ fn trace_every(model: &SwimmerModel, pos_every: usize) -> usize {
     let target = (0.01_f64).max(model.t_final() / 20000.0);
     let mut best = 1;
     for d in 1..=obs_every {
-        if obs_every % d == 0 && pos_every % d == 0 && d as f64 * model.dt() <= target * (1.0 + 1e-9) {
+        if obs_every.is_multiple_of(d) && pos_every.is_multiple_of(d) && d as f64 * model.dt() <= target * (1.0 + 1e-9)
+        {
             best = d;
         }
     }
@@ -97,9 +104,14 @@ fn step_of(t: f64, dt: f64) -> usize {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let file = &args.config;
     let cfg = load_swimmer_config(file, &args.overrides.set)?;
-    let model = SwimmerModel::new(&cfg).map_err(|e| match e {
+    let mut model = SwimmerModel::new(&cfg).map_err(|e| match e {
         ModelError::Config { field, reason } => bad_input(format!("{}: model.{field}: {reason}", file.display())),
         other => bad_input(format!("{}: {other}", file.display())),
+    })?;
+    let code_path: CodePath = args.code_path.parse().map_err(|e: String| bad_input(format!("--code-path: {e}")))?;
+    model.set_code_path(code_path).map_err(|e| match e {
+        ModelError::Config { reason, .. } => bad_input(format!("--code-path {code_path}: {reason}")),
+        other => bad_input(format!("--code-path {code_path}: {other}")),
     })?;
     let names = model.param_names();
     let params = model.nominal().unwrap_or_default();
@@ -160,7 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Positions at every frame time (multiples of pos_every steps).
     let mut pos = Trajectory::with_capacity(traj.layout, traj.swimmers, traj.len() / (pos_every / every).max(1) + 1);
     for f in 0..traj.len() {
-        if step_of(traj.times[f], dt) % pos_every == 0 {
+        if step_of(traj.times[f], dt).is_multiple_of(pos_every) {
             let fr = traj.frame(f);
             pos.push(traj.times[f], fr.x, fr.y);
         }
@@ -241,13 +253,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let theta: Vec<String> = names.iter().zip(&params).map(|(n, v)| format!("{n} = {v}")).collect();
         let _ = writeln!(
             text,
-            "simulated {} swimmer(s), T = {}, dt = {} ({} steps) at {} in {:.2?}",
+            "simulated {} swimmer(s), T = {}, dt = {} ({} steps) at {} in {:.2?} (code path {})",
             traj.swimmers,
             model.t_final(),
             dt,
             model.steps(),
             if theta.is_empty() { "the configured values".to_string() } else { theta.join(", ") },
-            elapsed
+            elapsed,
+            model.code_path()
         );
         for (i, c) in centres.iter().enumerate() {
             let (a, b) = (c[0], c[c.len() - 1]);
