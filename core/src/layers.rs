@@ -109,6 +109,9 @@ impl Likelihood for PanicSafe<'_> {
     fn batched(&self) -> bool {
         self.lik.batched()
     }
+    fn code_path(&self) -> Option<&'static str> {
+        self.lik.code_path()
+    }
     /// A panic of the batch fails every point of it.
     fn evaluate_batch(&self, what: Quantity, points: &[Vec<f64>]) -> Vec<Outcome> {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.lik.evaluate_batch(what, points))).unwrap_or_else(

@@ -27,6 +27,10 @@ pub trait Likelihood: Send + Sync + std::fmt::Debug {
     fn batched(&self) -> bool {
         false
     }
+    /// The model's [`code_path`](crate::ForwardModel::code_path), if it has several.
+    fn code_path(&self) -> Option<&'static str> {
+        None
+    }
     /// `what` at every point, in order. Default: one point after another
     /// ([`batch::evaluate`](crate::batch::evaluate)); see [`batched`](Self::batched).
     fn evaluate_batch(&self, what: Quantity, points: &[Vec<f64>]) -> Vec<Outcome> {
@@ -140,6 +144,11 @@ impl Likelihood for DataLikelihood {
     /// The model's.
     fn batched(&self) -> bool {
         self.model.batched()
+    }
+
+    /// The model's.
+    fn code_path(&self) -> Option<&'static str> {
+        self.model.code_path()
     }
 
     /// The model's outputs for the whole batch in one [`ForwardModel::evaluate_batch`],

@@ -92,6 +92,12 @@ pub trait ForwardModel: Send + Sync + Debug {
     fn batched(&self) -> bool {
         false
     }
+    /// Which of several implementations with the same results runs on this machine (the
+    /// swimmer's SIMD path: "scalar", "avx2", "avx512"), for the run's timing record;
+    /// `None` for a model with one.
+    fn code_path(&self) -> Option<&'static str> {
+        None
+    }
 }
 
 /// Where relative paths in a configuration are resolved, and where the files it names

@@ -525,6 +525,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
             ranks,
             worker_threads,
             steps_run: 0,
+            code_path: p.problem.posterior.likelihood().code_path().map(String::from),
         },
         steps: Mutex::new(Vec::new()),
     });
@@ -688,6 +689,7 @@ mod tests {
             ranks: 1,
             worker_threads: vec![],
             steps_run: 3,
+            code_path: None,
         };
         let rec = TimingRecord {
             path: dir.join(TIMING),
@@ -701,6 +703,7 @@ mod tests {
                 ranks: 1,
                 worker_threads: vec![],
                 steps_run: 0,
+                code_path: None,
             },
             steps: Mutex::new(Vec::new()),
         };

@@ -23,6 +23,10 @@ pub struct Invocation {
     /// Sampler steps this invocation ran (0: a finished run re-summarised with bridge
     /// sampling, which runs the model; without it a re-summarise is not recorded).
     pub steps_run: usize,
+    /// The model's code path on this invocation's machine (the swimmer's SIMD path: every
+    /// path gives the same bits, so it says how fast, not what); absent for a model with one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub code_path: Option<String>,
 }
 
 fn one() -> usize {
@@ -137,6 +141,7 @@ impl Timing {
                 ranks: 1,
                 worker_threads: vec![],
                 steps_run: self.steps.len(),
+                code_path: None,
             }],
         }
     }
@@ -175,7 +180,15 @@ mod tests {
     use super::*;
 
     fn invocation(seconds: f64) -> Invocation {
-        Invocation { started_unix_seconds: 1.5, seconds, threads: 2, ranks: 1, worker_threads: vec![], steps_run: 3 }
+        Invocation {
+            started_unix_seconds: 1.5,
+            seconds,
+            threads: 2,
+            ranks: 1,
+            worker_threads: vec![],
+            steps_run: 3,
+            code_path: Some("avx2".into()),
+        }
     }
 
     #[test]

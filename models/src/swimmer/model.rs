@@ -597,6 +597,10 @@ impl ForwardModel for SwimmerModel {
     fn param_names(&self) -> Vec<String> {
         self.names.clone()
     }
+    /// The fluid's pair-loop path (every path gives the same bits).
+    fn code_path(&self) -> Option<&'static str> {
+        Some(self.code_path_name)
+    }
 
     fn layout(&self) -> OutputLayout {
         let per = self.observable.channels();
