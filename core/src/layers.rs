@@ -84,6 +84,11 @@ fn contain<T>(run: impl FnOnce() -> Result<T, ModelError>) -> Result<T, ModelErr
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|p| Err(panicked(p)))
 }
 
+/// `run()` for a batch of `n`, or its panic as the failure of every point.
+fn contain_batch(n: usize, run: impl FnOnce() -> Vec<Outcome>) -> Vec<Outcome> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|p| vec![Err(panicked(p)); n])
+}
+
 fn panicked(p: Box<dyn std::any::Any + Send>) -> ModelError {
     let msg = p
         .downcast_ref::<&str>()
@@ -114,12 +119,7 @@ impl Likelihood for PanicSafe<'_> {
     }
     /// A panic of the batch fails every point of it.
     fn evaluate_batch(&self, what: Quantity, points: &[Vec<f64>]) -> Vec<Outcome> {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.lik.evaluate_batch(what, points))).unwrap_or_else(
-            |p| {
-                let e = panicked(p);
-                points.iter().map(|_| Err(e.clone())).collect()
-            },
-        )
+        contain_batch(points.len(), || self.lik.evaluate_batch(what, points))
     }
 }
 
@@ -134,12 +134,7 @@ impl Factored for PanicSafeFactored<'_> {
         contain(|| self.0.outputs(model_params))
     }
     fn outputs_batch(&self, model_params: &[Vec<f64>]) -> Vec<Result<Vec<f64>, ModelError>> {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.0.outputs_batch(model_params))).unwrap_or_else(
-            |p| {
-                let e = panicked(p);
-                model_params.iter().map(|_| Err(e.clone())).collect()
-            },
-        )
+        contain_batch(model_params.len(), || self.0.outputs_batch(model_params))
     }
     fn ln_likelihood_given(&self, outputs: &[f64], rest: &[f64]) -> f64 {
         self.0.ln_likelihood_given(outputs, rest)
@@ -275,9 +270,14 @@ impl<E> Counted<E> {
         self.unavailable.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
-    fn fail(&self, msg: String) -> Outcome {
+    /// Count one failure with message `msg`.
+    fn record(&self, msg: &str) {
         self.failures.fetch_add(1, Ordering::Relaxed);
-        self.failed.lock().unwrap_or_else(|p| p.into_inner()).record(&msg);
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).record(msg);
+    }
+
+    fn fail(&self, msg: String) -> Outcome {
+        self.record(&msg);
         Err(ModelError::Evaluation(msg))
     }
 
@@ -300,8 +300,7 @@ impl<E> Counted<E> {
                         *u = Some(m.clone());
                     }
                 }
-                self.failures.fetch_add(1, Ordering::Relaxed);
-                self.failed.lock().unwrap_or_else(|p| p.into_inner()).record(&e.to_string());
+                self.record(&e.to_string());
                 Err(e)
             }
         }
