@@ -3,8 +3,8 @@
 //! sampler's registered reader — and writes out again byte for byte; the common summaries
 //! read back are the ones the sampler's own records give.
 
-use pisces::cli::output::json_text;
-use pisces::cli::summary::Summary;
+use pisces::run_dir::json_text;
+use pisces::run_dir::summary::Summary;
 use std::path::{Path, PathBuf};
 
 fn summaries(dir: &Path, out: &mut Vec<PathBuf>) {

@@ -288,8 +288,9 @@ fn surrogate_reduced_e2_matches_quadrature() {
 /// run's (`results/plain/`) is the harness's own for TMCMC (batch means). Tolerances as in
 /// `run_case`: moments within 4 s.e., ln Z within 4 reported s.e. (at least 0.15).
 fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), pass: &[&str], fail: &[&str]) {
-    use pisces::cli::output::{read_samples_csv, sha256_hex};
-    use pisces::cli::summary::Summary;
+    use pisces::run_dir::samples::read_samples_csv;
+    use pisces::run_dir::sha256_hex;
+    use pisces::run_dir::summary::Summary;
     use pisces_harness::{EssMethod, Report};
     use pisces_samplers::RunResult;
     let (post, _, beta, data, data_file) = load(name);

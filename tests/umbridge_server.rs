@@ -10,7 +10,7 @@
 
 mod cli_common;
 use cli_common::*;
-use pisces::cli::config::LoadedConfig;
+use pisces_harness::Tables;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -255,11 +255,11 @@ except Exception as e:
         assert_eq!(g.to_bits(), e.to_bits(), "output {i}: served {g:e}, simulate wrote {e:e}");
     }
     // Pisces' own ln L and ln posterior at the nominal point, bit for bit.
-    let problem = LoadedConfig::load(&d.path().join("swimmer.toml"), &[]).unwrap().build_problem().unwrap();
+    let posterior = Tables::from_file(&d.path().join("swimmer.toml"), &[]).posterior();
     let theta = [1.0, 8.0];
-    let ln_l = problem.posterior.ln_likelihood(&theta);
+    let ln_l = posterior.ln_likelihood(&theta);
     assert_eq!(got[10].to_bits(), ln_l.to_bits(), "likelihood {} against {ln_l}", got[10]);
-    let ln_post = problem.posterior.ln_prior(&theta) + ln_l;
+    let ln_post = posterior.ln_prior(&theta) + ln_l;
     assert_eq!(got[11].to_bits(), ln_post.to_bits(), "posterior {} against {ln_post}", got[11]);
     // Noise-free data at the nominal point: every residual is zero.
     let by_hand = -10.0 * (0.01f64.ln() + 0.5 * (2.0 * std::f64::consts::PI).ln());
@@ -295,8 +295,8 @@ for v in f([[0.3, 0.7]])[0]:
     );
     let got = floats(&out);
     assert_eq!(got.len(), 3 * POINTS.len() + 6, "{out}");
-    let problem = LoadedConfig::load(&d.path().join("line.toml"), &[]).unwrap().build_problem().unwrap();
-    let p = &problem.posterior;
+    let posterior = Tables::from_file(&d.path().join("line.toml"), &[]).posterior();
+    let p = &posterior;
     for (i, t) in POINTS.iter().enumerate() {
         let (post, lik, prior) = (got[i], got[POINTS.len() + i], got[2 * POINTS.len() + i]);
         let (ln_l, ln_p) = (p.ln_likelihood(t), p.ln_prior(t));
@@ -349,9 +349,9 @@ assert r.status_code == 400 and r.json()["error"]["type"] == "ModelNotFound", r.
 print(repr(m([[0.1, 0.9]])[0][0]))
 "#,
     );
-    let problem = LoadedConfig::load(&d.path().join("line.toml"), &[]).unwrap().build_problem().unwrap();
+    let posterior = Tables::from_file(&d.path().join("line.toml"), &[]).posterior();
     let t = [0.1, 0.9];
-    let expected = problem.posterior.ln_prior(&t) + problem.posterior.ln_likelihood(&t);
+    let expected = posterior.ln_prior(&t) + posterior.ln_likelihood(&t);
     assert_eq!(floats(&out)[0].to_bits(), expected.to_bits(), "{out}");
 
     // Raw HTTP: malformed JSON, JSON that is not an object, a missing name, a wrong method,
@@ -418,8 +418,8 @@ for v in out:
     );
     let got = floats(&out);
     assert_eq!(got.len(), 400);
-    let problem = LoadedConfig::load(&d.path().join("line.toml"), &[]).unwrap().build_problem().unwrap();
-    let p = &problem.posterior;
+    let posterior = Tables::from_file(&d.path().join("line.toml"), &[]).posterior();
+    let p = &posterior;
     let mut outside = 0;
     for (i, g) in got.iter().enumerate() {
         let t = [-2.0 + 0.01 * i as f64, -3.2 + 0.016 * i as f64];

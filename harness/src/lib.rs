@@ -8,6 +8,13 @@
 //!   (`pisces_models::toy::analytic` of the same tables); [`Setup::run`] runs the
 //!   configured sampler, [`Setup::run_sampler`] any [`pisces_samplers::Sampler`] — a
 //!   user's own — through the same driver.
+//! - [`Tables`]: the same configuration deserialized but not built, for checks that build
+//!   the pieces themselves or have no exact answer.
+//! - [`sbc`]: simulation-based calibration, the check of a sampler on a problem without an
+//!   exact answer (ranks of the truth among posterior draws over replicates simulated from
+//!   the prior); the engine of `pisces sbc`, so it returns typed errors ([`sbc::SbcError`])
+//!   rather than panicking, and [`sbc::calibrate_sampler`] with
+//!   [`sbc::Calibration::failures`] is the test of it.
 //! - [`LinearGaussian`]: a seeded linear-Gaussian problem built in code (any dimension),
 //!   with its exact posterior, evidence and exact posterior draws.
 //! - [`check`] compares a run with a reference and returns a [`Report`]: one [`Check`] per
@@ -15,7 +22,7 @@
 //!   error, its Monte Carlo standard error and its tolerance ([`Tolerances`]).
 //!   [`Report::assert_passed`] and, for negative controls, [`Report::assert_failed`].
 //!
-//! This is test support: bad input (a configuration that does not build, a problem with
+//! Apart from [`sbc`], this is test support: bad input (a configuration that does not build, a problem with
 //! no exact answer) panics with the problem's label, which fails the calling test.
 //!
 //! # Tolerances
@@ -49,8 +56,9 @@
 
 mod check;
 mod linear;
+pub mod sbc;
 mod setup;
 
 pub use check::{Check, EssMethod, Report, Tolerances, check, evidence_check, mc_se};
 pub use linear::{LinearGaussian, exact_posterior, moments};
-pub use setup::{Reference, Setup, examples_dir};
+pub use setup::{Reference, Setup, Tables, examples_dir};

@@ -29,6 +29,55 @@ impl From<Analytic> for Reference {
     }
 }
 
+/// A configuration's tables after overrides, deserialized but not built: for checks that
+/// build the pieces themselves (SBC's simulator, a server's model) or have no exact answer.
+#[derive(Debug)]
+pub struct Tables {
+    /// Every table after overrides (problem and `[sampler]`).
+    pub table: toml::Table,
+    /// The problem tables alone (no `[sampler]`).
+    pub problem_table: toml::Table,
+    pub problem: ProblemConfig,
+    /// The `[sampler]` table, validated, if there is one.
+    pub sampler: Option<Box<dyn SamplerConfig>>,
+    /// Relative paths resolve against the configuration's directory.
+    pub ctx: BuildContext,
+}
+
+impl Tables {
+    /// TOML text with `--set`-style overrides (`"sampler.samples=500"`); relative paths
+    /// resolve against `base_dir`.
+    pub fn from_toml(label: &str, text: &str, base_dir: &Path, overrides: &[&str]) -> Tables {
+        let mut table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{label}: not valid TOML: {e}"));
+        let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        apply_overrides(&mut table, &sets).unwrap_or_else(|e| panic!("{label}: overrides: {e}"));
+        let mut problem_table = table.clone();
+        let sampler = problem_table.remove("sampler").map(|v| {
+            let s: Box<dyn SamplerConfig> = v.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
+            s.validate().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
+            s
+        });
+        let problem: ProblemConfig = toml::Value::Table(problem_table.clone())
+            .try_into()
+            .unwrap_or_else(|e| panic!("{label}: problem tables: {e}"));
+        Tables { table, problem_table, problem, sampler, ctx: BuildContext::new(base_dir) }
+    }
+
+    /// A configuration file with overrides; relative paths resolve against its directory.
+    pub fn from_file(path: &Path, overrides: &[&str]) -> Tables {
+        let label = path.display().to_string();
+        let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{label}: {e}"));
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let dir = dir.canonicalize().unwrap_or_else(|e| panic!("{label}: its directory: {e}"));
+        Tables::from_toml(&label, &text, &dir, overrides)
+    }
+
+    /// Build the posterior.
+    pub fn posterior(&self) -> Posterior {
+        self.problem.build(&self.ctx).unwrap_or_else(|e| panic!("building the posterior: {e}")).posterior
+    }
+}
+
 /// A problem ready to sample: the posterior, the configured sampler, the exact reference.
 #[derive(Debug)]
 pub struct Setup {
@@ -56,18 +105,8 @@ impl Setup {
     }
 
     fn build(label: &str, text: &str, base_dir: &Path, overrides: &[&str], reference: Option<Reference>) -> Setup {
-        let mut table: toml::Table = text.parse().unwrap_or_else(|e| panic!("{label}: not valid TOML: {e}"));
-        let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-        apply_overrides(&mut table, &sets).unwrap_or_else(|e| panic!("{label}: overrides: {e}"));
-        let ctx = BuildContext::new(base_dir);
-        let mut problem_table = table.clone();
-        let sampler_value = problem_table.remove("sampler").unwrap_or_else(|| panic!("{label}: no [sampler] table"));
-        let sampler: Box<dyn SamplerConfig> =
-            sampler_value.try_into().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
-        sampler.validate().unwrap_or_else(|e| panic!("{label}: [sampler]: {e}"));
-        let problem: ProblemConfig = toml::Value::Table(problem_table.clone())
-            .try_into()
-            .unwrap_or_else(|e| panic!("{label}: problem tables: {e}"));
+        let Tables { table, problem_table, problem, sampler, ctx } = Tables::from_toml(label, text, base_dir, overrides);
+        let sampler = sampler.unwrap_or_else(|| panic!("{label}: no [sampler] table"));
         let posterior =
             problem.build(&ctx).unwrap_or_else(|e| panic!("{label}: building the posterior: {e}")).posterior;
         let reference = reference.unwrap_or_else(|| {

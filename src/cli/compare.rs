@@ -3,7 +3,7 @@
 
 use super::bad_input;
 use super::output::{self, SUMMARY};
-use super::summary::Summary;
+use crate::run_dir::summary::Summary;
 use anyhow::Context as _;
 use pisces_samplers::{Candidate, LogEvidence, SamplerError, compare};
 use std::path::{Path, PathBuf};
@@ -145,7 +145,7 @@ fn normalised(raw: Vec<f64>) -> Vec<f64> {
 
 /// Refuse a run whose chosen estimate has no finite ln Z or standard error (`null` in its
 /// summary.json), naming the file, instead of the comparison's own option message.
-fn check_estimate(dir: &Path, key: &str, e: &super::summary::EvidenceEntry) -> anyhow::Result<()> {
+fn check_estimate(dir: &Path, key: &str, e: &crate::run_dir::summary::EvidenceEntry) -> anyhow::Result<()> {
     let file = dir.join(SUMMARY);
     // `null` is read back as NaN.
     let shown = |v: f64| if v.is_nan() { "null".to_string() } else { v.to_string() };
@@ -286,7 +286,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::summary::EvidenceEntry;
+    use crate::run_dir::summary::EvidenceEntry;
     use super::*;
 
     /// `1e308,1e308` summed to infinity, and every probability became 0.

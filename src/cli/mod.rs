@@ -1,24 +1,25 @@
-//! One module per subcommand; each has `Args` (clap) and `run(Args)`.
+//! The command line: [`main`] (and [`run_main`]) is all it offers a program, such as your
+//! own binary with your models linked in (docs/plugins.md). The run directory's files and
+//! records are [`crate::run_dir`]'s, the engines the workspace crates'.
 //!
-//! Shared pieces: [`config`] (loading a configuration with `--set` overrides, errors
-//! naming file and field), [`output`] (the run directory's files), [`summary`]
-//! (statistics in `summary.json`), [`progress`] (progress bar or plain lines).
+//! One module per subcommand; each has `Args` (clap) and `run(Args)`. Shared pieces:
+//! `config` (loading a configuration with `--set` overrides, errors naming file and
+//! field), `output` (paths the user names), `progress` (progress bar or plain lines).
 
 mod app;
 mod code;
-pub mod compare;
-pub mod config;
+mod compare;
+mod config;
 #[cfg(feature = "mpi")]
-pub mod mpi;
-pub mod output;
-pub mod plot;
-pub mod progress;
-pub mod run;
-pub mod sbc;
-pub mod serve;
-pub mod simulate;
-pub mod summary;
-pub mod synth;
+mod mpi;
+mod output;
+mod plot;
+mod progress;
+mod run;
+mod sbc;
+mod serve;
+mod simulate;
+mod synth;
 
 pub use app::{main, run_main};
 
@@ -27,7 +28,7 @@ use std::fmt;
 /// Marks an error as the user's input being wrong (exit code 2), as opposed to a
 /// runtime failure (exit code 1).
 #[derive(Debug)]
-pub struct BadInput(pub String);
+pub(crate) struct BadInput(pub String);
 
 impl fmt::Display for BadInput {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -38,18 +39,18 @@ impl fmt::Display for BadInput {
 impl std::error::Error for BadInput {}
 
 /// Build a bad-input error (exit code 2).
-pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
+pub(crate) fn bad_input(msg: impl Into<String>) -> anyhow::Error {
     anyhow::Error::new(BadInput(msg.into()))
 }
 
 /// Exit code for an error: 2 if any cause in its chain is bad input, else 1.
-pub fn exit_code(err: &anyhow::Error) -> u8 {
+pub(crate) fn exit_code(err: &anyhow::Error) -> u8 {
     if err.chain().any(|c| c.downcast_ref::<BadInput>().is_some()) { 2 } else { 1 }
 }
 
 /// Write `text` to standard output; a failed write (a full disk, a closed file) is an
 /// error (exit code 1), never a panic as in `print!`.
-pub fn print_out(text: &str) -> anyhow::Result<()> {
+pub(crate) fn print_out(text: &str) -> anyhow::Result<()> {
     use std::io::Write as _;
     let mut out = std::io::stdout().lock();
     out.write_all(text.as_bytes())
@@ -58,18 +59,18 @@ pub fn print_out(text: &str) -> anyhow::Result<()> {
 }
 
 /// Write one line to standard error, ignoring failure (there is nowhere left to report it).
-pub fn eprint_line(line: &str) {
+pub(crate) fn eprint_line(line: &str) {
     use std::io::Write as _;
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }
 
 /// `--threads` above this many per core is capped: more threads than cores only add
 /// contention (results do not depend on the count).
-pub const THREADS_PER_CORE: usize = 4;
+pub(crate) const THREADS_PER_CORE: usize = 4;
 
 /// The thread count for `n` threads asked for by `source` (`--threads N` or
 /// `RAYON_NUM_THREADS=N`) on this machine, with a warning when it was capped.
-pub fn capped_threads(n: usize, source: &str) -> (usize, Option<String>) {
+pub(crate) fn capped_threads(n: usize, source: &str) -> (usize, Option<String>) {
     let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
     let max = cores * THREADS_PER_CORE;
     if n <= max {
@@ -84,7 +85,7 @@ pub fn capped_threads(n: usize, source: &str) -> (usize, Option<String>) {
 /// The size of the rayon pool to build, with its warning, from `--threads` or else the
 /// `RAYON_NUM_THREADS` value `env` (rayon would use that one uncapped); `None` leaves
 /// rayon's default (all cores: no variable, or one that is 0 or not a number, as rayon reads it).
-pub fn pool_threads(flag: Option<usize>, env: Option<&str>) -> Result<Option<(usize, Option<String>)>, String> {
+pub(crate) fn pool_threads(flag: Option<usize>, env: Option<&str>) -> Result<Option<(usize, Option<String>)>, String> {
     match flag {
         Some(0) => Err("--threads: must be at least 1".into()),
         Some(n) => Ok(Some(capped_threads(n, &format!("--threads {n}")))),
@@ -97,7 +98,7 @@ pub fn pool_threads(flag: Option<usize>, env: Option<&str>) -> Result<Option<(us
 
 /// The error and its causes, `: `-separated like `{:#}`, leaving out a cause whose text
 /// the message before it already ends with (an I/O error quoted by its wrapper).
-pub fn error_text(err: &anyhow::Error) -> String {
+pub(crate) fn error_text(err: &anyhow::Error) -> String {
     let mut text = String::new();
     for cause in err.chain() {
         let c = cause.to_string();

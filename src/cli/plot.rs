@@ -17,7 +17,7 @@
 use super::bad_input;
 use super::config::LoadedConfig;
 use super::output::{self, SAMPLES, SUMMARY};
-use super::summary::{Summary, fmt_g};
+use crate::run_dir::summary::{Summary, fmt_g};
 use crate::plot::corner::{self, CornerData, CornerOptions};
 use crate::plot::stages::{self, StagePlot};
 use crate::run_dir::stages as run_stages;
@@ -85,7 +85,7 @@ pub fn stage_files(dir: &Path) -> Vec<PathBuf> {
 }
 
 fn read_samples(path: &Path) -> anyhow::Result<(Vec<String>, SampleSet)> {
-    output::read_samples_csv(path).map_err(bad_input)
+    output::read_samples_csv(path).map_err(|e| bad_input(e.to_string()))
 }
 
 /// What the run's configuration and data set say about its parameters: the nominal value

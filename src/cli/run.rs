@@ -8,13 +8,13 @@ use super::bad_input;
 use super::config::{EvidenceConfig, LoadedConfig, Overrides};
 use super::output::{self, CONFIG, LOCK, SAMPLES, SUMMARY, TIMING};
 use super::progress::{Mode, StepProgress};
-use super::summary::{self, Summary};
+use crate::run_dir::summary::{self, Summary};
 use crate::run_dir::stages::{self, CHECKSUMS, STAGES};
 use crate::run_dir::timing::{Invocation, StepTime, Timing};
 use crate::run_dir::{self, CHECKPOINT_FILE};
 use anyhow::Context as _;
 use pisces_samplers::driver::{Checkpointing, continues_journal};
-use pisces_samplers::{MemoryEstimate, RunResult, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
+use pisces_samplers::{MemoryEstimate, SampleSet, SamplerConfig, SamplerError, StepRecord, bridge_sampling};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -602,7 +602,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
         }
         bridge_seconds = Some(t.elapsed().as_secs_f64());
     }
-    let mut s = make_summary(&result, p.sampler.seed(), log_evidence);
+    let mut s = Summary::of(&result, p.sampler.seed(), log_evidence);
     s.data_sha256 = p.data_fingerprint.clone();
     s.evidence_failures = evidence_failures;
     for w in s.warnings() {
@@ -645,27 +645,6 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
 
     super::print_out(&format!("{}run directory: {}\n", summary::table(&s), out.display()))?;
     Ok(())
-}
-
-/// The reproducible summary of a finished run.
-pub fn make_summary(result: &RunResult, seed: u64, log_evidence: BTreeMap<String, summary::EvidenceEntry>) -> Summary {
-    let cols = summary::columns(&result.posterior.samples, result.names.len());
-    Summary {
-        format: summary::FORMAT.to_string(),
-        sampler: result.sampler.clone(),
-        seed,
-        n_samples: result.posterior.samples.len(),
-        n_steps: result.steps.len(),
-        parameters: result.names.iter().zip(&cols).map(|(n, c)| summary::param_summary(n, c)).collect(),
-        correlation: summary::correlation(&result.names, &cols),
-        log_evidence,
-        evaluations: result.counts,
-        cost: result.diagnostics.summary.cost,
-        steps: result.steps.clone(),
-        diagnostics: result.diagnostics.clone(),
-        data_sha256: None,
-        evidence_failures: BTreeMap::new(),
-    }
 }
 
 #[cfg(test)]

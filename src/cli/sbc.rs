@@ -1,5 +1,5 @@
 //! `pisces sbc`: simulation-based calibration of the configured sampler on the configured
-//! problem ([`crate::sbc`]), with a directory of results that `--resume` continues.
+//! problem ([`pisces_harness::sbc`]), with a directory of results that `--resume` continues.
 //!
 //! ```text
 //! DIR/config.toml              effective configuration (as `pisces run` writes it)
@@ -15,11 +15,14 @@
 use super::bad_input;
 use super::config::{LoadedConfig, Overrides};
 use super::output::{self, LOCK};
-use crate::sbc::{self as engine, Calibration, Replicate, Sbc, SbcError, SbcOptions, Simulator, Workspace};
+use crate::run_dir::sbc::{
+    self as dir, CALIBRATION, CalibrationFile, HISTOGRAMS, MANIFEST, MANIFEST_FORMAT, Manifest, PARTIAL, RANKS,
+    REPLICATE_FORMAT_UNCHECKED, REPLICATES, ReplicateError, ReplicateFile,
+};
+use crate::run_dir::timing::{SbcInvocation, SbcTiming};
 use anyhow::Context as _;
-use pisces_core::EvalCounts;
+use pisces_harness::sbc::{self as engine, Replicate, Sbc, SbcError, SbcOptions, Simulator, Workspace};
 use pisces_samplers::SamplerConfig;
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -62,140 +65,6 @@ pub struct Args {
     /// Show no progress (only the table on stdout and errors on stderr).
     #[arg(long, short)]
     pub quiet: bool,
-}
-
-/// Format tags of the files.
-const MANIFEST_FORMAT: &str = "pisces-sbc-1";
-const REPLICATE_FORMAT: &str = "pisces-sbc-replicate-2";
-/// Replicate files of Pisces before they carried a checksum: read, unchecked, with a warning.
-const REPLICATE_FORMAT_UNCHECKED: &str = "pisces-sbc-replicate-1";
-const CALIBRATION_FORMAT: &str = "pisces-sbc-calibration-1";
-const MANIFEST: &str = "sbc.json";
-const REPLICATES: &str = "replicates";
-const PARTIAL: &str = "partial";
-const RANKS: &str = "ranks.csv";
-const CALIBRATION: &str = "calibration.json";
-const HISTOGRAMS: &str = "rank_histograms";
-
-/// `DIR/sbc.json`: what identifies the SBC, checked by `--resume`.
-#[derive(Debug, Serialize, Deserialize, PartialEq)]
-struct Manifest {
-    format: String,
-    /// SHA-256 of the effective configuration, the data file, the seed and L.
-    fingerprint: String,
-    sampler: String,
-    seed: u64,
-    draws: usize,
-    parameters: Vec<String>,
-}
-
-/// `DIR/replicates/rep_NNNNNN.json`.
-#[derive(Debug, Serialize, Deserialize)]
-struct ReplicateFile {
-    format: String,
-    fingerprint: String,
-    replicate: Replicate,
-    /// [`ReplicateFile::digest`], so that `--resume` refuses a damaged file instead of
-    /// ranking it (absent in the files of format 1).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    sha256: Option<String>,
-}
-
-impl ReplicateFile {
-    /// The file of a finished replicate, with its checksum.
-    fn new(fingerprint: &str, replicate: &Replicate) -> ReplicateFile {
-        let mut f = ReplicateFile {
-            format: REPLICATE_FORMAT.into(),
-            fingerprint: fingerprint.into(),
-            replicate: replicate.clone(),
-            sha256: None,
-        };
-        f.sha256 = Some(f.digest());
-        f
-    }
-
-    /// SHA-256 of the compact JSON of `format`, `fingerprint` and `replicate`: canonical
-    /// (numbers read back bit for bit), so it covers every value the file holds.
-    fn digest(&self) -> String {
-        let canonical = serde_json::to_string(&(&self.format, &self.fingerprint, &self.replicate))
-            .expect("JSON serialisation of plain data");
-        output::sha256_hex(canonical.as_bytes())
-    }
-}
-
-#[derive(Debug, Serialize)]
-struct Failure {
-    replicate: u64,
-    reason: String,
-}
-
-/// `DIR/calibration.json`.
-#[derive(Debug, Serialize)]
-struct CalibrationFile<'a> {
-    format: &'static str,
-    sampler: &'a str,
-    seed: u64,
-    /// Replicates asked for (`calibration.replicates` counts those with ranks).
-    replicates_requested: u64,
-    calibration: &'a Calibration,
-    /// Replicates the sampler failed on (left out of the calibration).
-    failed: Vec<Failure>,
-    /// Prior draws rejected over all replicates (model failed, degenerate noise).
-    redraws: u64,
-    /// Likelihood evaluations of all replicates' samplers.
-    evaluations: EvalCounts,
-}
-
-/// One invocation of `pisces sbc` on DIR (a resumed SBC has several).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct Invocation {
-    /// When it started (`null` where an older record did not say).
-    started_unix_seconds: Option<f64>,
-    seconds: f64,
-    threads: usize,
-    /// Replicates it finished.
-    replicates_run: usize,
-}
-
-/// `DIR/timing.json`: every invocation's wall-clock time, rewritten after each replicate so
-/// that a killed invocation's time is not lost.
-#[derive(Debug, Serialize)]
-struct Timing<'a> {
-    note: &'static str,
-    /// All invocations together: the wall-clock cost of the SBC.
-    total_seconds: f64,
-    invocations: &'a [Invocation],
-}
-
-const TIMING: &str = "timing.json";
-
-/// The invocations recorded in DIR's `timing.json`; none if it is missing or unreadable.
-fn previous_invocations(out: &Path) -> Vec<Invocation> {
-    #[derive(Deserialize)]
-    struct Recorded {
-        invocations: Vec<Invocation>,
-    }
-    std::fs::read_to_string(out.join(TIMING))
-        .ok()
-        .and_then(|t| serde_json::from_str::<Recorded>(&t).ok())
-        .map_or_else(Vec::new, |r| r.invocations)
-}
-
-fn write_timing(out: &Path, previous: &[Invocation], current: Invocation) -> Result<(), String> {
-    let mut all = previous.to_vec();
-    all.push(current);
-    let timing = Timing {
-        note: "wall-clock times of every invocation (total_seconds: all together); not reproducible",
-        total_seconds: all.iter().map(|i| i.seconds).sum(),
-        invocations: &all,
-    };
-    let path = out.join(TIMING);
-    output::write_atomic(&path, output::json_text(&timing).as_bytes())
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))
-}
-
-fn replicate_file(out: &Path, index: u64) -> PathBuf {
-    out.join(REPLICATES).join(format!("rep_{index:06}.json"))
 }
 
 /// Everything checked before DIR is touched.
@@ -287,7 +156,7 @@ fn check_out_dir(args: &Args, p: &Prepared) -> anyhow::Result<()> {
     }
     let manifest_path = out.join(MANIFEST);
     if !manifest_path.exists() {
-        let other: Vec<&str> = ["summary.json", "checkpoint.bin", "samples.csv", REPLICATES, CALIBRATION]
+        let other: Vec<&str> = [crate::run_dir::SUMMARY, crate::run_dir::CHECKPOINT_FILE, crate::run_dir::SAMPLES, REPLICATES, CALIBRATION]
             .into_iter()
             .filter(|f| out.join(f).exists())
             .collect();
@@ -317,7 +186,7 @@ fn check_out_dir(args: &Args, p: &Prepared) -> anyhow::Result<()> {
         )));
     }
     // An input inside DIR under a name the SBC writes would be replaced.
-    for name in [MANIFEST, RANKS, CALIBRATION, TIMING, "rank_histograms.png", "rank_histograms.svg"] {
+    for name in dir::OWN_FILES {
         if let Ok(c) = out.join(name).canonicalize()
             && p.inputs.contains(&c)
         {
@@ -331,59 +200,14 @@ fn check_out_dir(args: &Args, p: &Prepared) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The finished replicates among 0..r in DIR (each checked against its checksum and the
-/// fingerprint), and how many of them are unchecked files of format 1.
+/// The finished replicates among 0..r in DIR, and how many are unchecked files of format 1;
+/// a file that cannot be used is bad input saying what to do.
 fn load_finished(out: &Path, r: u64, fingerprint: &str) -> anyhow::Result<(BTreeMap<u64, Replicate>, usize)> {
-    for dir in [REPLICATES, PARTIAL] {
-        if std::fs::symlink_metadata(out.join(dir)).is_ok_and(|m| m.file_type().is_symlink()) {
-            return Err(bad_input(format!(
-                "--out {}: {dir} is a symbolic link, which an SBC never writes through; remove it, or use another --out",
-                out.display()
-            )));
-        }
-    }
-    let mut done = BTreeMap::new();
-    let mut unchecked = 0;
-    let again = "delete it to run that replicate again";
-    for i in 0..r {
-        let path = replicate_file(out, i);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
-            Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
-        };
-        let file: ReplicateFile = serde_json::from_str(&text)
-            .map_err(|e| bad_input(format!("--resume: {} is damaged ({e}); {again}", path.display())))?;
-        let intact = match (file.format.as_str(), &file.sha256) {
-            (REPLICATE_FORMAT, Some(sum)) => *sum == file.digest(),
-            (REPLICATE_FORMAT_UNCHECKED, None) => {
-                unchecked += 1;
-                true
-            }
-            (REPLICATE_FORMAT | REPLICATE_FORMAT_UNCHECKED, _) => false,
-            _ => {
-                return Err(bad_input(format!(
-                    "--resume: {} is not a replicate file of this Pisces (format `{}`); {again}",
-                    path.display(),
-                    file.format
-                )));
-            }
-        };
-        if !intact {
-            return Err(bad_input(format!(
-                "--resume: {} is damaged (its content does not match its sha256); {again}",
-                path.display()
-            )));
-        }
-        if file.fingerprint != fingerprint || file.replicate.index != i {
-            return Err(bad_input(format!(
-                "--resume: {} belongs to another SBC (fingerprint or index); {again}",
-                path.display()
-            )));
-        }
-        done.insert(i, file.replicate);
-    }
-    Ok((done, unchecked))
+    dir::read_finished(out, r, fingerprint).map_err(|e| match e {
+        ReplicateError::Link { .. } => bad_input(format!("--out {e}; remove it, or use another --out")),
+        ReplicateError::Io { .. } => anyhow::Error::new(e),
+        _ => bad_input(format!("--resume: {e}; delete it to run that replicate again")),
+    })
 }
 
 /// Progress lines on stderr: at most one a second (and the last), with an estimate of the
@@ -394,7 +218,7 @@ struct Reporter<'a> {
     started: Instant,
     started_unix: f64,
     out: &'a Path,
-    previous: Vec<Invocation>,
+    previous: Vec<SbcInvocation>,
     state: Mutex<(usize, Option<Instant>)>,
 }
 
@@ -406,8 +230,8 @@ impl Reporter<'_> {
     }
 
     /// This invocation so far.
-    fn invocation(&self, replicates_run: usize) -> Invocation {
-        Invocation {
+    fn invocation(&self, replicates_run: usize) -> SbcInvocation {
+        SbcInvocation {
             started_unix_seconds: Some(self.started_unix),
             seconds: self.started.elapsed().as_secs_f64(),
             threads: rayon::current_num_threads(),
@@ -423,7 +247,7 @@ impl Reporter<'_> {
         let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
         st.0 += 1;
         let done = st.0;
-        write_timing(self.out, &self.previous, self.invocation(done))?;
+        SbcTiming::new(&self.previous, self.invocation(done)).write(self.out).map_err(|e| e.to_string())?;
         let now = Instant::now();
         if done < self.total && st.1.is_some_and(|t| now.duration_since(t).as_secs_f64() < 1.0) {
             return Ok(());
@@ -503,7 +327,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         started,
         started_unix,
         out,
-        previous: if resuming { previous_invocations(out) } else { Vec::new() },
+        // An unreadable record loses only the earlier invocations' times.
+        previous: if resuming { SbcTiming::read(out).ok().flatten().map_or_else(Vec::new, |t| t.invocations) } else { Vec::new() },
         state: Mutex::new((0, None)),
     };
     reporter.line(&format!(
@@ -516,9 +341,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let sbc = Sbc::new(&p.simulator, &p.sampler, p.options).map_err(|e| invalid(&args.config, e))?;
     let fingerprint = p.manifest.fingerprint.clone();
     let save = |rep: &Replicate| -> Result<(), String> {
-        let path = replicate_file(out, rep.index);
-        let file = ReplicateFile::new(&fingerprint, rep);
-        output::write_atomic(&path, output::json_text(&file).as_bytes())
+        let path = dir::replicate_file(out, rep.index);
+        output::write_atomic(&path, ReplicateFile::new(&fingerprint, rep).to_json().as_bytes())
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         reporter.finished(rep)
     };
@@ -535,27 +359,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let names = p.simulator.names();
     let calibration = engine::calibrate(names, &all, p.options.draws, p.bins).map_err(|e| bad_input(e.to_string()))?;
-    let mut evaluations = EvalCounts::default();
-    for rep in &all {
-        evaluations.evaluations += rep.evaluations.evaluations;
-        evaluations.failures += rep.evaluations.failures;
-    }
-    let failed: Vec<Failure> = all
-        .iter()
-        .filter_map(|rep| rep.failure.as_ref().map(|f| Failure { replicate: rep.index, reason: f.clone() }))
-        .collect();
-    let file = CalibrationFile {
-        format: CALIBRATION_FORMAT,
-        sampler: &p.manifest.sampler,
-        seed: p.options.seed,
-        replicates_requested: r,
-        calibration: &calibration,
-        failed,
-        redraws: all.iter().map(|rep| u64::from(rep.redraws)).sum(),
-        evaluations,
-    };
+    let file = CalibrationFile::new(&p.manifest.sampler, p.options.seed, r, &calibration, &all);
     let ranks_path = out.join(RANKS);
-    output::write_atomic(&ranks_path, ranks_csv(names, &all)?.as_bytes())
+    output::write_atomic(&ranks_path, dir::ranks_csv(names, &all)?.as_bytes())
         .with_context(|| format!("cannot write {}", ranks_path.display()))?;
     let cal_path = out.join(CALIBRATION);
     output::write_atomic(&cal_path, output::json_text(&file).as_bytes())
@@ -566,35 +372,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let noise = p.simulator.noise_params().to_vec();
         crate::plot::ranks::write_ranks(&stem, &calibration, &title, &|n| super::plot::param_label(n, &noise))?;
     }
-    write_timing(out, &reporter.previous, reporter.invocation(run_count)).map_err(|e| anyhow::anyhow!(e))?;
+    SbcTiming::new(&reporter.previous, reporter.invocation(run_count)).write(out)?;
     super::print_out(&table(&file, &args.config, out))?;
     Ok(())
 }
 
 fn file_name(p: &Path) -> String {
     p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
-}
-
-/// `ranks.csv`: one row per ranked replicate and parameter.
-fn ranks_csv(names: &[String], all: &[Replicate]) -> anyhow::Result<String> {
-    let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(["replicate", "parameter", "truth", "rank", "fraction_below", "posterior_mean", "posterior_sd"])?;
-    for rep in all {
-        let Some(k) = &rep.ranks else { continue };
-        for (p, name) in names.iter().enumerate() {
-            w.write_record([
-                rep.index.to_string(),
-                name.clone(),
-                output::fmt_f64(rep.truth[p]),
-                k.ranks[p].to_string(),
-                output::fmt_f64(k.fraction_below[p]),
-                output::fmt_f64(k.posterior_mean[p]),
-                output::fmt_f64(k.posterior_sd[p]),
-            ])?;
-        }
-    }
-    let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("ranks.csv: {e}"))?;
-    Ok(String::from_utf8(bytes)?)
 }
 
 /// The table on stdout.

@@ -59,17 +59,8 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// What `synth` made, for callers that want more than the file.
-#[derive(Debug, Clone)]
-pub struct Synthetic {
-    /// The data set as written.
-    pub dataset: Dataset,
-    /// The noise-free outputs ξ.
-    pub clean: Vec<f64>,
-}
-
-/// Build the model of `config` (after `sets`), evaluate it at its nominal parameters and add
-/// relative noise. Errors in the input are bad input (exit code 2); a failing model run is a
+/// The data set of `config` (after `sets`): its model evaluated at its nominal parameters, with
+/// relative noise added. Errors in the input are bad input (exit code 2); a failing model run is a
 /// runtime error (exit code 1).
 pub fn synthesize(
     config: &Path,
@@ -78,7 +69,7 @@ pub fn synthesize(
     seed: u64,
     noise_params: &[String],
     description: &str,
-) -> anyhow::Result<Synthetic> {
+) -> anyhow::Result<Dataset> {
     if let Some(noise) = noise.filter(|g| !(g.is_finite() && *g > 0.0)) {
         return Err(bad_input(format!("--noise must be a finite number > 0 (0.01 is 1%), got {noise}")));
     }
@@ -173,7 +164,7 @@ pub fn synthesize(
         )));
     }
     let dataset = Dataset::new(values, layout.channels, meta).map_err(|e| anyhow::anyhow!("synthetic data: {e}"))?;
-    Ok(Synthetic { dataset, clean })
+    Ok(dataset)
 }
 
 /// The `[noise]` types whose data `synth` draws as ξ + γβε (its original rule, kept so that
@@ -298,20 +289,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         )));
     }
-    let syn = synthesize(&args.config, &args.overrides.set, args.noise, args.seed, &args.noise_params, &description)?;
+    let dataset = synthesize(&args.config, &args.overrides.set, args.noise, args.seed, &args.noise_params, &description)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty() && !stdout) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let text = syn.dataset.text_for(&out);
+    let text = dataset.text_for(&out);
     super::output::write_named(&out, text.as_bytes())
         .with_context(|| format!("cannot write {}", super::output::named(&out)))?;
     if !args.quiet {
-        let beta: Vec<String> = syn.dataset.meta.beta.iter().map(|(g, b)| format!("β_{g} = {b:.6}")).collect();
-        let nominal: Vec<String> = syn.dataset.meta.nominal.iter().map(|(n, v)| format!("{n} = {v}")).collect();
+        let beta: Vec<String> = dataset.meta.beta.iter().map(|(g, b)| format!("β_{g} = {b:.6}")).collect();
+        let nominal: Vec<String> = dataset.meta.nominal.iter().map(|(n, v)| format!("{n} = {v}")).collect();
         super::eprint_line(&format!(
             "wrote {} ({} values; nominal {}; {}; noise {}, seed {})",
             super::output::named(&out),
-            syn.dataset.len(),
+            dataset.len(),
             nominal.join(", "),
             beta.join(", "),
             args.noise.map_or_else(|| "no level".to_string(), noise_text),

@@ -1,4 +1,4 @@
-//! Rank histograms of a simulation-based calibration ([`crate::sbc`]), as in Talts et al.
+//! Rank histograms of a simulation-based calibration ([`pisces_harness::sbc`]), as in Talts et al.
 //! (2018): one panel per parameter, the replicates per rank bin as bars, the count every bin
 //! has when the sampler is calibrated as a line, and the central 99 % interval of one bin's
 //! count under calibration (Binomial(R, 1/B)) as a grey band. A ∪ shape means posteriors
@@ -6,7 +6,7 @@
 
 use super::Picture;
 use super::corner::DrawResult;
-use crate::sbc::Calibration;
+use pisces_harness::sbc::Calibration;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

@@ -16,7 +16,10 @@
 //! DIR/.pisces.lock             locked while a run writes the directory
 //! ```
 
+pub mod samples;
+pub mod sbc;
 pub mod stages;
+pub mod summary;
 pub mod timing;
 
 pub use pisces_samplers::driver::{CHECKPOINT_FILE, JOURNAL_FILE, STEP_LOG_FILE};
@@ -52,6 +55,11 @@ pub fn result_files(dir: &Path) -> Vec<PathBuf> {
 pub fn checkpoint_files(dir: &Path) -> Vec<PathBuf> {
     let cp = dir.join(CHECKPOINT_FILE);
     vec![cp.clone(), pisces_core::file::temp_path(&cp), dir.join(STEP_LOG_FILE), dir.join(JOURNAL_FILE)]
+}
+
+/// The text of a JSON file of a run directory: `serde_json` pretty text plus a final newline.
+pub fn json_text<T: serde::Serialize>(v: &T) -> String {
+    serde_json::to_string_pretty(v).expect("JSON serialisation of plain data") + "\n"
 }
 
 /// Hex SHA-256 of `bytes`.

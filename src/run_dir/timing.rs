@@ -2,7 +2,8 @@
 //! is). One typed record, written and read through [`Timing`]: every invocation of a run
 //! killed and resumed ([`Invocation`]), this invocation's steps, bridge-sampling time,
 //! failures, and under MPI rank 0's traffic. Records written before invocations were
-//! recorded (no `invocations` key: they hold the last invocation only) read as well.
+//! recorded (no `invocations` key: they hold the last invocation only) read as well. An SBC
+//! directory's `timing.json` is the smaller [`SbcTiming`].
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -175,6 +176,58 @@ impl Timing {
     }
 }
 
+/// One `pisces sbc` invocation on an SBC directory (a resumed SBC has several).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SbcInvocation {
+    /// When it started (`null` where an older record did not say).
+    pub started_unix_seconds: Option<f64>,
+    pub seconds: f64,
+    pub threads: usize,
+    /// Replicates it finished.
+    pub replicates_run: usize,
+}
+
+/// An SBC directory's `timing.json`: every invocation's wall-clock time, rewritten after
+/// each replicate so that a killed invocation's time is not lost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SbcTiming {
+    pub note: String,
+    /// All invocations together: the wall-clock cost of the SBC.
+    pub total_seconds: f64,
+    pub invocations: Vec<SbcInvocation>,
+}
+
+impl SbcTiming {
+    /// The `note` every record carries.
+    pub const NOTE: &'static str =
+        "wall-clock times of every invocation (total_seconds: all together); not reproducible";
+
+    /// The record after `current`, carrying the earlier invocations.
+    pub fn new(previous: &[SbcInvocation], current: SbcInvocation) -> SbcTiming {
+        let mut invocations = previous.to_vec();
+        invocations.push(current);
+        SbcTiming { note: Self::NOTE.into(), total_seconds: invocations.iter().map(|i| i.seconds).sum(), invocations }
+    }
+
+    /// `dir`'s record; `Ok(None)` when there is none.
+    pub fn read(dir: &Path) -> Result<Option<SbcTiming>, TimingError> {
+        let path = dir.join(super::TIMING);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(source) => return Err(TimingError::Io { path, source }),
+        };
+        serde_json::from_str(&text).map(Some).map_err(|source| TimingError::Json { path, source })
+    }
+
+    /// Write the record to `dir` atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), TimingError> {
+        let path = dir.join(super::TIMING);
+        pisces_core::file::write_atomic(&path, super::json_text(self).as_bytes())
+            .map_err(|source| TimingError::Io { path, source })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -189,6 +242,22 @@ mod tests {
             steps_run: 3,
             code_path: Some("avx2".into()),
         }
+    }
+
+    #[test]
+    fn an_sbc_record_reads_back_and_adds_up() {
+        let dir = std::env::temp_dir().join(format!("pisces-sbc-timing-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(SbcTiming::read(&dir).unwrap(), None);
+        let a = SbcInvocation { started_unix_seconds: None, seconds: 1.5, threads: 2, replicates_run: 12 };
+        let b = SbcInvocation { started_unix_seconds: Some(3.0), seconds: 0.25, threads: 1, replicates_run: 18 };
+        let t = SbcTiming::new(std::slice::from_ref(&a), b);
+        assert_eq!(t.total_seconds, 1.75);
+        t.write(&dir).unwrap();
+        assert_eq!(SbcTiming::read(&dir).unwrap().unwrap(), t);
+        std::fs::write(dir.join(super::super::TIMING), "{}").unwrap();
+        assert!(matches!(SbcTiming::read(&dir), Err(TimingError::Json { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -535,6 +535,76 @@ impl Calibration {
     pub fn min_p_value(&self) -> Option<f64> {
         self.parameters.iter().filter_map(|p| p.p_value).reduce(f64::min)
     }
+
+    /// Why this calibration fails the test at level `alpha` (empty: it passes): per
+    /// parameter, ranks not uniform (p < `alpha`), or a 50 % or 90 % coverage more than
+    /// `k_se` of its standard errors from its nominal value, or no uniformity test at all
+    /// (fewer than 2 bins).
+    pub fn failures(&self, alpha: f64, k_se: f64) -> Vec<String> {
+        let mut out = Vec::new();
+        for p in &self.parameters {
+            match p.p_value {
+                None => out.push(format!("`{}`: no uniformity test (fewer than 2 bins)", p.name)),
+                Some(pv) if pv < alpha => {
+                    out.push(format!("`{}`: ranks not uniform, p = {pv:.2e} < {alpha}: {:?}", p.name, p.histogram))
+                }
+                Some(_) => {}
+            }
+            for (cover, nominal, se) in [(p.coverage_50, 0.5, self.coverage_50_se), (p.coverage_90, 0.9, self.coverage_90_se)] {
+                // `!(.. <= ..)` so that a NaN coverage (no replicate ranked) fails too.
+                if !((cover - nominal).abs() <= k_se * se) {
+                    out.push(format!(
+                        "`{}`: {:.0} % coverage {cover:.3}, more than {k_se} se ({se:.3}) from {nominal}",
+                        p.name,
+                        nominal * 100.0
+                    ));
+                }
+            }
+        }
+        out
+    }
+
+    /// A few lines for a log: R, L, B and per parameter p-value, coverages and histogram.
+    pub fn report(&self, label: &str) -> String {
+        let mut s = format!("{label}: R = {}, L = {}, B = {}\n", self.replicates, self.draws, self.bins);
+        for p in &self.parameters {
+            s += &format!(
+                "  {:<10} p = {}  50% cover {:.3} ± {:.3}  90% cover {:.3} ± {:.3}  histogram {:?}\n",
+                p.name,
+                p.p_value.map_or("-".to_string(), |v| format!("{v:.4}")),
+                p.coverage_50,
+                self.coverage_50_se,
+                p.coverage_90,
+                self.coverage_90_se,
+                p.histogram
+            );
+        }
+        s
+    }
+}
+
+/// Run replicates 0..`replicates` in memory (no files) and calibrate them with `bins` bins:
+/// what a test of a sampler needs. A replicate the sampler failed on is an error here (a
+/// test wants every replicate ranked; `pisces sbc` records failures instead).
+pub fn calibrate_sampler(
+    simulator: &Simulator,
+    sampler: &dyn PosteriorSampler,
+    options: SbcOptions,
+    replicates: u64,
+    bins: usize,
+) -> Result<Calibration, SbcError> {
+    let sbc = Sbc::new(simulator, sampler, options)?;
+    let indices: Vec<u64> = (0..replicates).collect();
+    let reps = sbc.run(&indices, None, &|_| Ok(()))?;
+    if let Some(r) = reps.iter().find(|r| r.failure.is_some()) {
+        let failed = reps.iter().filter(|r| r.failure.is_some()).count();
+        return Err(SbcError::Invalid(format!(
+            "the sampler failed on {failed} of {replicates} replicates, first on {}: {}",
+            r.index,
+            r.failure.as_deref().unwrap_or_default()
+        )));
+    }
+    calibrate(simulator.names(), &reps, options.draws, bins)
 }
 
 /// Check a bin count for L draws: B ≥ 1 dividing L + 1, so that every bin holds as many rank
@@ -622,6 +692,30 @@ pub fn calibrate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_verdict_names_what_fails() {
+        let names = vec!["x".to_string()];
+        // Ranks 0..=9 ten times each; fraction below 0.03, 0.13, .., 0.93: coverages exactly
+        // 0.5 and 0.9. Passes.
+        let flat: Vec<Replicate> = (0..100).map(|i| replicate(i % 10, 0.1 * (i % 10) as f64 + 0.03)).collect();
+        let c = calibrate(&names, &flat, 9, 5).unwrap();
+        assert_eq!((c.parameters[0].coverage_50, c.parameters[0].coverage_90), (0.5, 0.9));
+        assert!(c.failures(1e-3, 4.0).is_empty(), "{:?}", c.failures(1e-3, 4.0));
+        // The same ranks, every truth at the posterior median (a posterior far too wide):
+        // 50 % coverage 1.0 (10 se off) fails, 90 % coverage 1.0 (3.3 se) passes at 4 se.
+        let wide: Vec<Replicate> = (0..100).map(|i| replicate(i % 10, 0.5)).collect();
+        let f = calibrate(&names, &wide, 9, 5).unwrap().failures(1e-3, 4.0);
+        assert_eq!(f.len(), 1, "{f:?}");
+        assert!(f[0].contains("50 % coverage"), "{f:?}");
+        // Every rank 0: not uniform, and both coverages 0.
+        let piled: Vec<Replicate> = (0..100).map(|_| replicate(0, 0.0)).collect();
+        let f = calibrate(&names, &piled, 9, 5).unwrap().failures(1e-3, 4.0);
+        assert!(f[0].contains("ranks not uniform"), "{f:?}");
+        assert_eq!(f.len(), 3, "uniformity and both coverages: {f:?}");
+        let one_bin = calibrate(&names, &flat, 9, 1).unwrap().failures(1e-3, 4.0);
+        assert!(one_bin[0].contains("no uniformity test"), "{one_bin:?}");
+    }
 
     #[test]
     fn ranks_count_the_thinned_draws_below() {

@@ -1,4 +1,5 @@
-//! Posterior summary statistics (`summary.json`) and the table `pisces run` prints.
+//! `summary.json`: posterior summary statistics, evidence and diagnostics of a finished
+//! run, and the table `pisces run` prints.
 //!
 //! Everything here is a pure function of the samples, computed sequentially in sample
 //! order, so the same samples give byte-identical JSON whatever the thread count.
@@ -121,6 +122,28 @@ fn sorted_keys<T: Serialize, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok,
 }
 
 impl Summary {
+    /// The reproducible summary of a finished run (no data checksum, no evidence failures:
+    /// the caller adds those it has).
+    pub fn of(result: &pisces_samplers::RunResult, seed: u64, log_evidence: BTreeMap<String, EvidenceEntry>) -> Summary {
+        let cols = columns(&result.posterior.samples, result.names.len());
+        Summary {
+            format: FORMAT.to_string(),
+            sampler: result.sampler.clone(),
+            seed,
+            n_samples: result.posterior.samples.len(),
+            n_steps: result.steps.len(),
+            parameters: result.names.iter().zip(&cols).map(|(n, c)| param_summary(n, c)).collect(),
+            correlation: correlation(&result.names, &cols),
+            log_evidence,
+            evaluations: result.counts,
+            cost: result.diagnostics.summary.cost,
+            steps: result.steps.clone(),
+            diagnostics: result.diagnostics.clone(),
+            data_sha256: None,
+            evidence_failures: BTreeMap::new(),
+        }
+    }
+
     /// Read `summary.json`'s text.
     pub fn from_json(text: &str) -> Result<Summary, String> {
         let raw: Summary<serde_json::Value, serde_json::Value> =

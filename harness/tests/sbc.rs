@@ -1,4 +1,4 @@
-//! Simulation-based calibration (`pisces::sbc`) of TMCMC, Metropolis and the surrogate
+//! Simulation-based calibration (`pisces_harness::sbc`) of TMCMC, Metropolis and the surrogate
 //! sampler on the linear-Gaussian toy (examples/toy/linear_gaussian_2d.toml) with its noise
 //! σ estimated (prior U(0.2, 1)), so that the replicates draw model and noise parameters;
 //! and the negative control: TMCMC's posterior samples shrunk toward their mean by 0.7,
@@ -17,12 +17,11 @@
 //! seeds are fixed, so the outcome is deterministic; the numbers above say how likely a
 //! seed would have been to mislead. All four checks take about 20 s in release.
 //!
-//! `cargo test --release --test sbc -- --nocapture` prints the tables.
+//! `cargo test --release -p pisces-harness --test sbc -- --nocapture` prints the tables.
 
-use pisces::cli::config::LoadedConfig;
-use pisces::sbc::{Calibration, PosteriorSampler, Sbc, SbcOptions, Simulator, calibrate};
 use pisces_core::Posterior;
-use pisces_models as _;
+use pisces_harness::Tables;
+use pisces_harness::sbc::{Calibration, PosteriorSampler, SbcOptions, Simulator, calibrate_sampler};
 use pisces_samplers::driver::Checkpointing;
 use pisces_samplers::{RunResult, SamplerConfig, SamplerError};
 
@@ -34,64 +33,29 @@ const SEED: u64 = 2026;
 
 /// The toy with σ estimated, plus `sets`; its simulator and sampler.
 fn problem(sets: &[&str]) -> (Simulator, Box<dyn SamplerConfig>) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/toy/linear_gaussian_2d.toml");
-    let mut all: Vec<String> = [
+    let path = pisces_harness::examples_dir().join("linear_gaussian_2d.toml");
+    let mut all = vec![
         "noise={ type = \"gaussian\" }",
         "prior.sigma={ type = \"uniform\", low = 0.2, high = 1.0 }",
         "sampler.samples=500",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    all.extend(sets.iter().map(|s| s.to_string()));
-    let cfg = LoadedConfig::load(&path, &all).unwrap();
-    let sampler: Box<dyn SamplerConfig> = cfg.section("sampler").unwrap().expect("a [sampler] table");
-    sampler.validate().unwrap();
-    let sim = Simulator::from_config(&cfg.problem_config().unwrap(), &cfg.context()).unwrap();
+    ];
+    all.extend(sets);
+    let t = Tables::from_file(&path, &all);
+    let sim = Simulator::from_config(&t.problem, &t.ctx).unwrap();
     assert_eq!(sim.names(), ["a", "b", "sigma"]);
-    (sim, sampler)
+    (sim, t.sampler.expect("a [sampler] table"))
 }
 
 fn calibration(label: &str, sim: &Simulator, sampler: &dyn PosteriorSampler) -> Calibration {
-    let sbc = Sbc::new(sim, sampler, SbcOptions { seed: SEED, draws: DRAWS }).unwrap();
-    let indices: Vec<u64> = (0..R).collect();
-    let reps = sbc.run(&indices, None, &|_| Ok(())).unwrap();
-    let failed: Vec<u64> = reps.iter().filter(|r| r.failure.is_some()).map(|r| r.index).collect();
-    assert!(failed.is_empty(), "{label}: the sampler failed on replicates {failed:?}");
-    let c = calibrate(sim.names(), &reps, DRAWS, BINS).unwrap();
-    println!("{label}: R = {}, L = {DRAWS}, B = {BINS}", c.replicates);
-    for p in &c.parameters {
-        println!(
-            "  {:<6} p = {:.4}  50% cover {:.3} ± {:.3}  90% cover {:.3} ± {:.3}  histogram {:?}",
-            p.name,
-            p.p_value.unwrap(),
-            p.coverage_50,
-            c.coverage_50_se,
-            p.coverage_90,
-            c.coverage_90_se,
-            p.histogram
-        );
-    }
+    let c = calibrate_sampler(sim, sampler, SbcOptions { seed: SEED, draws: DRAWS }, R, BINS)
+        .unwrap_or_else(|e| panic!("{label}: {e}"));
+    println!("{}", c.report(label));
     c
 }
 
 fn assert_calibrated(label: &str, c: &Calibration) {
-    for p in &c.parameters {
-        let pv = p.p_value.unwrap();
-        assert!(pv >= ALPHA, "{label}: `{}` ranks not uniform, p = {pv:.2e}: {:?}", p.name, p.histogram);
-        assert!(
-            (p.coverage_50 - 0.5).abs() <= 4.0 * c.coverage_50_se,
-            "{label}: `{}` 50% coverage {}",
-            p.name,
-            p.coverage_50
-        );
-        assert!(
-            (p.coverage_90 - 0.9).abs() <= 4.0 * c.coverage_90_se,
-            "{label}: `{}` 90% coverage {}",
-            p.name,
-            p.coverage_90
-        );
-    }
+    let failures = c.failures(ALPHA, 4.0);
+    assert!(failures.is_empty(), "{label}: {}", failures.join("; "));
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! Simulation-based calibration (`pisces::sbc`) of TMCMC under the new noise models of
+//! Simulation-based calibration (`pisces_harness::sbc`) of TMCMC under the new noise models of
 //! docs/likelihoods.md: Poisson counts with exposure, a line with Student-t errors (σ
 //! inferred), and a line with AR(1) errors (σ and φ inferred); and the negative control:
 //! data made with AR(1) errors (φ = 0.8) fitted as if the errors were independent (the same
@@ -10,12 +10,11 @@
 //! parameters here: ≤ 1 % for the file). The misspecified fit is far from calibrated (the
 //! line's coefficients are about 2× too certain under φ = 0.8, the regime where tests/sbc.rs's
 //! simulation gave power 1 at R = 200 for a 0.7× too narrow posterior). Seeds are fixed, so
-//! the outcome is deterministic. `cargo test --release --test sbc_noise -- --nocapture`
+//! the outcome is deterministic. `cargo test --release -p pisces-harness --test sbc_noise -- --nocapture`
 //! prints the tables.
 
-use pisces::cli::config::LoadedConfig;
-use pisces::sbc::{Calibration, Sbc, SbcOptions, Simulator, calibrate};
-use pisces_models as _;
+use pisces_harness::Tables;
+use pisces_harness::sbc::{Calibration, SbcOptions, Simulator, calibrate_sampler};
 use pisces_samplers::SamplerConfig;
 use std::path::Path;
 
@@ -43,42 +42,20 @@ fn line(dir: &Path, noise: &str, priors: &str) -> String {
 }
 
 fn load(dir: &Path, text: &str) -> (Simulator, Box<dyn SamplerConfig>) {
-    let path = dir.join("problem.toml");
-    std::fs::write(&path, text).unwrap();
-    let cfg = LoadedConfig::load(&path, &[]).unwrap();
-    let sampler: Box<dyn SamplerConfig> = cfg.section("sampler").unwrap().expect("a [sampler] table");
-    sampler.validate().unwrap();
-    (Simulator::from_config(&cfg.problem_config().unwrap(), &cfg.context()).unwrap(), sampler)
+    let t = Tables::from_toml("problem", text, dir, &[]);
+    (Simulator::from_config(&t.problem, &t.ctx).unwrap(), t.sampler.expect("a [sampler] table"))
 }
 
 fn calibration(label: &str, sim: &Simulator, sampler: &Box<dyn SamplerConfig>) -> Calibration {
-    let sbc = Sbc::new(sim, sampler, SbcOptions { seed: SEED, draws: DRAWS }).unwrap();
-    let indices: Vec<u64> = (0..R).collect();
-    let reps = sbc.run(&indices, None, &|_| Ok(())).unwrap();
-    let failed: Vec<u64> = reps.iter().filter(|r| r.failure.is_some()).map(|r| r.index).collect();
-    assert!(failed.is_empty(), "{label}: the sampler failed on replicates {failed:?}");
-    let c = calibrate(sim.names(), &reps, DRAWS, BINS).unwrap();
-    println!("{label}: R = {}, L = {DRAWS}, B = {BINS}", c.replicates);
-    for p in &c.parameters {
-        println!(
-            "  {:<10} p = {:.4}  50% cover {:.3}  90% cover {:.3}  histogram {:?}",
-            p.name,
-            p.p_value.unwrap(),
-            p.coverage_50,
-            p.coverage_90,
-            p.histogram
-        );
-    }
+    let c = calibrate_sampler(sim, sampler, SbcOptions { seed: SEED, draws: DRAWS }, R, BINS)
+        .unwrap_or_else(|e| panic!("{label}: {e}"));
+    println!("{}", c.report(label));
     c
 }
 
-/// Whether every parameter passes: ranks uniform at α and both coverages within 4 se.
-fn calibrated(c: &Calibration) -> bool {
-    c.parameters.iter().all(|p| {
-        p.p_value.unwrap() >= ALPHA
-            && (p.coverage_50 - 0.5).abs() <= 4.0 * c.coverage_50_se
-            && (p.coverage_90 - 0.9).abs() <= 4.0 * c.coverage_90_se
-    })
+/// Why the calibration fails: ranks not uniform at α, or a coverage more than 4 se off.
+fn failures(c: &Calibration) -> Vec<String> {
+    c.failures(ALPHA, 4.0)
 }
 
 #[test]
@@ -100,7 +77,7 @@ fn poisson_counts_are_calibrated() {
     );
     let (sim, sampler) = load(dir.path(), &text);
     let c = calibration("poisson", &sim, &sampler);
-    assert!(calibrated(&c), "poisson: not calibrated");
+    assert!(failures(&c).is_empty(), "poisson: {}", failures(&c).join("; "));
 }
 
 #[test]
@@ -114,7 +91,7 @@ fn student_t_line_is_calibrated() {
     let (sim, sampler) = load(dir.path(), &text);
     assert_eq!(sim.names(), ["a", "b", "sigma"]);
     let c = calibration("student-t", &sim, &sampler);
-    assert!(calibrated(&c), "student-t: not calibrated");
+    assert!(failures(&c).is_empty(), "student-t: {}", failures(&c).join("; "));
 }
 
 #[test]
@@ -128,7 +105,7 @@ fn ar1_line_is_calibrated() {
     let (sim, sampler) = load(dir.path(), &text);
     assert_eq!(sim.names(), ["a", "b", "sigma", "phi"]);
     let c = calibration("ar1", &sim, &sampler);
-    assert!(calibrated(&c), "ar1: not calibrated");
+    assert!(failures(&c).is_empty(), "ar1: {}", failures(&c).join("; "));
 }
 
 /// Data made with AR(1) errors (φ = 0.8) and fitted with φ = 0: the wrong noise model.
@@ -140,5 +117,5 @@ fn ignoring_the_correlation_is_caught() {
     let fit: Box<dyn pisces_core::NoiseConfig> = toml::from_str("type = \"ar1\"\nphi = 0.0").unwrap();
     let wrong = sim.fit_with(fit.as_ref(), &pisces_core::BuildContext::new(dir.path())).unwrap();
     let c = calibration("ar1 fitted as iid (negative control)", &wrong, &sampler);
-    assert!(!calibrated(&c), "the misspecified fit passed SBC");
+    assert!(!failures(&c).is_empty(), "the misspecified fit passed SBC");
 }
