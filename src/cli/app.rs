@@ -64,13 +64,18 @@ fn run() -> u8 {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // MPI only when a launcher started this process; started by hand, threads.
     #[cfg(feature = "mpi")]
-    let session = match super::mpi::Session::init() {
-        Ok(s) => s,
-        Err(e) => {
-            super::eprint_line(&format!("error: MPI: {e}"));
-            return 1;
+    let session = if pisces_mpi::LAUNCHER_VARIABLES.iter().any(|v| std::env::var_os(v).is_some()) {
+        match pisces_mpi::Session::init() {
+            Ok(s) => Some(s),
+            Err(e) => {
+                super::eprint_line(&format!("error: MPI: {e}"));
+                return 1;
+            }
         }
+    } else {
+        None
     };
     #[cfg(feature = "mpi")]
     if let Some(s) = session.as_ref().filter(|s| !s.is_root()) {
@@ -80,7 +85,8 @@ fn run() -> u8 {
         if let Ok(Some((n, _))) = super::pool_threads(flag, std::env::var("RAYON_NUM_THREADS").ok().as_deref()) {
             let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
         }
-        return super::mpi::serve(s);
+        pisces_mpi::serve(s, super::run::build_shipped);
+        return 0;
     }
     #[cfg(feature = "mpi")]
     let backend = super::run::Backend { mpi: session.as_ref() };

@@ -8,8 +8,6 @@ mod app;
 mod code;
 pub mod compare;
 pub mod config;
-#[cfg(feature = "mpi")]
-pub mod mpi;
 pub mod output;
 pub mod plot;
 pub mod progress;

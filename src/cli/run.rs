@@ -57,9 +57,37 @@ pub struct Args {
 #[derive(Default)]
 pub struct Backend<'a> {
     #[cfg(feature = "mpi")]
-    pub mpi: Option<&'a super::mpi::Session>,
+    pub mpi: Option<&'a pisces_mpi::Session>,
     #[cfg(not(feature = "mpi"))]
     pub _none: std::marker::PhantomData<&'a ()>,
+}
+
+/// What an MPI worker builds `pisces run`'s problem from: the configuration's name (for
+/// messages) and its text after `--set` overrides (JSON-encoded, as bytes for pisces-mpi).
+#[cfg(feature = "mpi")]
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Recipe {
+    file: PathBuf,
+    table: String,
+}
+
+#[cfg(feature = "mpi")]
+fn recipe(config: &LoadedConfig) -> anyhow::Result<Vec<u8>> {
+    let table = toml::to_string(&config.table).map_err(|e| anyhow::anyhow!("cannot encode the configuration: {e}"))?;
+    serde_json::to_vec(&Recipe { file: config.file.clone(), table })
+        .map_err(|e| anyhow::anyhow!("cannot encode the configuration: {e}"))
+}
+
+/// An MPI worker's problem builder: rank 0's [`recipe`] built as rank 0 built it, in `ctx`
+/// (which serves the files rank 0 read).
+#[cfg(feature = "mpi")]
+pub(super) fn build_shipped(recipe: &[u8], ctx: &pisces_core::BuildContext) -> Result<pisces_core::Posterior, String> {
+    let r: Recipe =
+        serde_json::from_slice(recipe).map_err(|e| format!("cannot read the shipped configuration: {e}"))?;
+    let table: toml::Table = r.table.parse().map_err(|e| format!("cannot read the shipped configuration: {e}"))?;
+    let cfg = LoadedConfig { file: r.file, table, base_dir: ctx.base_dir.clone() };
+    let problem = cfg.build_problem_in(ctx).map_err(|e| super::error_text(&e))?;
+    Ok(problem.posterior)
 }
 
 /// Everything checked before the run directory is touched.
@@ -469,13 +497,13 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     let mut traffic = None;
     #[cfg(feature = "mpi")]
     if let Some(s) = backend.mpi {
-        let (threads, t) = s
-            .attach(&p.config.file, &p.config.table, &p.context, &mut p.problem)
+        let attached = recipe(&p.config)
+            .and_then(|r| Ok(s.attach(&r, &p.context, &mut p.problem.posterior)?))
             .context("cannot start the MPI workers")?;
-        (worker_threads, traffic) = (threads, Some(t));
+        (worker_threads, traffic) = (attached.worker_threads, Some(attached.traffic));
         ranks = s.size();
         if ranks > 1 {
-            super::mpi::explain_termination(&format!(
+            pisces_mpi::explain_termination(&format!(
                 "pisces: terminated while running {dir}: an MPI rank died, or the job was cancelled or ran out of time. \
                  Every finished step is in {dir}/{CHECKPOINT_FILE}; continue with `pisces run {config} --out {dir} --resume` \
                  (under any number of ranks, or none).\n",
@@ -635,7 +663,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
                 t.set_failures(&failures);
                 #[cfg(feature = "mpi")]
                 {
-                    t.mpi = traffic.filter(|_| ranks > 1).map(|t| t.report());
+                    t.mpi = traffic.filter(|_| ranks > 1).map(|t| traffic_report(t.counts()));
                 }
             })
             .with_context(|| io_context(&timing.path))?;
@@ -645,6 +673,21 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
 
     super::print_out(&format!("{}run directory: {}\n", summary::table(&s), out.display()))?;
     Ok(())
+}
+
+/// pisces-mpi's counts as the `mpi` record of `timing.json` (which builds without MPI read).
+#[cfg(feature = "mpi")]
+fn traffic_report(c: pisces_mpi::TrafficCounts) -> crate::run_dir::timing::TrafficReport {
+    crate::run_dir::timing::TrafficReport {
+        messages_sent: c.messages_sent,
+        messages_received: c.messages_received,
+        bytes_sent: c.bytes_sent,
+        bytes_received: c.bytes_received,
+        remote_evaluations: c.remote_evaluations,
+        local_evaluations: c.local_evaluations,
+        busy_seconds: c.busy_seconds,
+        busy_us_per_remote_evaluation: c.busy_us_per_remote_evaluation,
+    }
 }
 
 /// The reproducible summary of a finished run.

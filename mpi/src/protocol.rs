@@ -14,18 +14,18 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Bumped whenever a message changes; ranks must run the same binary.
-pub const VERSION: u32 = 1;
+/// Bumped whenever a message changes; ranks must run the same binary. 2: the problem
+/// travels as the caller's recipe (was: configuration file and TOML).
+pub const VERSION: u32 = 2;
 const TAG: i32 = 77;
 
-/// The problem as rank 0 read it.
+/// The problem as rank 0 built it.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Shipment {
     pub protocol: u32,
-    /// The configuration file's name (for messages).
-    pub file: PathBuf,
-    /// The configuration after `--set` overrides, as TOML.
-    pub table: String,
+    /// What the workers' builder is given besides the files (the caller's bytes: for
+    /// `pisces run`, the configuration's name and its text after `--set` overrides).
+    pub recipe: Vec<u8>,
     /// Where relative paths resolve (rank 0's directory; on a worker only a key for `files`).
     pub base_dir: PathBuf,
     /// Every file the build read, by resolved path.

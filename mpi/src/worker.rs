@@ -1,9 +1,8 @@
-//! A worker rank: build the problem rank 0 ships, then evaluate the points it is sent on
-//! this rank's rayon threads until told to stop.
+//! A worker rank: build the problem rank 0 ships with the caller's builder, then evaluate
+//! the points it is sent on this rank's rayon threads until told to stop.
 
 use super::Session;
 use super::protocol::{self, Backoff, Ready, Shipment, ToRoot, ToWorker, VERSION};
-use crate::cli::config::LoadedConfig;
 use mpi::topology::{Communicator, SimpleCommunicator};
 use pisces_core::batch::{Outcome, evaluate};
 use pisces_core::layers::PanicSafe;
@@ -11,30 +10,38 @@ use pisces_core::{BuildContext, Posterior};
 use std::sync::Arc;
 use std::sync::mpsc;
 
-/// Build the shipped problem; the error says why not.
-fn build(s: Shipment) -> Result<Posterior, String> {
+/// Build the shipped problem with `builder` and check it is rank 0's; the error says why not.
+fn build<B>(s: Shipment, builder: &mut B) -> Result<Posterior, String>
+where
+    B: FnMut(&[u8], &BuildContext) -> Result<Posterior, String>,
+{
     if s.protocol != VERSION {
         return Err(format!(
             "rank 0 runs another pisces binary (protocol {}, this one {VERSION}); every rank must run the same binary",
             s.protocol
         ));
     }
-    let table: toml::Table = s.table.parse().map_err(|e| format!("cannot read the shipped configuration: {e}"))?;
-    let cfg = LoadedConfig { file: s.file, table, base_dir: s.base_dir.clone() };
     let ctx = BuildContext::with_files(s.base_dir, s.files.into_iter().collect());
-    let problem = cfg.build_problem_in(&ctx).map_err(|e| crate::cli::error_text(&e))?;
-    if problem.posterior.names() != s.names.as_slice() {
+    let posterior = builder(&s.recipe, &ctx)?;
+    if posterior.names() != s.names.as_slice() {
         return Err(format!(
             "built a problem with parameters ({}) where rank 0 has ({})",
-            problem.posterior.names().join(", "),
+            posterior.names().join(", "),
             s.names.join(", ")
         ));
     }
-    Ok(problem.posterior)
+    Ok(posterior)
 }
 
-/// The worker loop (every rank but 0); returns the exit code.
-pub fn serve(_session: &Session) -> u8 {
+/// The worker loop (every rank but 0), until rank 0's [`Session::finish`]. `builder` makes
+/// the posterior from rank 0's recipe ([`Session::attach`]) and a context that serves the
+/// files rank 0 read (paths resolved against rank 0's base directory); its error, or
+/// parameters other than rank 0's, fail rank 0's `attach` with this rank and host named.
+/// A message that breaks the protocol panics (the ranks run different programs).
+pub fn serve<B>(_session: &Session, mut builder: B)
+where
+    B: FnMut(&[u8], &BuildContext) -> Result<Posterior, String>,
+{
     let world = SimpleCommunicator::world();
     let root = world.process_at_rank(0);
     let (tx, rx) = mpsc::channel::<(u64, Outcome)>();
@@ -53,7 +60,7 @@ pub fn serve(_session: &Session) -> u8 {
                 ToWorker::Problem(s) => {
                     let host = mpi::environment::processor_name().unwrap_or_else(|_| "unknown".into());
                     let threads = rayon::current_num_threads();
-                    let error = match build(s) {
+                    let error = match build(s, &mut builder) {
                         Ok(p) => {
                             post = Some(Arc::new(p));
                             None
@@ -76,7 +83,7 @@ pub fn serve(_session: &Session) -> u8 {
                         });
                     }
                 }
-                ToWorker::Stop => return 0,
+                ToWorker::Stop => return,
             }
         }
         while let Ok(r) = rx.try_recv() {

@@ -15,8 +15,7 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
-/// What rank 0 spent on the workers (for `timing.json`): its cost per remote evaluation
-/// is `busy_seconds / remote_evaluations`.
+/// What rank 0 spent on the workers, counted as the run goes ([`Traffic::counts`] reads it).
 #[derive(Debug, Default)]
 pub struct Traffic {
     messages_sent: AtomicU64,
@@ -29,15 +28,29 @@ pub struct Traffic {
     busy_ns: AtomicU64,
 }
 
-/// [`Traffic`] as plain numbers: a field of the run directory's timing record.
-pub use crate::run_dir::timing::TrafficReport;
+/// [`Traffic`] as plain numbers (`pisces run` writes them to `timing.json` as its `mpi`
+/// record): rank 0's cost per remote evaluation is `busy_seconds / remote_evaluations`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrafficCounts {
+    pub messages_sent: u64,
+    pub messages_received: u64,
+    pub bytes_sent: u64,
+    pub bytes_received: u64,
+    pub remote_evaluations: u64,
+    pub local_evaluations: u64,
+    /// Seconds rank 0's main thread spent encoding, sending, receiving and decoding.
+    pub busy_seconds: f64,
+    /// `busy_seconds` per remote evaluation, in microseconds (0 without any).
+    pub busy_us_per_remote_evaluation: f64,
+}
 
 impl Traffic {
-    pub fn report(&self) -> TrafficReport {
+    /// The counts so far.
+    pub fn counts(&self) -> TrafficCounts {
         let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
         let busy = g(&self.busy_ns) as f64 * 1e-9;
         let remote = g(&self.remote_evaluations);
-        TrafficReport {
+        TrafficCounts {
             messages_sent: g(&self.messages_sent),
             messages_received: g(&self.messages_received),
             bytes_sent: g(&self.bytes_sent),
