@@ -238,3 +238,16 @@ pub fn explain_termination(message: &str) {
         libc::signal(libc::SIGINT, handler);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `pisces run` prints this after "cannot start the MPI workers: ".
+    #[test]
+    fn an_attach_error_names_every_failed_rank_and_host() {
+        let failure = |rank, host: &str, reason: &str| WorkerFailure { rank, host: host.into(), reason: reason.into() };
+        let e = AttachError { failures: vec![failure(1, "n1", "no libfoo.so"), failure(3, "n2", "other parameters")] };
+        assert_eq!(e.to_string(), "MPI rank 1 (host n1): no libfoo.so; MPI rank 3 (host n2): other parameters");
+    }
+}

@@ -134,3 +134,59 @@ impl Backoff {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A message crosses with every bit of its numbers, and a shipment keeps the caller's
+    /// recipe and files byte for byte.
+    #[test]
+    fn messages_round_trip() {
+        let tasks =
+            ToWorker::Tasks { what: Quantity::LnLikelihood, tasks: vec![(3, vec![0.1, -0.0, f64::MIN_POSITIVE])] };
+        match decode::<ToWorker>(&encode(&tasks), 0) {
+            ToWorker::Tasks { what: Quantity::LnLikelihood, tasks: t } => {
+                assert_eq!(t.len(), 1);
+                assert_eq!(t[0].0, 3);
+                let bits: Vec<u64> = t[0].1.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(bits, [0.1f64.to_bits(), (-0.0f64).to_bits(), f64::MIN_POSITIVE.to_bits()]);
+            }
+            other => panic!("{other:?}"),
+        }
+        let shipment = Shipment {
+            protocol: VERSION,
+            recipe: vec![0, 255, 7],
+            base_dir: "/data/run".into(),
+            files: vec![("/data/run/d.csv".into(), b"x,y\n1,2\n".to_vec())],
+            names: vec!["a".into(), "b".into()],
+        };
+        match decode::<ToWorker>(&encode(&ToWorker::Problem(shipment)), 0) {
+            ToWorker::Problem(s) => {
+                assert_eq!((s.protocol, s.recipe.as_slice()), (VERSION, &[0u8, 255, 7][..]));
+                assert_eq!(s.files, [(PathBuf::from("/data/run/d.csv"), b"x,y\n1,2\n".to_vec())]);
+                assert_eq!(s.names, ["a", "b"]);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// Bytes another binary sent are refused with the sender named, not misread.
+    #[test]
+    #[should_panic(expected = "MPI rank 4 sent a message this binary cannot read")]
+    fn a_message_from_another_binary_is_refused() {
+        decode::<ToRoot>(&[9, 9, 9], 4);
+    }
+
+    /// 20 yields, then sleeps of 20, 40, 80, 160 µs and 250 µs from then on.
+    #[test]
+    fn backoff_yields_then_sleeps_longer() {
+        let mut b = Backoff::default();
+        let waits: Vec<Option<Duration>> = (0..27).map(|_| b.next()).collect();
+        assert!(waits[..20].iter().all(Option::is_none));
+        let us: Vec<u128> = waits[20..].iter().map(|d| d.unwrap().as_micros()).collect();
+        assert_eq!(us, [20, 40, 80, 160, 250, 250, 250]);
+        b.reset();
+        assert_eq!(b.next(), None);
+    }
+}
