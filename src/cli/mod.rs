@@ -10,8 +10,6 @@ mod app;
 mod code;
 mod compare;
 mod config;
-#[cfg(feature = "mpi")]
-mod mpi;
 mod output;
 mod plot;
 mod progress;
