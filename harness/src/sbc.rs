@@ -550,7 +550,9 @@ impl Calibration {
                 }
                 Some(_) => {}
             }
-            for (cover, nominal, se) in [(p.coverage_50, 0.5, self.coverage_50_se), (p.coverage_90, 0.9, self.coverage_90_se)] {
+            for (cover, nominal, se) in
+                [(p.coverage_50, 0.5, self.coverage_50_se), (p.coverage_90, 0.9, self.coverage_90_se)]
+            {
                 // `!(.. <= ..)` so that a NaN coverage (no replicate ranked) fails too.
                 if !((cover - nominal).abs() <= k_se * se) {
                     out.push(format!(

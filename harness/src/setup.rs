@@ -105,7 +105,8 @@ impl Setup {
     }
 
     fn build(label: &str, text: &str, base_dir: &Path, overrides: &[&str], reference: Option<Reference>) -> Setup {
-        let Tables { table, problem_table, problem, sampler, ctx } = Tables::from_toml(label, text, base_dir, overrides);
+        let Tables { table, problem_table, problem, sampler, ctx } =
+            Tables::from_toml(label, text, base_dir, overrides);
         let sampler = sampler.unwrap_or_else(|| panic!("{label}: no [sampler] table"));
         let posterior =
             problem.build(&ctx).unwrap_or_else(|e| panic!("{label}: building the posterior: {e}")).posterior;

@@ -286,8 +286,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use crate::run_dir::summary::EvidenceEntry;
     use super::*;
+    use crate::run_dir::summary::EvidenceEntry;
 
     /// `1e308,1e308` summed to infinity, and every probability became 0.
     #[test]

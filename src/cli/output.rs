@@ -2,9 +2,7 @@
 //! and records are [`crate::run_dir`]'s (re-exported here for the subcommands).
 
 pub use crate::run_dir::samples::{fmt_f64, read_samples_csv, samples_csv};
-pub use crate::run_dir::{
-    CONFIG, LOCK, LockError, SAMPLES, SUMMARY, TIMING, json_text, lock_dir, sha256_hex,
-};
+pub use crate::run_dir::{CONFIG, LOCK, LockError, SAMPLES, SUMMARY, TIMING, json_text, lock_dir, sha256_hex};
 pub use pisces_core::file::write_atomic;
 use std::io;
 use std::path::{Path, PathBuf};

@@ -17,10 +17,10 @@
 use super::bad_input;
 use super::config::LoadedConfig;
 use super::output::{self, SAMPLES, SUMMARY};
-use crate::run_dir::summary::{Summary, fmt_g};
 use crate::plot::corner::{self, CornerData, CornerOptions};
 use crate::plot::stages::{self, StagePlot};
 use crate::run_dir::stages as run_stages;
+use crate::run_dir::summary::{Summary, fmt_g};
 use crate::run_dir::timing::Timing;
 use anyhow::Context as _;
 use pisces_core::{DataConfig, Dataset, NoiseConfig, NoiseParam, NoiseRole};

@@ -156,10 +156,16 @@ fn check_out_dir(args: &Args, p: &Prepared) -> anyhow::Result<()> {
     }
     let manifest_path = out.join(MANIFEST);
     if !manifest_path.exists() {
-        let other: Vec<&str> = [crate::run_dir::SUMMARY, crate::run_dir::CHECKPOINT_FILE, crate::run_dir::SAMPLES, REPLICATES, CALIBRATION]
-            .into_iter()
-            .filter(|f| out.join(f).exists())
-            .collect();
+        let other: Vec<&str> = [
+            crate::run_dir::SUMMARY,
+            crate::run_dir::CHECKPOINT_FILE,
+            crate::run_dir::SAMPLES,
+            REPLICATES,
+            CALIBRATION,
+        ]
+        .into_iter()
+        .filter(|f| out.join(f).exists())
+        .collect();
         if !other.is_empty() {
             return Err(bad_input(format!(
                 "--out {}: holds {} but no {MANIFEST}: not an SBC directory; use another --out",
@@ -328,7 +334,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         started_unix,
         out,
         // An unreadable record loses only the earlier invocations' times.
-        previous: if resuming { SbcTiming::read(out).ok().flatten().map_or_else(Vec::new, |t| t.invocations) } else { Vec::new() },
+        previous: if resuming {
+            SbcTiming::read(out).ok().flatten().map_or_else(Vec::new, |t| t.invocations)
+        } else {
+            Vec::new()
+        },
         state: Mutex::new((0, None)),
     };
     reporter.line(&format!(

@@ -289,7 +289,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         )));
     }
-    let dataset = synthesize(&args.config, &args.overrides.set, args.noise, args.seed, &args.noise_params, &description)?;
+    let dataset =
+        synthesize(&args.config, &args.overrides.set, args.noise, args.seed, &args.noise_params, &description)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty() && !stdout) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

@@ -64,8 +64,11 @@ pub fn read_samples_csv(path: &Path) -> Result<(Vec<String>, SampleSet), Samples
     let mut set = SampleSet::default();
     for (row, rec) in rdr.records().enumerate() {
         let rec = rec.map_err(|e| row_error(row, e.to_string()))?;
-        let vals: Vec<f64> =
-            rec.iter().map(|f| f.parse::<f64>()).collect::<Result<_, _>>().map_err(|e| row_error(row, e.to_string()))?;
+        let vals: Vec<f64> = rec
+            .iter()
+            .map(|f| f.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| row_error(row, e.to_string()))?;
         if vals.len() != n {
             return Err(row_error(row, format!("has {} fields, expected {n}", vals.len())));
         }
@@ -109,5 +112,4 @@ mod tests {
         assert_eq!(s2, set);
         std::fs::remove_dir_all(&dir).unwrap();
     }
-
 }

@@ -119,7 +119,11 @@ pub enum ReplicateError {
 
 /// The finished replicates among 0..r in DIR, each checked against its checksum and
 /// `fingerprint`, and how many of them are unchecked files of format 1.
-pub fn read_finished(dir: &Path, r: u64, fingerprint: &str) -> Result<(BTreeMap<u64, Replicate>, usize), ReplicateError> {
+pub fn read_finished(
+    dir: &Path,
+    r: u64,
+    fingerprint: &str,
+) -> Result<(BTreeMap<u64, Replicate>, usize), ReplicateError> {
     for name in [REPLICATES, PARTIAL] {
         if std::fs::symlink_metadata(dir.join(name)).is_ok_and(|m| m.file_type().is_symlink()) {
             return Err(ReplicateError::Link { dir: dir.to_path_buf(), name });

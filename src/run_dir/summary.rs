@@ -124,7 +124,11 @@ fn sorted_keys<T: Serialize, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok,
 impl Summary {
     /// The reproducible summary of a finished run (no data checksum, no evidence failures:
     /// the caller adds those it has).
-    pub fn of(result: &pisces_samplers::RunResult, seed: u64, log_evidence: BTreeMap<String, EvidenceEntry>) -> Summary {
+    pub fn of(
+        result: &pisces_samplers::RunResult,
+        seed: u64,
+        log_evidence: BTreeMap<String, EvidenceEntry>,
+    ) -> Summary {
         let cols = columns(&result.posterior.samples, result.names.len());
         Summary {
             format: FORMAT.to_string(),
