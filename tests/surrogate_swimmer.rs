@@ -26,8 +26,15 @@ fn example(name: &str) -> PathBuf {
 
 /// The posterior, sampler, β, data values and data file of `examples/surrogate/NAME.toml`.
 fn load(name: &str) -> (Posterior, Box<dyn SamplerConfig>, f64, Vec<f64>, PathBuf) {
+    load_with(name, &[])
+}
+
+/// [`load`] after `--set`-style overrides.
+fn load_with(name: &str, sets: &[&str]) -> (Posterior, Box<dyn SamplerConfig>, f64, Vec<f64>, PathBuf) {
     let path = example(name);
     let mut table = read_table(&path).unwrap();
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    pisces_core::config::apply_overrides(&mut table, &sets).unwrap();
     let sampler: Box<dyn SamplerConfig> = table.remove("sampler").unwrap().try_into().unwrap();
     let problem: ProblemConfig = toml::Value::Table(table).try_into().unwrap();
     let ctx = BuildContext::for_file(&path);
@@ -237,7 +244,19 @@ fn reference(
 }
 
 fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usize) {
-    let (post, sampler, beta, data, _) = load(name);
+    run_case_with(name, &[], prior, nodes, cells, None);
+}
+
+/// [`run_case`] with overrides, and at most `max_runs` exact runs if given.
+fn run_case_with(
+    name: &str,
+    sets: &[&str],
+    prior: &[(f64, f64)],
+    nodes: (usize, usize),
+    cells: usize,
+    max_runs: Option<u64>,
+) {
+    let (post, sampler, beta, data, _) = load_with(name, sets);
     let t = std::time::Instant::now();
     let reference = reference(&post, beta, &data, prior, nodes, cells);
     println!("{name}: reference in {:.1} s", t.elapsed().as_secs_f64());
@@ -265,6 +284,9 @@ fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usiz
     );
     report.assert_passed();
     assert!(cost.exact_runs * 10 <= paper, "{} exact runs > 10 % of {paper}", cost.exact_runs);
+    if let Some(max) = max_runs {
+        assert!(cost.exact_runs <= max, "{} exact runs > {max}", cost.exact_runs);
+    }
 }
 
 /// Reduced E1: α and s.
@@ -277,6 +299,21 @@ fn surrogate_reduced_e1_matches_quadrature() {
 #[test]
 fn surrogate_reduced_e2_matches_quadrature() {
     run_case("e2_reduced", &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120);
+}
+
+/// Reduced E1 and E2 with the sized correction: the same checks, and at most 120 exact runs
+/// for E1 (issue 26's goal for one swimmer; measured 58: 10 training, 48 correction) and 150
+/// for E2 (measured 137: 89 training, 48 correction; the goal of 120 needs training that
+/// stops sooner).
+#[test]
+fn sized_reduced_e1_matches_quadrature() {
+    run_case_with("e1_reduced", &["sampler.surrogate.correction=\"sized\""], &[(0.0, 2.0)], (17, 15), 400, Some(120));
+}
+
+#[test]
+fn sized_reduced_e2_matches_quadrature() {
+    let sized = ["sampler.surrogate.correction=\"sized\""];
+    run_case_with("e2_reduced", &sized, &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, Some(150));
 }
 
 /// Committed full-scale runs of docs/results.md (c) (T = 20, Δt = 1e-4, N = 2000) against

@@ -4,8 +4,8 @@
 use super::acquisition::Refined;
 use super::training::{Outputs, exact_runs, key, learn_from};
 use super::{
-    CORRECTION_STREAM, Correction, CorrectionSummary, MIN_CORRECTION_ESS, SurrogateStage, SurrogateState,
-    SurrogateTmcmc,
+    CORRECTION_STREAM, Correction, CorrectionMode, CorrectionSummary, MIN_CORRECTION_ESS, SurrogateStage,
+    SurrogateState, SurrogateTmcmc,
 };
 use crate::diagnostics::weight_stats;
 use crate::sampler::{LogEvidence, Progress, SampleSet, SamplerError};
@@ -90,57 +90,87 @@ impl SurrogateTmcmc {
     }
 
     /// The exact correction at the final samples, with the model parameters of its exact
-    /// runs and their outputs.
+    /// runs and their outputs. The samples are a random permutation's first ones: all
+    /// `correction_samples` at once (`fixed`), or batch after batch until [`precision`]
+    /// meets `correction_precision` (`sized`); a longer prefix extends a shorter one, and
+    /// each batch runs in ascending sample order.
     fn correct(
         &self,
         post: &Posterior,
         st: &SurrogateState,
         progress: &dyn Progress,
     ) -> (Correction, Vec<Vec<f64>>, Outputs) {
-        let n = st.tmcmc.samples.len();
-        let m = self.options.correction_samples.min(n);
+        let so = &self.options;
+        let samples = &st.tmcmc.samples;
+        let n = samples.len();
+        let max = so.correction_samples.min(n);
         let n_model = post.n_model();
         let mut rng = stream(self.tmcmc.options.seed, st.tmcmc.stage as u64 + 1, CORRECTION_STREAM);
-        // Partial Fisher–Yates: m indices without replacement.
-        let mut idx: Vec<u32> = (0..n as u32).collect();
-        for i in 0..m {
-            let j = i + (rng.random::<f64>() * (n - i) as f64) as usize;
-            idx.swap(i, j.min(n - 1));
-        }
-        let mut indices = idx[..m].to_vec();
-        indices.sort_unstable();
+        let order = permutation_prefix(n, max, &mut rng);
         let mut distinct: BTreeMap<Vec<u64>, usize> = BTreeMap::new();
         let mut runs: Vec<Vec<f64>> = Vec::new();
-        for &i in &indices {
-            let mp = &st.tmcmc.samples[i as usize][..n_model];
-            distinct.entry(key(mp)).or_insert_with(|| {
-                runs.push(mp.to_vec());
-                runs.len() - 1
-            });
-        }
-        progress.begin(
-            &format!("stage {}: exact correction, {} model runs", st.tmcmc.stage, runs.len()),
-            runs.len() as u64,
-        );
-        let outs = exact_runs(post, &runs, progress);
-        let mut ln_l = Vec::with_capacity(m);
-        let mut ln_w = Vec::with_capacity(m);
-        for &i in &indices {
-            let s = &st.tmcmc.samples[i as usize];
-            let r = distinct[&key(&s[..n_model])];
-            let exact = match &outs[r] {
-                Some(y) => post.ln_likelihood_given(y, &s[n_model..]),
-                None => f64::NEG_INFINITY,
+        let mut outs: Outputs = Vec::new();
+        // (sample index, exact ln L, ln w) of the samples taken so far, batch by batch.
+        let mut taken: Vec<(u32, f64, f64)> = Vec::new();
+        loop {
+            let next = match so.correction {
+                CorrectionMode::Fixed => max,
+                CorrectionMode::Sized if taken.is_empty() => so.correction_min.min(max),
+                CorrectionMode::Sized => (taken.len() + so.correction_batch).min(max),
             };
-            ln_l.push(exact);
-            let emu = st.tmcmc.ln_likelihood[i as usize];
-            ln_w.push(if exact == f64::NEG_INFINITY { exact } else { exact - emu });
+            let mut batch = order[taken.len()..next].to_vec();
+            batch.sort_unstable();
+            let first_new = runs.len();
+            for &i in &batch {
+                let mp = &samples[i as usize][..n_model];
+                distinct.entry(key(mp)).or_insert_with(|| {
+                    runs.push(mp.to_vec());
+                    runs.len() - 1
+                });
+            }
+            progress.begin(
+                &format!("stage {}: exact correction, {} model runs", st.tmcmc.stage, runs.len() - first_new),
+                (runs.len() - first_new) as u64,
+            );
+            outs.extend(exact_runs(post, &runs[first_new..], progress));
+            for &i in &batch {
+                let s = &samples[i as usize];
+                let exact = match &outs[distinct[&key(&s[..n_model])]] {
+                    Some(y) => post.ln_likelihood_given(y, &s[n_model..]),
+                    None => f64::NEG_INFINITY,
+                };
+                let emu = st.tmcmc.ln_likelihood[i as usize];
+                taken.push((i, exact, if exact == f64::NEG_INFINITY { exact } else { exact - emu }));
+            }
+            if so.correction == CorrectionMode::Fixed {
+                break;
+            }
+            let idx: Vec<u32> = taken.iter().map(|t| t.0).collect();
+            let ln_w: Vec<f64> = taken.iter().map(|t| t.2).collect();
+            let p = precision(samples, &idx, &ln_w);
+            let done = taken.len() >= max || (p.worst <= so.correction_precision && !p.negative_weights);
+            if !done {
+                progress.end(&format!(
+                    "stage {}: correction over {} samples: precision {:.3} ({}){}; {} more",
+                    st.tmcmc.stage,
+                    taken.len(),
+                    p.worst,
+                    p.what_for(post.names()),
+                    if p.negative_weights { ", weights not yet all positive" } else { "" },
+                    so.correction_batch.min(max - taken.len())
+                ));
+                continue;
+            }
+            break;
         }
+        taken.sort_unstable_by_key(|t| t.0);
+        let m = taken.len();
+        let ln_w: Vec<f64> = taken.iter().map(|t| t.2).collect();
         let ws = weight_stats(&ln_w);
         let se = if ws.cov.is_finite() { ws.cov / (m as f64).sqrt() } else { f64::INFINITY };
         let c = Correction {
-            indices,
-            ln_likelihood: ln_l,
+            indices: taken.iter().map(|t| t.0).collect(),
+            ln_likelihood: taken.iter().map(|t| t.1).collect(),
             ln_w,
             runs: runs.len(),
             ess: ws.ess,
@@ -158,8 +188,12 @@ impl SurrogateTmcmc {
         (c, runs, outs)
     }
 
-    /// The corrected posterior (the correction's samples resampled ∝ w, systematically, in
-    /// sample order) and evidence, with a warning if the correction rests on few samples.
+    /// The corrected posterior and evidence, with a warning if the correction rests on few
+    /// samples. `fixed`: the correction's samples resampled ∝ w (systematically, in sample
+    /// order). `sized`: every final sample resampled ∝ its difference-estimator weight
+    /// ([`difference_weights`]), so that the posterior's moments are the emulated ones plus
+    /// the correction the exact runs measured; where some weight is negative (the emulator
+    /// too far off for that many runs), the `fixed` posterior of the runs made, with a warning.
     pub(super) fn corrected(
         &self,
         st: &SurrogateState,
@@ -170,16 +204,49 @@ impl SurrogateTmcmc {
         let n = st.tmcmc.samples.len();
         let m = c.indices.len();
         let u: f64 = stream(self.tmcmc.options.seed, st.tmcmc.stage as u64 + 2, CORRECTION_STREAM).random();
-        let counts = systematic_counts(&c.ln_w, n, u);
+        let weighted = match self.options.correction {
+            CorrectionMode::Fixed => None,
+            CorrectionMode::Sized => {
+                let v = difference_weights(n, &c.indices, &c.ln_w);
+                if v.is_none() {
+                    warnings.push(format!(
+                        "the sized correction's weights were not all positive after {m} exact runs (the emulator is \
+                         off by more than those runs can correct): the posterior is the {m} exact samples resampled ∝ w"
+                    ));
+                }
+                v
+            }
+        };
         let mut set = SampleSet::default();
-        for (j, &k) in counts.iter().enumerate() {
-            let i = c.indices[j] as usize;
+        let mut push = |i: usize, k: usize, ln_l: f64| {
             for _ in 0..k {
                 set.samples.push(st.tmcmc.samples[i].clone());
-                set.ln_likelihood.push(c.ln_likelihood[j]);
+                set.ln_likelihood.push(ln_l);
                 set.ln_prior.push(st.tmcmc.ln_prior[i]);
             }
-        }
+        };
+        let distinct = match &weighted {
+            None => {
+                let counts = systematic_counts(&c.ln_w, n, u);
+                for (j, &k) in counts.iter().enumerate() {
+                    push(c.indices[j] as usize, k, c.ln_likelihood[j]);
+                }
+                counts.iter().filter(|k| **k > 0).count()
+            }
+            Some(v) => {
+                let ln_v: Vec<f64> = v.iter().map(|x| x.ln()).collect();
+                let counts = systematic_counts(&ln_v, n, u);
+                // A sample without an exact run keeps the emulator's ln L.
+                let mut exact: Vec<Option<f64>> = vec![None; n];
+                for (j, &i) in c.indices.iter().enumerate() {
+                    exact[i as usize] = Some(c.ln_likelihood[j]);
+                }
+                for (i, &k) in counts.iter().enumerate() {
+                    push(i, k, exact[i].unwrap_or(st.tmcmc.ln_likelihood[i]));
+                }
+                counts.iter().filter(|k| **k > 0).count()
+            }
+        };
         if c.ess / (m as f64) < self.options.min_correction_ess {
             warnings.push(format!(
                 "the exact correction's effective sample size is only {:.1} of {m} ({:.0} %) after {} refinements: \
@@ -193,6 +260,10 @@ impl SurrogateTmcmc {
             value: emu_ev.value + c.ln_mean_w,
             std_error: (emu_ev.std_error.powi(2) + c.std_error.powi(2)).sqrt(),
         };
+        let precision = match self.options.correction {
+            CorrectionMode::Fixed => None,
+            CorrectionMode::Sized => Some(precision(&st.tmcmc.samples, &c.indices, &c.ln_w).worst),
+        };
         let summary = CorrectionSummary {
             samples: m,
             model_runs: c.runs,
@@ -200,10 +271,129 @@ impl SurrogateTmcmc {
             ess_fraction: c.ess / m as f64,
             ln_mean_w: c.ln_mean_w,
             std_error: c.std_error,
-            distinct_in_posterior: counts.iter().filter(|k| **k > 0).count(),
+            distinct_in_posterior: distinct,
+            precision,
+            weighted_all: weighted.as_ref().map(|_| true).or(precision.map(|_| false)),
         };
         (set, ev, summary)
     }
+}
+
+/// The first `m` of a random permutation of 0..n (partial Fisher–Yates from `rng`): the
+/// first m' < m are the permutation prefix of m'.
+fn permutation_prefix(n: usize, m: usize, rng: &mut pisces_core::Stream) -> Vec<u32> {
+    let mut idx: Vec<u32> = (0..n as u32).collect();
+    for i in 0..m {
+        let j = i + (rng.random::<f64>() * (n - i) as f64) as usize;
+        idx.swap(i, j.min(n - 1));
+    }
+    idx.truncate(m);
+    idx
+}
+
+/// The weights w_j (relative to their mean, w̄ = 1) of the M run samples `taken` among N
+/// and r_j = w_j − 1; `None` if no weight is positive.
+fn relative_weights(ln_w: &[f64]) -> Option<Vec<f64>> {
+    let max = ln_w.iter().copied().filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return None;
+    }
+    let w: Vec<f64> = ln_w.iter().map(|l| (l - max).exp()).collect();
+    let mean = w.iter().sum::<f64>() / w.len() as f64;
+    Some(w.iter().map(|x| x / mean - 1.0).collect())
+}
+
+/// The difference estimator's weight of each of the N final samples, given the exact
+/// weights of the M samples `taken` (a uniform sample without replacement): v_i = 1 for a
+/// sample without a run, 1 + (N/M)·r_j for run sample j (r_j = w_j/w̄ − 1). Σ v_i g(θ_i)/N
+/// estimates the exact posterior's E[g]·(Z_emu/Z) unbiasedly for every g, with a variance
+/// that shrinks with the emulator's error r rather than with the posterior's spread.
+/// `None` when a weight would be negative (then it is no distribution).
+pub(super) fn difference_weights(n: usize, taken: &[u32], ln_w: &[f64]) -> Option<Vec<f64>> {
+    let r = relative_weights(ln_w)?;
+    let scale = n as f64 / taken.len() as f64;
+    let mut v = vec![1.0; n];
+    for (&i, rj) in taken.iter().zip(&r) {
+        v[i as usize] = 1.0 + scale * rj;
+    }
+    v.iter().all(|x| *x >= 0.0).then_some(v)
+}
+
+/// How well a sized correction knows its answer after the exact runs at M of the N final
+/// samples: the largest standard error of a correction term over the reported quantities.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Precision {
+    /// The largest standard error (means in sd units, sds relative, quantiles in
+    /// probability, ln Z in its units); ∞ without a positive weight.
+    pub worst: f64,
+    /// Which quantity: `None` for ln Z, else (parameter index, "mean" | "sd" | "5 % quantile" …).
+    pub what: Option<(usize, &'static str)>,
+    /// Whether some difference-estimator weight is negative.
+    pub negative_weights: bool,
+}
+
+impl Precision {
+    /// The quantity, named.
+    pub fn what_for(&self, names: &[String]) -> String {
+        match self.what {
+            None => "ln Z".into(),
+            Some((k, q)) => format!("{q} of `{}`", names.get(k).map_or("?", |s| s.as_str())),
+        }
+    }
+}
+
+/// The precision of the correction terms (the standard error of (1/M) Σ_j r_j g(θ_j), with
+/// the finite-population factor 1 − M/N, for g the centred parameter over its sd, its
+/// square, the indicator below each of the 5, 50 and 95 % quantiles, and 1 for ln Z). The
+/// parameters' means, sds and quantiles are the N emulated samples'.
+pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Precision {
+    let n = samples.len();
+    let m = taken.len();
+    let Some(r) = relative_weights(ln_w) else {
+        return Precision { worst: f64::INFINITY, what: None, negative_weights: true };
+    };
+    let negative_weights = r.iter().any(|rj| 1.0 + n as f64 / m as f64 * rj < 0.0);
+    let fpc = (1.0 - m as f64 / n as f64).max(0.0);
+    let se = |x: &mut dyn Iterator<Item = f64>| -> f64 {
+        if m < 2 {
+            return f64::INFINITY;
+        }
+        let xs: Vec<f64> = x.collect();
+        let mean = xs.iter().sum::<f64>() / m as f64;
+        let var = xs.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (m - 1) as f64;
+        (fpc * var / m as f64).sqrt()
+    };
+    let mut worst = se(&mut r.iter().copied());
+    let mut what = None;
+    let dim = samples.first().map_or(0, Vec::len);
+    for k in 0..dim {
+        let col: Vec<f64> = samples.iter().map(|s| s[k]).collect();
+        let mean = col.iter().sum::<f64>() / n as f64;
+        let sd = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0).max(1.0)).sqrt();
+        if !(sd > 0.0) {
+            continue;
+        }
+        let z = |j: usize| (samples[taken[j] as usize][k] - mean) / sd;
+        let mut sorted = col.clone();
+        sorted.sort_unstable_by(f64::total_cmp);
+        let mut terms: Vec<(&'static str, f64)> = vec![
+            ("mean", se(&mut (0..m).map(|j| r[j] * z(j)))),
+            ("sd", 0.5 * se(&mut (0..m).map(|j| r[j] * z(j) * z(j)))),
+        ];
+        for (label, p) in [("5 % quantile", 0.05), ("median", 0.5), ("95 % quantile", 0.95)] {
+            let q = sorted[((p * (n - 1) as f64).round() as usize).min(n - 1)];
+            let below = |j: usize| if samples[taken[j] as usize][k] <= q { 1.0 } else { 0.0 };
+            terms.push((label, se(&mut (0..m).map(|j| r[j] * below(j)))));
+        }
+        for (label, e) in terms {
+            // `!(e <= worst)` so that a NaN is the worst.
+            if !(e <= worst) {
+                worst = e;
+                what = Some((k, label));
+            }
+        }
+    }
+    Precision { worst, what, negative_weights }
 }
 
 /// Systematic resampling of `n` draws ∝ exp(ln_w); counts per index.
@@ -235,6 +425,90 @@ fn systematic_counts(ln_w: &[f64], n: usize, u: f64) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn difference_weights_add_the_measured_correction_to_every_sample() {
+        assert_eq!(difference_weights(4, &[1, 2], &[-3.0, -3.0]), Some(vec![1.0; 4]));
+        // w = (1.1, 0.9): r = ±0.1, N/M = 5: 1.5 and 0.5 at the run samples, 1 elsewhere.
+        let v = difference_weights(10, &[3, 7], &[1.1f64.ln(), 0.9f64.ln()]).unwrap();
+        let expect = [1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.5, 1.0, 1.0];
+        for (a, b) in v.iter().zip(expect) {
+            assert!((a - b).abs() < 1e-12, "{v:?}");
+        }
+        // w = (2, 1): r = ±1/3, 1 − 5/3 < 0: no distribution.
+        assert_eq!(difference_weights(10, &[3, 7], &[2f64.ln(), 0.0]), None);
+        assert_eq!(difference_weights(10, &[3, 7], &[f64::NEG_INFINITY; 2]), None);
+    }
+
+    /// A population of N = 400 "emulated" samples θ_i ~ N(0, 1) whose exact weights tilt
+    /// them, w = exp(0.02 θ) (an emulator slightly off): over 2000 random subsets of M = 40,
+    /// the difference estimator of the exact mean is unbiased within its Monte Carlo error
+    /// (4 se) and has a variance far below the self-normalised estimator over the subset
+    /// alone (the fixed correction's), which spreads with the posterior's sd.
+    #[test]
+    fn the_difference_estimator_is_unbiased_and_tighter_than_the_subset_alone() {
+        let mut rng = stream(7, 0, 0);
+        let (n, m, reps) = (400usize, 40usize, 2000usize);
+        let theta: Vec<f64> =
+            (0..n).map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)).collect();
+        let ln_w_all: Vec<f64> = theta.iter().map(|t| 0.02 * t).collect();
+        let w_all: Vec<f64> = ln_w_all.iter().map(|l| l.exp()).collect();
+        let exact = theta.iter().zip(&w_all).map(|(t, w)| t * w).sum::<f64>() / w_all.iter().sum::<f64>();
+        let (mut d, mut f) = (Vec::new(), Vec::new());
+        for _ in 0..reps {
+            let mut idx: Vec<u32> = (0..n as u32).collect();
+            for i in 0..m {
+                let j = i + (rng.random::<f64>() * (n - i) as f64) as usize;
+                idx.swap(i, j.min(n - 1));
+            }
+            let taken = &idx[..m];
+            let ln_w: Vec<f64> = taken.iter().map(|&i| ln_w_all[i as usize]).collect();
+            let v = difference_weights(n, taken, &ln_w).unwrap();
+            d.push(v.iter().zip(&theta).map(|(v, t)| v * t).sum::<f64>() / v.iter().sum::<f64>());
+            let ws: f64 = taken.iter().map(|&i| w_all[i as usize]).sum();
+            f.push(taken.iter().map(|&i| w_all[i as usize] * theta[i as usize]).sum::<f64>() / ws);
+        }
+        let stats = |x: &[f64]| {
+            let mean = x.iter().sum::<f64>() / x.len() as f64;
+            (mean, x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (x.len() - 1) as f64)
+        };
+        let ((dm, dv), (_, fv)) = (stats(&d), stats(&f));
+        assert!((dm - exact).abs() <= 4.0 * (dv / reps as f64).sqrt(), "bias: {dm} against {exact}, sd {}", dv.sqrt());
+        assert!(dv < 0.05 * fv, "difference estimator variance {dv:.2e}, subset alone {fv:.2e}");
+        // The precision measure sees the same: small, and nothing negative at this tilt.
+        let p = precision(
+            &theta.iter().map(|t| vec![*t]).collect::<Vec<_>>(),
+            &(0..m as u32).collect::<Vec<_>>(),
+            &ln_w_all[..m],
+        );
+        assert!(!p.negative_weights && p.worst > 0.0 && p.worst < 0.05, "{p:?}");
+    }
+
+    #[test]
+    fn precision_is_exact_without_an_emulator_error_and_shrinks_to_zero_at_every_sample() {
+        let samples: Vec<Vec<f64>> = (0..50).map(|i| vec![i as f64, (i * i % 7) as f64]).collect();
+        let p = precision(&samples, &(0..10).collect::<Vec<_>>(), &[0.25; 10]);
+        assert_eq!((p.worst, p.negative_weights), (0.0, false));
+        let ln_w: Vec<f64> = (0..50).map(|i| 0.01 * (i % 5) as f64).collect();
+        let some = precision(&samples, &(0..10).collect::<Vec<_>>(), &ln_w[..10]);
+        let more = precision(&samples, &(0..40).collect::<Vec<_>>(), &ln_w[..40]);
+        let all = precision(&samples, &(0..50).collect::<Vec<_>>(), &ln_w);
+        assert!(some.worst > more.worst && more.worst > 0.0, "{some:?} {more:?}");
+        assert_eq!(all.worst, 0.0, "every sample run: nothing left to estimate");
+        assert!(some.what_for(&["a".into(), "b".into()]).contains("of `"));
+        let dead = precision(&samples, &[0, 1], &[f64::NEG_INFINITY; 2]);
+        assert!(dead.worst.is_infinite() && dead.negative_weights);
+    }
+
+    #[test]
+    fn a_longer_permutation_prefix_extends_a_shorter_one() {
+        let a = permutation_prefix(100, 20, &mut stream(5, 1, CORRECTION_STREAM));
+        let b = permutation_prefix(100, 60, &mut stream(5, 1, CORRECTION_STREAM));
+        assert_eq!(a[..], b[..20]);
+        let mut all = permutation_prefix(100, 100, &mut stream(5, 1, CORRECTION_STREAM));
+        all.sort_unstable();
+        assert_eq!(all, (0..100).collect::<Vec<u32>>());
+    }
 
     #[test]
     fn systematic_resampling_keeps_proportions() {

@@ -28,6 +28,9 @@
 //!    their exact runs join the training set and the last stage is repeated on the better
 //!    emulator, at most `max_refinements` times; then a run whose correction still has
 //!    fewer than `MIN_CORRECTION_ESS` effective samples fails instead of answering.
+//!    With `correction = "sized"` the runs come in batches until the difference
+//!    estimator's correction of every reported quantity is known to `correction_precision`,
+//!    and the posterior is every final sample weighted by it (`correction.rs`).
 //!
 //! Random streams: as TMCMC's (the stages run TMCMC's `step` on the emulated target), plus
 //! `stream(seed, stage, CORRECTION_STREAM)` for choosing the correction samples and
@@ -46,7 +49,7 @@ mod records;
 mod stage;
 mod training;
 
-pub use options::SurrogateOptions;
+pub use options::{CorrectionMode, SurrogateOptions};
 pub use records::{Correction, CorrectionSummary, SurrogateDiagnostics, SurrogateStage, SurrogateState};
 
 use crate::sampler::{Progress, RunDiagnostics, RunResult, SampleSet, Sampler, SamplerError, StepRecord};

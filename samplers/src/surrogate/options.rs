@@ -19,8 +19,29 @@ pub struct SurrogateOptions {
     pub batch: usize,
     /// Most exact runs used for training over the whole run (design and refinements).
     pub max_training_runs: usize,
-    /// Final samples at which the model runs for the exact correction (at most N).
+    /// How many final samples the exact correction runs the model at: `fixed` (exactly
+    /// `correction_samples`) or `sized` (in batches until the reported quantities are
+    /// known to `correction_precision`; docs/surrogate.md). Written to the effective
+    /// configuration only when `sized`, so that earlier run directories keep their
+    /// fingerprint.
+    #[serde(skip_serializing_if = "CorrectionMode::is_fixed")]
+    pub correction: CorrectionMode,
+    /// Final samples at which the model runs for the exact correction (at most N): all of
+    /// them when `fixed`, the most when `sized`.
     pub correction_samples: usize,
+    /// `sized`: exact runs per batch (run in parallel; a multiple of the threads or ranks
+    /// keeps them busy, and the answer does not depend on it beyond which batch stops).
+    #[serde(skip_serializing_if = "is_default_batch")]
+    pub correction_batch: usize,
+    /// `sized`: the least final samples run, whatever the precision says (the precision's
+    /// own estimate needs a few dozen weights to be trusted).
+    #[serde(skip_serializing_if = "is_default_min")]
+    pub correction_min: usize,
+    /// `sized`: stop once the standard error of the correction of every reported quantity
+    /// is at most this: posterior means in units of their sd, sds relative, the 5/50/95 %
+    /// quantiles in probability, ln Z in its own units.
+    #[serde(skip_serializing_if = "is_default_precision")]
+    pub correction_precision: f64,
     /// Least effective sample size of the correction weights, as a fraction of
     /// `correction_samples`, accepted without refining the emulator.
     pub min_correction_ess: f64,
@@ -41,13 +62,49 @@ impl Default for SurrogateOptions {
             quantile: 0.95,
             batch: 8,
             max_training_runs: 1000,
+            correction: CorrectionMode::Fixed,
             correction_samples: 500,
+            correction_batch: DEFAULT_BATCH,
+            correction_min: DEFAULT_MIN,
+            correction_precision: DEFAULT_PRECISION,
             min_correction_ess: 0.8,
             max_refinements: 3,
             kernel: Kernel::Matern52,
             correct: true,
         }
     }
+}
+
+/// How many exact runs the correction makes (`surrogate.correction`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CorrectionMode {
+    /// Exactly `correction_samples`; the posterior is those samples resampled ∝ w.
+    #[default]
+    Fixed,
+    /// In batches until the precision target; the posterior is every final sample, weighted
+    /// by the difference estimator.
+    Sized,
+}
+
+impl CorrectionMode {
+    fn is_fixed(&self) -> bool {
+        *self == CorrectionMode::Fixed
+    }
+}
+
+const DEFAULT_BATCH: usize = 16;
+const DEFAULT_MIN: usize = 48;
+const DEFAULT_PRECISION: f64 = 0.02;
+
+fn is_default_batch(v: &usize) -> bool {
+    *v == DEFAULT_BATCH
+}
+fn is_default_min(v: &usize) -> bool {
+    *v == DEFAULT_MIN
+}
+fn is_default_precision(v: &f64) -> bool {
+    *v == DEFAULT_PRECISION
 }
 
 impl SurrogateOptions {
@@ -75,6 +132,27 @@ impl SurrogateOptions {
         if self.correction_samples < 2 {
             return Err(SamplerError::options(f("correction_samples"), "must be at least 2"));
         }
+        if self.correction_batch < 1 {
+            return Err(SamplerError::options(f("correction_batch"), "must be at least 1"));
+        }
+        if self.correction_min < 2 {
+            return Err(SamplerError::options(f("correction_min"), "must be at least 2"));
+        }
+        if self.correction == CorrectionMode::Sized && self.correction_min > self.correction_samples {
+            return Err(SamplerError::options(
+                f("correction_min"),
+                format!(
+                    "must be at most `correction_samples` = {} (the most a sized correction runs), got {}",
+                    self.correction_samples, self.correction_min
+                ),
+            ));
+        }
+        if !(self.correction_precision.is_finite() && self.correction_precision > 0.0) {
+            return Err(SamplerError::options(
+                f("correction_precision"),
+                format!("must be finite and > 0, got {}", self.correction_precision),
+            ));
+        }
         if !(self.min_correction_ess > 0.0 && self.min_correction_ess <= 1.0) {
             return Err(SamplerError::options(
                 f("min_correction_ess"),
@@ -96,5 +174,20 @@ mod tests {
         let e = SurrogateOptions { min_correction_ess: 1.5, ..Default::default() }.validate().unwrap_err();
         assert!(e.to_string().contains("surrogate.min_correction_ess"), "{e}");
         assert!(SurrogateOptions::default().validate().is_ok());
+        let sized = SurrogateOptions { correction: CorrectionMode::Sized, correction_min: 600, ..Default::default() };
+        assert!(sized.validate().unwrap_err().to_string().contains("surrogate.correction_min"));
+        let e = SurrogateOptions { correction_precision: f64::NAN, ..Default::default() }.validate().unwrap_err();
+        assert!(e.to_string().contains("surrogate.correction_precision"), "{e}");
+    }
+
+    /// At their defaults the new options are not written, so that an effective
+    /// configuration written before them reads and writes the same text (fingerprints).
+    #[test]
+    fn default_correction_options_are_not_written() {
+        let text = toml::to_string(&SurrogateOptions::default()).unwrap();
+        assert!(!text.contains("correction =") && !text.contains("correction_batch"), "{text}");
+        assert!(!text.contains("correction_min") && !text.contains("correction_precision"), "{text}");
+        let sized = SurrogateOptions { correction: CorrectionMode::Sized, ..Default::default() };
+        assert!(toml::to_string(&sized).unwrap().contains("correction = \"sized\""));
     }
 }

@@ -157,6 +157,15 @@ pub struct CorrectionSummary {
     pub std_error: f64,
     /// Distinct samples in the corrected posterior.
     pub distinct_in_posterior: usize,
+    /// A sized correction: the largest standard error of a reported quantity's correction
+    /// term at the end (`correction_precision` is its target); absent for a fixed one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub precision: Option<f64>,
+    /// A sized correction: whether the posterior is every final sample weighted by the
+    /// difference estimator (`false`: its weights were not all positive, and it is the
+    /// exact samples resampled ∝ w); absent for a fixed one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weighted_all: Option<bool>,
 }
 
 /// The exact correction moves no sample and its ln S is ln mean w, not a stage's: it

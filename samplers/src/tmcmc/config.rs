@@ -48,9 +48,13 @@ impl SamplerConfig for TmcmcOptions {
         }
     }
     /// The samples, or the surrogate's `correction_samples` (its N final samples are
-    /// resampled copies of those).
+    /// resampled copies of those); for a sized correction `correction_min`, the fewest
+    /// distinct samples it can end with (where it falls back to the runs it made).
     fn distinct_draws(&self) -> usize {
         match &self.surrogate {
+            Some(s) if s.correct && s.correction == crate::surrogate::CorrectionMode::Sized => {
+                s.correction_min.min(self.samples)
+            }
             Some(s) if s.correct => s.correction_samples.min(self.samples),
             _ => self.samples,
         }
