@@ -358,10 +358,14 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
             diagnostics: summary.diagnostics.clone(),
             counts: summary.evaluations,
         };
-        // A surrogate run's samples are drawn from its distinct corrected samples; any other
-        // run's error is estimated as the harness does for its sampler.
+        // A surrogate run's samples are drawn from its distinct corrected samples, unless its
+        // sized correction weighted every final sample (TMCMC's samples, in their order);
+        // any other run's error is estimated as the harness does for its sampler.
         let base = match summary.diagnostics.detail::<SurrogateDiagnostics>() {
-            Ok(d) if summary.sampler == "tmcmc_surrogate" => {
+            Ok(d)
+                if summary.sampler == "tmcmc_surrogate"
+                    && d.correction.as_ref().and_then(|c| c.weighted_all) != Some(true) =>
+            {
                 let distinct = d.correction.as_ref().expect("an exact correction").distinct_in_posterior;
                 Tolerances::new(EssMethod::Inflation(n as f64 / distinct as f64))
             }
@@ -383,8 +387,9 @@ fn committed_runs_match(name: &str, prior: &[(f64, f64)], nodes: (usize, usize),
 }
 
 /// Full-scale E1 1 %: the current default kernel (`results/lookahead_check/e1_01`), the one
-/// before the look-ahead proposals (`results/adaptive/e1_01`), the SMC-style setting and
-/// plain TMCMC without the surrogate (`results/plain/e1_01`: paper kernel, N = 500) pass;
+/// before the look-ahead proposals (`results/adaptive/e1_01`), the SMC-style setting,
+/// plain TMCMC without the surrogate (`results/plain/e1_01`: paper kernel, N = 500) and the
+/// sized correction (`results/sized/e1_01`: 58 exact runs) pass;
 /// the surrogate run with the paper's kernel (`results/paper_kernel/e1_01`, ln Z 1.5 low) fails.
 #[test]
 #[ignore = "exact runs at T = 20: about 3 min; docs/results.md (c)"]
@@ -393,7 +398,13 @@ fn committed_e1_01_runs_match_quadrature() {
         "e1_01",
         &[(0.0, 2.0)],
         (17, 15),
-        &["results/lookahead_check/e1_01", "results/adaptive/e1_01", "results/smc_style/e1_01", "results/plain/e1_01"],
+        &[
+            "results/lookahead_check/e1_01",
+            "results/adaptive/e1_01",
+            "results/smc_style/e1_01",
+            "results/plain/e1_01",
+            "results/sized/e1_01",
+        ],
         &["results/paper_kernel/e1_01"],
     );
 }
