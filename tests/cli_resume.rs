@@ -320,7 +320,8 @@ fn a_committed_version_one_run_directory_resumes() {
     for sub in ["", "stages"] {
         for e in std::fs::read_dir(committed.join(sub)).unwrap() {
             let p = e.unwrap().path();
-            if p.is_file() {
+            // The lock is never committed; one left by a local run is rewritten by the next.
+            if p.is_file() && p.file_name() != Some(std::ffi::OsStr::new(".pisces.lock")) {
                 let rel = Path::new(sub).join(p.file_name().unwrap());
                 std::fs::copy(&p, run.join(&rel)).unwrap();
                 files.push(rel);

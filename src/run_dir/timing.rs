@@ -154,25 +154,17 @@ impl Timing {
 
     /// The JSON text of the record, as written: pretty, with a final newline.
     pub fn to_json(&self) -> String {
-        serde_json::to_string_pretty(self).expect("JSON of plain data") + "\n"
+        super::json_text(self)
     }
 
     /// `dir`'s record; `Ok(None)` when there is none.
     pub fn read(dir: &Path) -> Result<Option<Timing>, TimingError> {
-        let path = dir.join(super::TIMING);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(source) => return Err(TimingError::Io { path, source }),
-        };
-        Timing::from_json(&text).map(Some).map_err(|source| TimingError::Json { path, source })
+        read_record(dir)
     }
 
     /// Write the record to `dir` atomically.
     pub fn write(&self, dir: &Path) -> Result<(), TimingError> {
-        let path = dir.join(super::TIMING);
-        pisces_core::file::write_atomic(&path, self.to_json().as_bytes())
-            .map_err(|source| TimingError::Io { path, source })
+        write_record(dir, self)
     }
 }
 
@@ -211,21 +203,31 @@ impl SbcTiming {
 
     /// `dir`'s record; `Ok(None)` when there is none.
     pub fn read(dir: &Path) -> Result<Option<SbcTiming>, TimingError> {
-        let path = dir.join(super::TIMING);
-        let text = match std::fs::read_to_string(&path) {
-            Ok(t) => t,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(source) => return Err(TimingError::Io { path, source }),
-        };
-        serde_json::from_str(&text).map(Some).map_err(|source| TimingError::Json { path, source })
+        read_record(dir)
     }
 
     /// Write the record to `dir` atomically.
     pub fn write(&self, dir: &Path) -> Result<(), TimingError> {
-        let path = dir.join(super::TIMING);
-        pisces_core::file::write_atomic(&path, super::json_text(self).as_bytes())
-            .map_err(|source| TimingError::Io { path, source })
+        write_record(dir, self)
     }
+}
+
+/// `dir/timing.json` as a `T`; `Ok(None)` when there is none.
+fn read_record<T: serde::de::DeserializeOwned>(dir: &Path) -> Result<Option<T>, TimingError> {
+    let path = dir.join(super::TIMING);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(TimingError::Io { path, source }),
+    };
+    serde_json::from_str(&text).map(Some).map_err(|source| TimingError::Json { path, source })
+}
+
+/// Write `record` to `dir/timing.json` atomically, as [`super::json_text`].
+fn write_record<T: Serialize>(dir: &Path, record: &T) -> Result<(), TimingError> {
+    let path = dir.join(super::TIMING);
+    pisces_core::file::write_atomic(&path, super::json_text(record).as_bytes())
+        .map_err(|source| TimingError::Io { path, source })
 }
 
 #[cfg(test)]
