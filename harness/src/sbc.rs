@@ -553,8 +553,9 @@ impl Calibration {
             for (cover, nominal, se) in
                 [(p.coverage_50, 0.5, self.coverage_50_se), (p.coverage_90, 0.9, self.coverage_90_se)]
             {
-                // `!(.. <= ..)` so that a NaN coverage (no replicate ranked) fails too.
-                if !((cover - nominal).abs() <= k_se * se) {
+                // A NaN coverage (no replicate ranked) fails too.
+                let off = (cover - nominal).abs();
+                if off.is_nan() || off > k_se * se {
                     out.push(format!(
                         "`{}`: {:.0} % coverage {cover:.3}, more than {k_se} se ({se:.3}) from {nominal}",
                         p.name,

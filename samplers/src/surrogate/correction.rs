@@ -386,8 +386,8 @@ pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Pr
             terms.push((label, se(&mut (0..m).map(|j| r[j] * below(j)))));
         }
         for (label, e) in terms {
-            // `!(e <= worst)` so that a NaN is the worst.
-            if !(e <= worst) {
+            // A NaN is the worst.
+            if e.is_nan() || e > worst {
                 worst = e;
                 what = Some((k, label));
             }
