@@ -148,20 +148,18 @@ impl SurrogateTmcmc {
             let idx: Vec<u32> = taken.iter().map(|t| t.0).collect();
             let ln_w: Vec<f64> = taken.iter().map(|t| t.2).collect();
             let p = precision(samples, &idx, &ln_w);
-            let done = taken.len() >= max || (p.worst <= so.correction_precision && !p.negative_weights);
-            if !done {
-                progress.end(&format!(
-                    "stage {}: correction over {} samples: precision {:.3} ({}){}; {} more",
-                    st.tmcmc.stage,
-                    taken.len(),
-                    p.worst,
-                    p.what_for(post.names()),
-                    if p.negative_weights { ", weights not yet all positive" } else { "" },
-                    so.correction_batch.min(max - taken.len())
-                ));
-                continue;
+            if taken.len() >= max || (p.worst <= so.correction_precision && !p.negative_weights) {
+                break;
             }
-            break;
+            progress.end(&format!(
+                "stage {}: correction over {} samples: precision {:.3} ({}){}; {} more",
+                st.tmcmc.stage,
+                taken.len(),
+                p.worst,
+                p.what_for(post.names()),
+                if p.negative_weights { ", weights not yet all positive" } else { "" },
+                so.correction_batch.min(max - taken.len())
+            ));
         }
         taken.sort_unstable_by_key(|t| t.0);
         let m = taken.len();
@@ -273,7 +271,7 @@ impl SurrogateTmcmc {
             std_error: c.std_error,
             distinct_in_posterior: distinct,
             precision,
-            weighted_all: weighted.as_ref().map(|_| true).or(precision.map(|_| false)),
+            weighted_all: precision.map(|_| weighted.is_some()),
         };
         (set, ev, summary)
     }
