@@ -26,7 +26,6 @@ fn surrogate_run_reports_its_cost_and_is_reproducible() {
     assert!(out.contains("log-evidence (tmcmc_surrogate)"), "{out}");
     assert!(out.contains("exact model runs: ") && out.contains("plain TMCMC with the same N and stages: "), "{out}");
     let err = stderr(&o1);
-    assert!(err.contains("correction over 200 samples"), "{err}");
     let s = read_json(&d.join("t1/summary.json"));
     assert_eq!(s["sampler"], "tmcmc_surrogate");
     let exact = s["cost"]["exact_runs"].as_u64().unwrap();
@@ -36,7 +35,13 @@ fn surrogate_run_reports_its_cost_and_is_reproducible() {
     let steps = s["steps"].as_array().unwrap();
     assert_eq!(steps.last().unwrap()["kind"], "correction");
     assert!(steps.iter().all(|st| st["error_bound"].is_number() && st["training_runs"].is_number()));
-    assert!(s["diagnostics"]["correction"]["ess"].as_f64().unwrap() > 150.0);
+    // The default, sized correction: at least 48 runs, at most the 200 allowed, all but the
+    // emulator's error in the weights (ESS near the runs made), and every final sample kept.
+    let c = &s["diagnostics"]["correction"];
+    let m = c["samples"].as_u64().unwrap();
+    assert!((48..=200).contains(&m), "{c}");
+    assert!(c["ess_fraction"].as_f64().unwrap() > 0.9 && c["weighted_all"] == true, "{c}");
+    assert!(err.contains(&format!("correction over {m} samples ({m} runs)")), "{err}");
 
     let o2 = run_in(d, &args(&["run", "line.toml", "--out", "t2", "--threads", "2"]));
     assert_ok(&o2);

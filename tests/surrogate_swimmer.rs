@@ -243,11 +243,8 @@ fn reference(
     r
 }
 
-fn run_case(name: &str, prior: &[(f64, f64)], nodes: (usize, usize), cells: usize) {
-    run_case_with(name, &[], prior, nodes, cells, None);
-}
-
-/// [`run_case`] with overrides, and at most `max_runs` exact runs if given.
+/// Run configuration `name` with overrides against its quadrature reference, and at most
+/// `max_runs` exact runs if given.
 fn run_case_with(
     name: &str,
     sets: &[&str],
@@ -289,32 +286,32 @@ fn run_case_with(
     }
 }
 
-/// Reduced E1: α and s.
+/// Reduced E1 (α and s) with the default, sized correction: at most 120 exact runs (issue
+/// 26's goal for one swimmer; measured 58: 10 training, 48 correction).
 #[test]
 fn surrogate_reduced_e1_matches_quadrature() {
-    run_case("e1_reduced", &[(0.0, 2.0)], (17, 15), 400);
+    run_case_with("e1_reduced", &[], &[(0.0, 2.0)], (17, 15), 400, Some(120));
 }
 
-/// Reduced E2: α, K_C and s.
+/// Reduced E2 (α, K_C and s): at most 150 exact runs (measured 137: 89 training, 48
+/// correction; the goal of 120 needs training that stops sooner).
 #[test]
 fn surrogate_reduced_e2_matches_quadrature() {
-    run_case("e2_reduced", &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120);
+    run_case_with("e2_reduced", &[], &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, Some(150));
 }
 
-/// Reduced E1 and E2 with the sized correction: the same checks, and at most 120 exact runs
-/// for E1 (issue 26's goal for one swimmer; measured 58: 10 training, 48 correction) and 150
-/// for E2 (measured 137: 89 training, 48 correction; the goal of 120 needs training that
-/// stops sooner).
+/// The same with the fixed correction (500 exact runs), as every run before 2026-12-24.
 #[test]
-fn sized_reduced_e1_matches_quadrature() {
-    run_case_with("e1_reduced", &["sampler.surrogate.correction=\"sized\""], &[(0.0, 2.0)], (17, 15), 400, Some(120));
+fn fixed_reduced_e1_matches_quadrature() {
+    run_case_with("e1_reduced", &[FIXED], &[(0.0, 2.0)], (17, 15), 400, None);
 }
 
 #[test]
-fn sized_reduced_e2_matches_quadrature() {
-    let sized = ["sampler.surrogate.correction=\"sized\""];
-    run_case_with("e2_reduced", &sized, &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, Some(150));
+fn fixed_reduced_e2_matches_quadrature() {
+    run_case_with("e2_reduced", &[FIXED], &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, None);
 }
+
+const FIXED: &str = "sampler.surrogate.correction=\"fixed\"";
 
 /// Committed full-scale runs of docs/results.md (c) (T = 20, Δt = 1e-4, N = 2000) against
 /// the same quadrature reference, built here from exact runs of their configuration (about

@@ -73,7 +73,9 @@ fn metropolis_is_calibrated() {
 
 #[test]
 fn surrogate_tmcmc_is_calibrated() {
-    let (sim, sampler) = problem(&["sampler.surrogate.tolerance=0.1"]);
+    // The sized correction (the default) ends with at least `correction_min` distinct
+    // samples, which must cover the L = 99 draws.
+    let (sim, sampler) = problem(&["sampler.surrogate.tolerance=0.1", "sampler.surrogate.correction_min=100"]);
     assert_calibrated("surrogate", &calibration("surrogate", &sim, &sampler));
 }
 

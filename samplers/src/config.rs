@@ -99,8 +99,14 @@ mod tests {
         let text = toml::to_string(&c).unwrap();
         let o: TmcmcOptions = toml::from_str(&text.replace("type = \"tmcmc\"\n", "")).unwrap();
         assert_eq!((o.samples, o.max_chain_length, o.target_cov, o.scale), (500, Some(1), 1.0, 0.2));
+        // A sized correction (the default) can end with `correction_min` distinct samples, a
+        // fixed one with `correction_samples`.
         let s = parse("type = \"tmcmc\"\nsamples = 500\n[surrogate]\ncorrection_samples = 300\n").unwrap();
-        assert_eq!((s.name(), s.distinct_draws()), ("tmcmc_surrogate", 300));
+        assert_eq!((s.name(), s.distinct_draws()), ("tmcmc_surrogate", 48));
+        let s =
+            parse("type = \"tmcmc\"\nsamples = 500\n[surrogate]\ncorrection_samples = 300\ncorrection = \"fixed\"\n")
+                .unwrap();
+        assert_eq!(s.distinct_draws(), 300);
         let mut m = parse("type = \"metropolis\"\nchains = 3\niterations = 100\nthin = 2\n").unwrap();
         assert_eq!(m.name(), "metropolis");
         m.set_seed(99);

@@ -217,6 +217,32 @@ impl LoadedConfig {
              # relative paths are resolved against, relative to this file.\n\n{body}"
         )
     }
+
+    /// The text a run's fingerprint is taken over: [`text_for`](Self::text_for)'s, less the
+    /// `[sampler.surrogate]` settings config.toml did not carry before `sized` became the
+    /// default correction (2026-12-24) at the values they then had, so that every run
+    /// directory made before keeps its fingerprint and resumes. Only those exact values are
+    /// left out, so the fingerprint still tells every setting apart.
+    pub fn fingerprint_text(&self, dir: &Path, extra: &[(&str, toml::Value)]) -> String {
+        fn unwritten_before(key: &str, value: &toml::Value) -> bool {
+            match key {
+                "correction" => value.as_str() == Some("fixed"),
+                "correction_batch" => value.as_integer() == Some(16),
+                "correction_min" => value.as_integer() == Some(48),
+                "correction_precision" => value.as_float() == Some(0.02),
+                _ => false,
+            }
+        }
+        let mut extra = extra.to_vec();
+        for (key, value) in extra.iter_mut() {
+            if *key == "sampler"
+                && let Some(surrogate) = value.get_mut("surrogate").and_then(toml::Value::as_table_mut)
+            {
+                surrogate.retain(|k, v| !unwritten_before(k, v));
+            }
+        }
+        self.text_for(dir, &extra)
+    }
 }
 
 /// The key of `table` a deserialization error is about. First the parser's span (exact for
@@ -279,6 +305,38 @@ mod tests {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
         p
+    }
+
+    /// config.toml states every correction setting; the fingerprint leaves out exactly the
+    /// values that config.toml did not carry before 2026-12-24 (a fixed correction at the
+    /// then defaults), so older run directories resume, and nothing else.
+    #[test]
+    fn the_fingerprint_text_leaves_out_only_what_older_runs_did_not_write() {
+        use pisces_samplers::surrogate::{CorrectionMode, SurrogateOptions};
+        let dir = std::env::temp_dir().join(format!("pisces-cfg-fp-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = write(&dir, "a.toml", "[model]\ntype = \"x\"\n");
+        let c = LoadedConfig::load(&p, &[]).unwrap();
+        let texts = |options: SurrogateOptions| {
+            let mut sampler = toml::Table::new();
+            sampler.insert("surrogate".into(), toml::Value::try_from(&options).unwrap());
+            let extra = [("sampler", toml::Value::Table(sampler))];
+            (c.text_for(&dir, &extra), c.fingerprint_text(&dir, &extra))
+        };
+        let (written, fingerprinted) =
+            texts(SurrogateOptions { correction: CorrectionMode::Fixed, ..Default::default() });
+        for line in
+            ["correction = \"fixed\"", "correction_batch = 16", "correction_min = 48", "correction_precision = 0.02"]
+        {
+            assert!(written.contains(line), "{written}");
+            assert!(!fingerprinted.contains(line), "{fingerprinted}");
+        }
+        assert!(fingerprinted.contains("correction_samples = 500"), "{fingerprinted}");
+        let (written, fingerprinted) = texts(SurrogateOptions::default());
+        assert!(written.contains("correction = \"sized\"") && fingerprinted.contains("correction = \"sized\""));
+        let (_, fingerprinted) = texts(SurrogateOptions { correction_batch: 32, ..Default::default() });
+        assert!(fingerprinted.contains("correction_batch = 32"), "{fingerprinted}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -159,6 +159,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     }
     cfg.table.remove("sampler");
     let config_text = cfg.text_for(&out, &extra);
+    let fingerprint_text = cfg.fingerprint_text(&out, &extra);
 
     let data_bytes = match &problem.data_file {
         Some(f) => pisces_core::config::read_input(f)
@@ -166,8 +167,9 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
         None => Vec::new(),
     };
     // The code a plug-in or program model runs is recorded in the text, hence fingerprinted.
-    let config_text = config_text + &super::code::record(code.as_ref(), &out, args.resume)?;
-    let fingerprint = pisces_core::config::fingerprint(&[config_text.as_bytes(), &data_bytes]);
+    let code_text = super::code::record(code.as_ref(), &out, args.resume)?;
+    let fingerprint = pisces_core::config::fingerprint(&[(fingerprint_text + &code_text).as_bytes(), &data_bytes]);
+    let config_text = config_text + &code_text;
     let checkpoint = Checkpointing { dir: out.clone(), fingerprint, resume: args.resume };
 
     let data_fingerprint = problem.data_file.as_ref().map(|_| output::sha256_hex(&data_bytes));

@@ -119,7 +119,9 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     };
     let sampler_value = toml::Value::try_from(&sampler).context("cannot write the [sampler] table")?;
     cfg.table.remove("sampler");
-    let config_text = cfg.text_for(&out, &[("sampler", sampler_value)]);
+    let extra = [("sampler", sampler_value)];
+    let config_text = cfg.text_for(&out, &extra);
+    let fingerprint_text = cfg.fingerprint_text(&out, &extra);
     let data_bytes = match &problem.data_file {
         Some(f) => pisces_core::config::read_input(f)
             .map_err(|e| bad_input(format!("{}: cannot read data file {}: {e}", file.display(), f.display())))?,
@@ -127,8 +129,11 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     };
     let settings = format!("sbc seed={seed} draws={}", args.draws);
     // The code a plug-in or program model runs is recorded in the text, hence fingerprinted.
-    let config_text = config_text + &super::code::record(code.as_ref(), &out, args.resume)?;
-    let fingerprint = pisces_core::config::fingerprint(&[config_text.as_bytes(), &data_bytes, settings.as_bytes()]);
+    let code_text = super::code::record(code.as_ref(), &out, args.resume)?;
+    let fingerprint_text = fingerprint_text + &code_text;
+    let fingerprint =
+        pisces_core::config::fingerprint(&[fingerprint_text.as_bytes(), &data_bytes, settings.as_bytes()]);
+    let config_text = config_text + &code_text;
     let manifest = Manifest {
         format: MANIFEST_FORMAT.into(),
         fingerprint,

@@ -91,7 +91,11 @@ impl SurrogateTmcmc {
             calls += ln_new.len() as u64;
             batches += 1;
         }
-        Ok(Refined { emu, ln_new, off, bound_before: bound_before.unwrap_or(0.0), bound, changed: batches > 0, calls })
+        // Changed: exact runs here, or before (a correction's runs, learnt from after it was
+        // refused), so that the samples' ln L is no longer this emulator's.
+        let changed =
+            batches > 0 || ln_new.iter().zip(&st.tmcmc.ln_likelihood).any(|(a, b)| a.to_bits() != b.to_bits());
+        Ok(Refined { emu, ln_new, off, bound_before: bound_before.unwrap_or(0.0), bound, changed, calls })
     }
 
     /// Greedy batch: the model parameters with the largest error bound above the tolerance,

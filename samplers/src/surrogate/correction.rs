@@ -50,15 +50,16 @@ impl SurrogateTmcmc {
         if !so.correct {
             st.done = true;
         } else {
-            let (c, runs, outs) = self.correct(post, &st, progress);
+            let (c, runs, outs, refine) = self.correct(post, &st, progress);
             let m = c.indices.len() as f64;
             let frac = c.ess / m;
             diag.ln_s = c.ln_mean_w;
             diag.log_evidence += c.ln_mean_w;
             diag.correction_ess = Some(c.ess);
             diag.correction_ess_fraction = Some(frac);
-            let accept =
-                frac >= so.min_correction_ess || (st.refinements >= so.max_refinements && c.ess >= MIN_CORRECTION_ESS);
+            let accept = !refine
+                && (frac >= so.min_correction_ess
+                    || (st.refinements >= so.max_refinements && c.ess >= MIN_CORRECTION_ESS));
             if accept {
                 st.correction = Some(c);
                 st.done = true;
@@ -90,16 +91,18 @@ impl SurrogateTmcmc {
     }
 
     /// The exact correction at the final samples, with the model parameters of its exact
-    /// runs and their outputs. The samples are a random permutation's first ones: all
-    /// `correction_samples` at once (`fixed`), or batch after batch until [`precision`]
-    /// meets `correction_precision` (`sized`); a longer prefix extends a shorter one, and
-    /// each batch runs in ascending sample order.
+    /// runs and their outputs, and whether it asks for a refinement. The samples are a random
+    /// permutation's first ones: all `correction_samples` at once (`fixed`), or batch after
+    /// batch until [`precision`] meets `correction_precision` with every weight ≥ 0
+    /// (`sized`); a longer prefix extends a shorter one, and each batch runs in ascending
+    /// sample order. A sized correction whose weights would need more than `correction_min`
+    /// further runs to be all ≥ 0 stops and asks to refine (while refinements are left).
     fn correct(
         &self,
         post: &Posterior,
         st: &SurrogateState,
         progress: &dyn Progress,
-    ) -> (Correction, Vec<Vec<f64>>, Outputs) {
+    ) -> (Correction, Vec<Vec<f64>>, Outputs, bool) {
         let so = &self.options;
         let samples = &st.tmcmc.samples;
         let n = samples.len();
@@ -112,6 +115,7 @@ impl SurrogateTmcmc {
         let mut outs: Outputs = Vec::new();
         // (sample index, exact ln L, ln w) of the samples taken so far, batch by batch.
         let mut taken: Vec<(u32, f64, f64)> = Vec::new();
+        let mut refine = false;
         loop {
             let next = match so.correction {
                 CorrectionMode::Fixed => max,
@@ -148,7 +152,21 @@ impl SurrogateTmcmc {
             let idx: Vec<u32> = taken.iter().map(|t| t.0).collect();
             let ln_w: Vec<f64> = taken.iter().map(|t| t.2).collect();
             let p = precision(samples, &idx, &ln_w);
-            if taken.len() >= max || (p.worst <= so.correction_precision && !p.negative_weights) {
+            // Weights that would stay negative for more than a new correction's first batch:
+            // learning from these runs and repeating the last stage costs less.
+            refine = p.negative_weights
+                && st.refinements < so.max_refinements
+                && p.runs_for_positive.min(max) > taken.len() + so.correction_min;
+            if taken.len() >= max || (p.worst <= so.correction_precision && !p.negative_weights) || refine {
+                if refine {
+                    progress.end(&format!(
+                        "stage {}: correction over {} samples: weights not all positive before about {} runs; the \
+                         emulator learns from these runs and the last stage is repeated",
+                        st.tmcmc.stage,
+                        taken.len(),
+                        p.runs_for_positive
+                    ));
+                }
                 break;
             }
             progress.end(&format!(
@@ -183,7 +201,7 @@ impl SurrogateTmcmc {
             100.0 * c.ess / m as f64,
             c.ln_mean_w
         ));
-        (c, runs, outs)
+        (c, runs, outs, refine)
     }
 
     /// The corrected posterior and evidence, with a warning if the correction rests on few
@@ -328,6 +346,8 @@ pub(super) struct Precision {
     pub what: Option<(usize, &'static str)>,
     /// Whether some difference-estimator weight is negative.
     pub negative_weights: bool,
+    /// The runs M at which every weight of these runs would be ≥ 0 (M ≥ −N·r_j for every j).
+    pub runs_for_positive: usize,
 }
 
 impl Precision {
@@ -348,9 +368,10 @@ pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Pr
     let n = samples.len();
     let m = taken.len();
     let Some(r) = relative_weights(ln_w) else {
-        return Precision { worst: f64::INFINITY, what: None, negative_weights: true };
+        return Precision { worst: f64::INFINITY, what: None, negative_weights: true, runs_for_positive: usize::MAX };
     };
     let negative_weights = r.iter().any(|rj| 1.0 + n as f64 / m as f64 * rj < 0.0);
+    let runs_for_positive = r.iter().map(|rj| (-(n as f64) * rj).ceil().max(0.0) as usize).max().unwrap_or(0);
     let fpc = (1.0 - m as f64 / n as f64).max(0.0);
     let se = |x: &mut dyn Iterator<Item = f64>| -> f64 {
         if m < 2 {
@@ -391,7 +412,7 @@ pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Pr
             }
         }
     }
-    Precision { worst, what, negative_weights }
+    Precision { worst, what, negative_weights, runs_for_positive }
 }
 
 /// Systematic resampling of `n` draws ∝ exp(ln_w); counts per index.
@@ -496,6 +517,29 @@ mod tests {
         assert!(some.what_for(&["a".into(), "b".into()]).contains("of `"));
         let dead = precision(&samples, &[0, 1], &[f64::NEG_INFINITY; 2]);
         assert!(dead.worst.is_infinite() && dead.negative_weights);
+    }
+
+    /// One run sample where the emulator overestimates L by 10 % among exact ones (N = 2000):
+    /// its weight is negative until M ≈ N·0.1 = 200. At M = 48 the precision estimates this
+    /// (a little low: w̄ moves towards 1 as the exact runs are added), and the difference
+    /// weights agree on either side.
+    #[test]
+    fn the_runs_for_positive_weights_are_those_where_the_weights_turn_positive() {
+        let n = 2000;
+        let samples: Vec<Vec<f64>> = (0..n).map(|i| vec![i as f64]).collect();
+        let ln_w = |m: usize| -> Vec<f64> { (0..m).map(|j| if j == 0 { 0.9f64.ln() } else { 0.0 }).collect() };
+        let taken = |m: usize| -> Vec<u32> { (0..m as u32).map(|j| 7 * j).collect() };
+        let p = precision(&samples, &taken(48), &ln_w(48));
+        assert!(p.negative_weights, "{p:?}");
+        // r = 0.9/w̄ − 1 with w̄ = (47 + 0.9)/48: −N·r = 2000·(1 − 0.9·48/47.9).
+        let expect = (2000.0_f64 * (1.0 - 0.9 * 48.0 / 47.9)).ceil() as usize;
+        assert_eq!(p.runs_for_positive, expect);
+        assert!((190..=200).contains(&expect), "{expect}");
+        assert!(difference_weights(n, &taken(48), &ln_w(48)).is_none());
+        assert!(difference_weights(n, &taken(199), &ln_w(199)).is_none());
+        let p = precision(&samples, &taken(201), &ln_w(201));
+        assert!(!p.negative_weights && p.runs_for_positive <= 201, "{p:?}");
+        assert!(difference_weights(n, &taken(201), &ln_w(201)).is_some());
     }
 
     #[test]

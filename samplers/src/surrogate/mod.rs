@@ -21,16 +21,18 @@
 //!    Σ ln S still telescopes to the evidence of the final emulated posterior (at q = 1 a
 //!    changed emulator gives a stage that only re-weights and moves).
 //! 3. **Correction.** At q = 1 with an emulator that needs no more runs: run the model at
-//!    `correction_samples` final samples drawn without replacement (distinct model
-//!    parameters once), weights w = L_exact/L_emulator; ln Z = Σ ln S + ln mean w, and the
-//!    posterior is these samples resampled ∝ w (systematic resampling, in sample order).
-//!    If the weights' effective sample size is below `min_correction_ess` of the samples,
-//!    their exact runs join the training set and the last stage is repeated on the better
-//!    emulator, at most `max_refinements` times; then a run whose correction still has
-//!    fewer than `MIN_CORRECTION_ESS` effective samples fails instead of answering.
-//!    With `correction = "sized"` the runs come in batches until the difference
-//!    estimator's correction of every reported quantity is known to `correction_precision`,
-//!    and the posterior is every final sample weighted by it (`correction.rs`).
+//!    final samples drawn without replacement (distinct model parameters once), weights
+//!    w = L_exact/L_emulator; ln Z = Σ ln S + ln mean w. `correction = "sized"` (the
+//!    default): the runs come in batches until the difference estimator's correction of
+//!    every reported quantity is known to `correction_precision` with every weight ≥ 0, and
+//!    the posterior is every final sample weighted by it (`correction.rs`). `fixed`: the
+//!    model runs at `correction_samples` final samples, and the posterior is these samples
+//!    resampled ∝ w (systematic resampling, in sample order).
+//!    If the weights' effective sample size is below `min_correction_ess` of the runs, or
+//!    a sized correction's weights would need more than `correction_min` further runs to be
+//!    all ≥ 0, their exact runs join the training set and the last stage is repeated on the
+//!    better emulator, at most `max_refinements` times; then a run whose correction still
+//!    has fewer than `MIN_CORRECTION_ESS` effective samples fails instead of answering.
 //!
 //! Random streams: as TMCMC's (the stages run TMCMC's `step` on the emulated target), plus
 //! `stream(seed, stage, CORRECTION_STREAM)` for choosing the correction samples and

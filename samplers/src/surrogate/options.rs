@@ -21,31 +21,26 @@ pub struct SurrogateOptions {
     pub max_training_runs: usize,
     /// How many final samples the exact correction runs the model at: `fixed` (exactly
     /// `correction_samples`) or `sized` (in batches until the reported quantities are
-    /// known to `correction_precision`; docs/surrogate.md). Written to the effective
-    /// configuration only when `sized`, so that earlier run directories keep their
-    /// fingerprint.
-    #[serde(skip_serializing_if = "CorrectionMode::is_fixed")]
+    /// known to `correction_precision`, the default; docs/surrogate.md).
     pub correction: CorrectionMode,
     /// Final samples at which the model runs for the exact correction (at most N): all of
     /// them when `fixed`, the most when `sized`.
     pub correction_samples: usize,
     /// `sized`: exact runs per batch (run in parallel; a multiple of the threads or ranks
     /// keeps them busy, and the answer does not depend on it beyond which batch stops).
-    #[serde(skip_serializing_if = "is_default_batch")]
     pub correction_batch: usize,
     /// `sized`: the least final samples run, whatever the precision says (the precision's
     /// own estimate needs a few dozen weights to be trusted).
-    #[serde(skip_serializing_if = "is_default_min")]
     pub correction_min: usize,
     /// `sized`: stop once the standard error of the correction of every reported quantity
     /// is at most this: posterior means in units of their sd, sds relative, the 5/50/95 %
     /// quantiles in probability, ln Z in its own units.
-    #[serde(skip_serializing_if = "is_default_precision")]
     pub correction_precision: f64,
     /// Least effective sample size of the correction weights, as a fraction of
     /// `correction_samples`, accepted without refining the emulator.
     pub min_correction_ess: f64,
-    /// Most refinements after a poor correction before the run accepts or refuses.
+    /// Most refinements after a poor correction (low ESS, or a sized correction's weights far
+    /// from all ≥ 0) before the run accepts, runs on, or refuses.
     pub max_refinements: usize,
     /// The correlation function: "matern52" or "gaussian".
     pub kernel: Kernel,
@@ -62,11 +57,11 @@ impl Default for SurrogateOptions {
             quantile: 0.95,
             batch: 8,
             max_training_runs: 1000,
-            correction: CorrectionMode::Fixed,
+            correction: CorrectionMode::Sized,
             correction_samples: 500,
-            correction_batch: DEFAULT_BATCH,
-            correction_min: DEFAULT_MIN,
-            correction_precision: DEFAULT_PRECISION,
+            correction_batch: 16,
+            correction_min: 48,
+            correction_precision: 0.02,
             min_correction_ess: 0.8,
             max_refinements: 3,
             kernel: Kernel::Matern52,
@@ -80,31 +75,11 @@ impl Default for SurrogateOptions {
 #[serde(rename_all = "lowercase")]
 pub enum CorrectionMode {
     /// Exactly `correction_samples`; the posterior is those samples resampled ∝ w.
-    #[default]
     Fixed,
     /// In batches until the precision target; the posterior is every final sample, weighted
     /// by the difference estimator.
+    #[default]
     Sized,
-}
-
-impl CorrectionMode {
-    fn is_fixed(&self) -> bool {
-        *self == CorrectionMode::Fixed
-    }
-}
-
-const DEFAULT_BATCH: usize = 16;
-const DEFAULT_MIN: usize = 48;
-const DEFAULT_PRECISION: f64 = 0.02;
-
-fn is_default_batch(v: &usize) -> bool {
-    *v == DEFAULT_BATCH
-}
-fn is_default_min(v: &usize) -> bool {
-    *v == DEFAULT_MIN
-}
-fn is_default_precision(v: &f64) -> bool {
-    *v == DEFAULT_PRECISION
 }
 
 impl SurrogateOptions {
@@ -178,16 +153,5 @@ mod tests {
         assert!(sized.validate().unwrap_err().to_string().contains("surrogate.correction_min"));
         let e = SurrogateOptions { correction_precision: f64::NAN, ..Default::default() }.validate().unwrap_err();
         assert!(e.to_string().contains("surrogate.correction_precision"), "{e}");
-    }
-
-    /// At their defaults the new options are not written, so that an effective
-    /// configuration written before them reads and writes the same text (fingerprints).
-    #[test]
-    fn default_correction_options_are_not_written() {
-        let text = toml::to_string(&SurrogateOptions::default()).unwrap();
-        assert!(!text.contains("correction =") && !text.contains("correction_batch"), "{text}");
-        assert!(!text.contains("correction_min") && !text.contains("correction_precision"), "{text}");
-        let sized = SurrogateOptions { correction: CorrectionMode::Sized, ..Default::default() };
-        assert!(toml::to_string(&sized).unwrap().contains("correction = \"sized\""));
     }
 }
