@@ -53,4 +53,4 @@ bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10
 bash $R --surrogate --out results/sized
 # Both tables in one.
 "${PISCES:-target/release/pisces}" plot --table --markdown --reference examples/paper/paper_results.toml \
-  results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* results/sized/e* > results/table.md
+  results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* results/sized/e[0-9]_[0-9][0-9] > results/table.md
