@@ -1,5 +1,6 @@
-//! The committed SBC directory (results/sbc/e1_reduced, 200 replicates of the reduced E1
-//! problem, docs/results.md (d)) read back through `pisces::run_dir::sbc`: every replicate
+//! The committed SBC directories (results/sbc/e1_reduced and e1_reduced_sized, 200
+//! replicates each of the reduced E1 problem with the fixed and the sized correction,
+//! docs/results.md (d)) read back through `pisces::run_dir::sbc`: every replicate
 //! file is found and accepted under its manifest's fingerprint, and calibrating them with
 //! `pisces_harness::sbc` gives back the committed `calibration.json` and `ranks.csv` byte
 //! for byte. A change to the replicate format, its checks, the calibration or the files'
@@ -12,7 +13,17 @@ use std::path::Path;
 
 #[test]
 fn the_committed_sbc_reads_back_and_recalibrates_to_its_files() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("results/sbc/e1_reduced");
+    // Format 1 (no checksum), made before replicate files carried one.
+    recalibrates("results/sbc/e1_reduced", true);
+}
+
+#[test]
+fn the_committed_sized_sbc_reads_back_and_recalibrates_to_its_files() {
+    recalibrates("results/sbc/e1_reduced_sized", false);
+}
+
+fn recalibrates(name: &str, format_1: bool) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(name);
     let manifest: Manifest = serde_json::from_str(&std::fs::read_to_string(dir.join(sbc::MANIFEST)).unwrap()).unwrap();
     let calibration_text = std::fs::read_to_string(dir.join(sbc::CALIBRATION)).unwrap();
     let committed: serde_json::Value = serde_json::from_str(&calibration_text).unwrap();
@@ -21,7 +32,8 @@ fn the_committed_sbc_reads_back_and_recalibrates_to_its_files() {
 
     let (done, unchecked) = read_finished(&dir, requested, &manifest.fingerprint).unwrap();
     assert_eq!(done.len() as u64, requested, "every replicate file is read");
-    assert_eq!(unchecked, requested as usize, "the committed files are of format 1 (no checksum)");
+    let expect_unchecked = if format_1 { requested as usize } else { 0 };
+    assert_eq!(unchecked, expect_unchecked, "format 1 files have no checksum, later ones do");
     let all: Vec<_> = done.into_values().collect();
     let c = calibrate(&manifest.parameters, &all, manifest.draws, bins).unwrap();
     let file = CalibrationFile::new(&manifest.sampler, manifest.seed, requested, &c, &all);
