@@ -218,12 +218,13 @@ impl LoadedConfig {
         )
     }
 
-    /// The text a run's fingerprint is taken over: [`text_for`](Self::text_for)'s, less the
-    /// `[sampler.surrogate]` settings config.toml did not carry before `sized` became the
-    /// default correction (2026-12-24) at the values they then had, so that every run
-    /// directory made before keeps its fingerprint and resumes. Only those exact values are
-    /// left out, so the fingerprint still tells every setting apart.
-    pub fn fingerprint_text(&self, dir: &Path, extra: &[(&str, toml::Value)]) -> String {
+    /// The text config.toml gets ([`text_for`](Self::text_for)'s) and the text a run's
+    /// fingerprint is taken over: the same, less the `[sampler.surrogate]` settings
+    /// config.toml did not carry before `sized` became the default correction (2026-12-24)
+    /// at the values they then had, so that every run directory made before keeps its
+    /// fingerprint and resumes. Only those exact values are left out, so the fingerprint
+    /// still tells every setting apart.
+    pub fn texts_for(&self, dir: &Path, extra: &[(&str, toml::Value)]) -> (String, String) {
         fn unwritten_before(key: &str, value: &toml::Value) -> bool {
             match key {
                 "correction" => value.as_str() == Some("fixed"),
@@ -233,6 +234,7 @@ impl LoadedConfig {
                 _ => false,
             }
         }
+        let written = self.text_for(dir, extra);
         let mut extra = extra.to_vec();
         for (key, value) in extra.iter_mut() {
             if *key == "sampler"
@@ -241,7 +243,7 @@ impl LoadedConfig {
                 surrogate.retain(|k, v| !unwritten_before(k, v));
             }
         }
-        self.text_for(dir, &extra)
+        (written, self.text_for(dir, &extra))
     }
 }
 
@@ -321,7 +323,7 @@ mod tests {
             let mut sampler = toml::Table::new();
             sampler.insert("surrogate".into(), toml::Value::try_from(&options).unwrap());
             let extra = [("sampler", toml::Value::Table(sampler))];
-            (c.text_for(&dir, &extra), c.fingerprint_text(&dir, &extra))
+            c.texts_for(&dir, &extra)
         };
         let (written, fingerprinted) =
             texts(SurrogateOptions { correction: CorrectionMode::Fixed, ..Default::default() });

@@ -158,8 +158,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
         extra.push(("evidence", toml::Value::try_from(&evidence).context("cannot write the [evidence] table")?));
     }
     cfg.table.remove("sampler");
-    let config_text = cfg.text_for(&out, &extra);
-    let fingerprint_text = cfg.fingerprint_text(&out, &extra);
+    let (config_text, fingerprint_text) = cfg.texts_for(&out, &extra);
 
     let data_bytes = match &problem.data_file {
         Some(f) => pisces_core::config::read_input(f)

@@ -119,9 +119,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     };
     let sampler_value = toml::Value::try_from(&sampler).context("cannot write the [sampler] table")?;
     cfg.table.remove("sampler");
-    let extra = [("sampler", sampler_value)];
-    let config_text = cfg.text_for(&out, &extra);
-    let fingerprint_text = cfg.fingerprint_text(&out, &extra);
+    let (config_text, fingerprint_text) = cfg.texts_for(&out, &[("sampler", sampler_value)]);
     let data_bytes = match &problem.data_file {
         Some(f) => pisces_core::config::read_input(f)
             .map_err(|e| bad_input(format!("{}: cannot read data file {}: {e}", file.display(), f.display())))?,
