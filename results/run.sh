@@ -13,7 +13,9 @@
 #   results/lookahead_check/<exp>  E1 and E2 again with the look-ahead kernel (the adaptive
 #                                  E1/E2 runs were made before it)
 #   results/sized/<exp>         the twelve with the sized exact correction (the default since
-#                               2026-12-24) and every other setting at today's defaults
+#                               2026-12-24) and every other setting at that morning's defaults
+#   results/sized_t05/<exp>     the twelve with today's defaults (the sized correction's
+#                               coefficient β, training tolerance 0.5)
 #   results/table.md            all of them in one table
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -34,23 +36,31 @@ D=(--set sampler.decorrelation=0.2)
 # And every surrogate run below (up to results/sized) corrected exactly 500 final samples, the
 # only mode until 2026-12-24 (`correction = "sized"` has been the default since: docs/surrogate.md).
 F=(--set 'sampler.surrogate.correction="fixed"')
+# And every surrogate run below (up to results/sized) trained to `tolerance = 0.1`, the
+# default until 2026-12-24 afternoon (0.5 since, with the sized correction's coefficient β:
+# docs/surrogate.md), which examples/surrogate/ stated until then.
+T=(--set sampler.surrogate.tolerance=0.1)
 # First E2 1 % again, to measure
 # what the look-ahead proposals change at full scale (reduced E2: ln Z +1.5), and E1 1 %.
-bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01 "${D[@]}" "${F[@]}"
-bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01 "${D[@]}" "${F[@]}"
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20 "${D[@]}" "${F[@]}"
+bash $R --surrogate --out results/lookahead_check --only e2_01,e1_01 "${D[@]}" "${F[@]}" "${T[@]}"
+bash $R --surrogate --out results/adaptive --only e3_01,e4_01,e5_01 "${D[@]}" "${F[@]}" "${T[@]}"
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e1_10,e1_20 "${D[@]}" "${F[@]}" "${T[@]}"
 # The default kernel's last three of the twelve (moved ahead of the cross-check on 2026-12-22).
-bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10 "${D[@]}" "${F[@]}"
+bash $R --surrogate --out results/adaptive --only e3_10,e4_10,e5_10 "${D[@]}" "${F[@]}" "${T[@]}"
 # The cross-check without the surrogate: E1 1 % with plain TMCMC (every likelihood an exact run),
 # the paper's kernel at N = 500 (4 500 runs; the default kernel would need about 55 000 here).
 bash $R --out results/plain --only e1_01 --samples 500 --kernel paper "${D[@]}"
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e2_01,e2_10,e2_20 "${D[@]}" "${F[@]}"
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e2_01,e2_10,e2_20 "${D[@]}" "${F[@]}" "${T[@]}"
 # E1/E2 at 10 and 20 % again with the current default (the adaptive/ runs predate the look-ahead).
-bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20 "${D[@]}" "${F[@]}"
-bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10 "${D[@]}" "${F[@]}"
+bash $R --surrogate --out results/lookahead_check --only e1_10,e1_20,e2_10,e2_20 "${D[@]}" "${F[@]}" "${T[@]}"
+bash $R --surrogate --kernel paper --out results/paper_kernel --only e3_01,e3_10,e4_01,e4_10,e5_01,e5_10 "${D[@]}" "${F[@]}" "${T[@]}"
 # The twelve again with the sized exact correction, the default since 2026-12-24 (issue 26), and
-# every other setting at today's defaults (decorrelation 0.25).
-bash $R --surrogate --out results/sized
+# every other setting at that day's defaults (decorrelation 0.25, tolerance 0.1).
+bash $R --surrogate --out results/sized "${T[@]}"
+# The twelve with today's defaults: the sized correction with its coefficient β and the
+# training tolerance 0.5 (2026-12-24 afternoon, issue 26).
+bash $R --surrogate --out results/sized_t05
 # Both tables in one.
 "${PISCES:-target/release/pisces}" plot --table --markdown --reference examples/paper/paper_results.toml \
-  results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* results/sized/e[0-9]_[0-9][0-9] > results/table.md
+  results/adaptive/e* results/paper_kernel/e* results/plain/e* results/lookahead_check/e* results/sized/e[0-9]_[0-9][0-9] \
+  results/sized_t05/e[0-9]_[0-9][0-9] > results/table.md

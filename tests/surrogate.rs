@@ -21,22 +21,25 @@ use pisces_samplers::{RunResult, SampleSet, SamplerConfig, SamplerError, Silent,
 use std::collections::BTreeMap;
 
 /// The surrogate on top of the default (adaptive) TMCMC kernel, whose moves run on the
-/// emulator and so cost no model runs; the default (sized) correction.
-const SURROGATE: [&str; 1] = ["sampler.surrogate.tolerance=0.1"];
+/// emulator and so cost no model runs, with every `[sampler.surrogate]` default (the sized
+/// correction, `tolerance` = 0.5); naming the correction makes the table.
+const SURROGATE: [&str; 1] = ["sampler.surrogate.correction=\"sized\""];
 
 fn cost_of(r: &RunResult) -> pisces_samplers::Cost {
     r.diagnostics.summary.cost.expect("the surrogate sampler reports its cost")
 }
 
-/// The same with the fixed correction (`surrogate.correction = "fixed"`, 500 exact runs).
+/// The same with the fixed correction (`surrogate.correction = "fixed"`, 500 exact runs) and
+/// the training tolerance it had (0.1).
 const FIXED: [&str; 2] = ["sampler.surrogate.tolerance=0.1", "sampler.surrogate.correction=\"fixed\""];
 
-/// One toy case with the default correction: harness checks, and exact runs ≤ 4 % of plain
-/// TMCMC's evaluations. Measured 0.7 %, 0.4 %, 3.7 % and 2.2 % (the fixed correction: 5.2,
-/// 2.3, 8.3, 7.9 %); issue 26 asks for 2 %, which the banana's and the mixture's training
-/// runs still exceed.
+/// One toy case with the defaults: harness checks, and exact runs ≤ 2 % of plain TMCMC's
+/// evaluations (issue 26's goal; the runs are seeded, so the count is the same on every
+/// machine). Measured 0.6 %, 0.3 %, 1.9 % and 1.6 % (the sized correction at tolerance 0.1
+/// without its coefficient β: 0.7, 0.4, 3.7, 2.2 %; the fixed correction: 5.2, 2.3, 8.3,
+/// 7.9 %).
 fn toy_case(name: &str) {
-    toy_case_with(name, &SURROGATE, 0.04);
+    toy_case_with(name, &SURROGATE, 0.02);
 }
 
 /// One toy case with these overrides: harness checks, and exact runs at most `max_ratio`
@@ -105,6 +108,18 @@ fn fixed_banana() {
 #[test]
 fn fixed_bimodal_mixture() {
     toy_case_with("mixture", &FIXED, 0.10);
+}
+
+/// A training budget that runs out is said in the warnings (the banana needs about 140
+/// training runs; 30 run out), and a run within its budget says nothing of it.
+#[test]
+fn surrogate_says_when_the_training_budget_runs_out() {
+    let budget = |r: &RunResult| r.diagnostics.summary.warnings.iter().any(|w| w.contains("max_training_runs"));
+    let short = Setup::example("banana", &[&SURROGATE[..], &["sampler.surrogate.max_training_runs=30"]].concat()).run();
+    let d: SurrogateDiagnostics = short.diagnostics.detail().expect("a surrogate run");
+    assert!(d.training_runs >= 30 && budget(&short), "{:?}", short.diagnostics.summary.warnings);
+    let within = Setup::example("linear_gaussian_2d", &SURROGATE).run();
+    assert!(!budget(&within), "{:?}", within.diagnostics.summary.warnings);
 }
 
 // ------------------------------------------------------------ reproducibility and resume
@@ -235,8 +250,11 @@ fn jump_reference() -> Reference {
 }
 
 fn jump_sampler(correct: bool, correction: &str) -> Box<dyn SamplerConfig> {
+    // The fixed correction with the training tolerance it had (0.1), the sized one with the
+    // default (0.5).
+    let tolerance = if correction == "fixed" { "tolerance = 0.1\n" } else { "" };
     let text = format!(
-        "type = \"tmcmc\"\nsamples = 2000\nseed = 5\n[surrogate]\ntolerance = 0.1\nmax_training_runs = 120\n\
+        "type = \"tmcmc\"\nsamples = 2000\nseed = 5\n[surrogate]\n{tolerance}max_training_runs = 120\n\
          correct = {correct}\ncorrection = \"{correction}\"\n"
     );
     toml::from_str(&text).unwrap()

@@ -293,25 +293,26 @@ fn surrogate_reduced_e1_matches_quadrature() {
     run_case_with("e1_reduced", &[], &[(0.0, 2.0)], (17, 15), 400, Some(120));
 }
 
-/// Reduced E2 (α, K_C and s): at most 150 exact runs (measured 137: 89 training, 48
-/// correction; the goal of 120 needs training that stops sooner).
+/// Reduced E2 (α, K_C and s) with the defaults: at most 120 exact runs (issue 26's goal;
+/// measured 97: 49 training, 48 correction; 137 at the training tolerance of 0.1).
 #[test]
 fn surrogate_reduced_e2_matches_quadrature() {
-    run_case_with("e2_reduced", &[], &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, Some(150));
+    run_case_with("e2_reduced", &[], &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, Some(120));
 }
 
-/// The same with the fixed correction (500 exact runs), as every run before 2026-12-24.
+/// The same with the fixed correction (500 exact runs) and the training tolerance of 0.1, as
+/// every run before 2026-12-24.
 #[test]
 fn fixed_reduced_e1_matches_quadrature() {
-    run_case_with("e1_reduced", &[FIXED], &[(0.0, 2.0)], (17, 15), 400, None);
+    run_case_with("e1_reduced", &FIXED, &[(0.0, 2.0)], (17, 15), 400, None);
 }
 
 #[test]
 fn fixed_reduced_e2_matches_quadrature() {
-    run_case_with("e2_reduced", &[FIXED], &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, None);
+    run_case_with("e2_reduced", &FIXED, &[(0.0, 2.0), (0.0, 16.0)], (13, 11), 120, None);
 }
 
-const FIXED: &str = "sampler.surrogate.correction=\"fixed\"";
+const FIXED: [&str; 2] = ["sampler.surrogate.correction=\"fixed\"", "sampler.surrogate.tolerance=0.1"];
 
 /// Committed full-scale runs of docs/results.md (c) (T = 20, Δt = 1e-4, N = 2000) against
 /// the same quadrature reference, built here from exact runs of their configuration (about

@@ -20,5 +20,10 @@ if [ -z "${PISCES:-}" ]; then
   cargo build --release --quiet
   PISCES=target/release/pisces
 fi
+# results/sbc/e1_reduced_sized (finished, committed): the sized correction before its
+# coefficient β, at the training tolerance of 0.1 that examples/surrogate/ stated then.
 "$PISCES" sbc examples/surrogate/e1_reduced.toml --replicates 200 --draws 47 \
-  --out results/sbc/e1_reduced_sized --resume "$@"
+  --set sampler.surrogate.tolerance=0.1 --out results/sbc/e1_reduced_sized --resume "$@"
+# Today's defaults (2026-12-24 afternoon): the coefficient β, tolerance 0.5.
+"$PISCES" sbc examples/surrogate/e1_reduced.toml --replicates 200 --draws 47 \
+  --out results/sbc/e1_reduced_t05 --resume "$@"

@@ -4,6 +4,7 @@ of the same configuration (docs/results.md (c)): each parameter's mean and sd, a
 the difference in units of its Monte Carlo standard error.
 
     python3 results/sized/compare.py            (from the repository root; standard library only)
+    python3 results/sized/compare.py results/sized_t05    (another directory of the twelve)
 
 Standard errors: a mean's from 20 batch means of samples.csv in sample order (duplicates of a
 resampled sample are neighbours, so this counts them once), combined over the two runs as
@@ -14,6 +15,7 @@ import csv
 import json
 import math
 import os
+import sys
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 # The committed fixed-correction run of each experiment with today's kernel (look-ahead):
@@ -61,11 +63,12 @@ def summary(d):
 
 
 def main():
+    runs_dir = sys.argv[1] if len(sys.argv) > 1 else os.path.join("results", "sized")
     print("| run | exact runs (training + correction) | wall | parameter | mean sized (fixed) | Δ/se | sd sized (fixed) | Δsd/se | ln Z sized (fixed) | Δ/se |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     worst = 0.0
     for exp, base in BASELINE.items():
-        sized = os.path.join(ROOT, "results", "sized", exp)
+        sized = os.path.join(ROOT, runs_dir, exp)
         fixed = os.path.join(ROOT, "results", base, exp)
         if not os.path.exists(os.path.join(sized, "summary.json")):
             continue

@@ -60,6 +60,27 @@ impl SurrogateTmcmc {
             let accept = !refine
                 && (frac >= so.min_correction_ess
                     || (st.refinements >= so.max_refinements && c.ess >= MIN_CORRECTION_ESS));
+            let what = format!(
+                "stage {}: correction over {} samples ({} runs): ESS {:.1} ({:.0} %), ln mean w {:.4}",
+                st.tmcmc.stage,
+                c.indices.len(),
+                c.runs,
+                c.ess,
+                100.0 * frac,
+                c.ln_mean_w
+            );
+            if accept || st.refinements >= so.max_refinements {
+                progress.end(&what);
+            } else {
+                let why = if refine {
+                    "the emulator is far off at some samples (β < 1) and the precision needs many more runs"
+                } else {
+                    "the effective sample size is below `min_correction_ess`"
+                };
+                progress.end(&format!(
+                    "{what}: refused ({why}); the emulator learns from these runs and the last stage is repeated"
+                ));
+            }
             if accept {
                 st.correction = Some(c);
                 st.done = true;
@@ -93,10 +114,10 @@ impl SurrogateTmcmc {
     /// The exact correction at the final samples, with the model parameters of its exact
     /// runs and their outputs, and whether it asks for a refinement. The samples are a random
     /// permutation's first ones: all `correction_samples` at once (`fixed`), or batch after
-    /// batch until [`precision`] meets `correction_precision` with every weight ≥ 0
-    /// (`sized`); a longer prefix extends a shorter one, and each batch runs in ascending
-    /// sample order. A sized correction whose weights would need more than `correction_min`
-    /// further runs to be all ≥ 0 stops and asks to refine (while refinements are left).
+    /// batch until [`precision`] meets `correction_precision` (`sized`); a longer prefix
+    /// extends a shorter one, and each batch runs in ascending sample order. A sized
+    /// correction whose coefficient β is below 1 and whose precision needs more than
+    /// `correction_min` further runs stops and asks to refine (while refinements are left).
     fn correct(
         &self,
         post: &Posterior,
@@ -152,21 +173,13 @@ impl SurrogateTmcmc {
             let idx: Vec<u32> = taken.iter().map(|t| t.0).collect();
             let ln_w: Vec<f64> = taken.iter().map(|t| t.2).collect();
             let p = precision(samples, &idx, &ln_w);
-            // Weights that would stay negative for more than a new correction's first batch:
-            // learning from these runs and repeating the last stage costs less.
-            refine = p.negative_weights
+            // Weights that need β < 1 (the emulator far off at some run sample) and more than
+            // a new correction's first batch of further runs for the precision: learning from
+            // these runs and repeating the last stage costs less.
+            refine = p.beta < 1.0
                 && st.refinements < so.max_refinements
-                && p.runs_for_positive.min(max) > taken.len() + so.correction_min;
-            if taken.len() >= max || (p.worst <= so.correction_precision && !p.negative_weights) || refine {
-                if refine {
-                    progress.end(&format!(
-                        "stage {}: correction over {} samples: weights not all positive before about {} runs; the \
-                         emulator learns from these runs and the last stage is repeated",
-                        st.tmcmc.stage,
-                        taken.len(),
-                        p.runs_for_positive
-                    ));
-                }
+                && p.runs_for(taken.len(), so.correction_precision).min(max) > taken.len() + so.correction_min;
+            if taken.len() >= max || p.worst <= so.correction_precision || refine {
                 break;
             }
             progress.end(&format!(
@@ -175,7 +188,7 @@ impl SurrogateTmcmc {
                 taken.len(),
                 p.worst,
                 p.what_for(post.names()),
-                if p.negative_weights { ", weights not yet all positive" } else { "" },
+                if p.beta < 1.0 { format!(", coefficient β = {:.3}", p.beta) } else { String::new() },
                 so.correction_batch.min(max - taken.len())
             ));
         }
@@ -193,14 +206,6 @@ impl SurrogateTmcmc {
             ln_mean_w: ws.ln_mean,
             std_error: se,
         };
-        progress.end(&format!(
-            "stage {}: correction over {m} samples ({} runs): ESS {:.1} ({:.0} %), ln mean w {:.4}",
-            st.tmcmc.stage,
-            c.runs,
-            c.ess,
-            100.0 * c.ess / m as f64,
-            c.ln_mean_w
-        ));
         (c, runs, outs, refine)
     }
 
@@ -208,12 +213,13 @@ impl SurrogateTmcmc {
     /// samples. `fixed`: the correction's samples resampled ∝ w (systematically, in sample
     /// order). `sized`: every final sample resampled ∝ its difference-estimator weight
     /// ([`difference_weights`]), so that the posterior's moments are the emulated ones plus
-    /// the correction the exact runs measured; where some weight is negative (the emulator
-    /// too far off for that many runs), the `fixed` posterior of the runs made, with a warning.
+    /// the correction the exact runs measured (every weight ≥ 0 by its coefficient β); where no
+    /// run has a positive weight, the `fixed` posterior of the runs made, with a warning.
     pub(super) fn corrected(
         &self,
         st: &SurrogateState,
         c: &Correction,
+        names: &[String],
         emu_ev: LogEvidence,
         warnings: &mut Vec<String>,
     ) -> (SampleSet, LogEvidence, CorrectionSummary) {
@@ -226,8 +232,8 @@ impl SurrogateTmcmc {
                 let v = difference_weights(n, &c.indices, &c.ln_w);
                 if v.is_none() {
                     warnings.push(format!(
-                        "the sized correction's weights were not all positive after {m} exact runs (the emulator is \
-                         off by more than those runs can correct): the posterior is the {m} exact samples resampled ∝ w"
+                        "no exact run of the sized correction's {m} gave a positive weight: the posterior is the {m} \
+                         exact samples resampled ∝ w"
                     ));
                 }
                 v
@@ -249,7 +255,7 @@ impl SurrogateTmcmc {
                 }
                 counts.iter().filter(|k| **k > 0).count()
             }
-            Some(v) => {
+            Some((v, _)) => {
                 let ln_v: Vec<f64> = v.iter().map(|x| x.ln()).collect();
                 let counts = systematic_counts(&ln_v, n, u);
                 // A sample without an exact run keeps the emulator's ln L.
@@ -278,8 +284,19 @@ impl SurrogateTmcmc {
         };
         let precision = match self.options.correction {
             CorrectionMode::Fixed => None,
-            CorrectionMode::Sized => Some(precision(&st.tmcmc.samples, &c.indices, &c.ln_w).worst),
+            CorrectionMode::Sized => Some(precision(&st.tmcmc.samples, &c.indices, &c.ln_w)),
         };
+        if let Some(p) = &precision
+            && p.worst > self.options.correction_precision
+        {
+            warnings.push(format!(
+                "the sized correction stopped at `correction_samples` = {m} exact runs with a precision of {:.3} ({}), \
+                 not the `correction_precision` of {}: the answer's Monte Carlo error is larger than asked",
+                p.worst,
+                p.what_for(names),
+                self.options.correction_precision
+            ));
+        }
         let summary = CorrectionSummary {
             samples: m,
             model_runs: c.runs,
@@ -288,8 +305,9 @@ impl SurrogateTmcmc {
             ln_mean_w: c.ln_mean_w,
             std_error: c.std_error,
             distinct_in_posterior: distinct,
-            precision,
-            weighted_all: precision.map(|_| weighted.is_some()),
+            precision: precision.as_ref().map(|p| p.worst),
+            weighted_all: precision.as_ref().map(|_| weighted.is_some()),
+            coefficient: weighted.as_ref().map(|w| w.1).filter(|b| *b < 1.0),
         };
         (set, ev, summary)
     }
@@ -319,20 +337,39 @@ fn relative_weights(ln_w: &[f64]) -> Option<Vec<f64>> {
     Some(w.iter().map(|x| x / mean - 1.0).collect())
 }
 
-/// The difference estimator's weight of each of the N final samples, given the exact
-/// weights of the M samples `taken` (a uniform sample without replacement): v_i = 1 for a
-/// sample without a run, 1 + (N/M)·r_j for run sample j (r_j = w_j/w̄ − 1). Σ v_i g(θ_i)/N
-/// estimates the exact posterior's E[g]·(Z_emu/Z) unbiasedly for every g, with a variance
-/// that shrinks with the emulator's error r rather than with the posterior's spread.
-/// `None` when a weight would be negative (then it is no distribution).
-pub(super) fn difference_weights(n: usize, taken: &[u32], ln_w: &[f64]) -> Option<Vec<f64>> {
-    let r = relative_weights(ln_w)?;
-    let scale = n as f64 / taken.len() as f64;
-    let mut v = vec![1.0; n];
-    for (&i, rj) in taken.iter().zip(&r) {
-        v[i as usize] = 1.0 + scale * rj;
+/// The control-variate coefficient β of the difference estimator: 1 (the plain difference
+/// estimator) unless a run sample's weight would then be negative (r_j < −M/N, the emulator
+/// overestimating L there by more than the runs can correct), else the largest β that keeps
+/// every weight ≥ 0, (1 + min r)/(1 − M/N), which moves the estimator towards the runs'
+/// own self-normalised one (β = 0, the fixed correction's) only as far as that needs.
+fn coefficient(n: usize, r: &[f64]) -> f64 {
+    let m = r.len();
+    if m >= n {
+        return 1.0;
     }
-    v.iter().all(|x| *x >= 0.0).then_some(v)
+    let min = r.iter().copied().fold(f64::INFINITY, f64::min);
+    let cap = (1.0 + min) / (1.0 - m as f64 / n as f64);
+    if cap >= 1.0 { 1.0 } else { cap.max(0.0) }
+}
+
+/// The difference estimator's weight of each of the N final samples, given the exact
+/// weights of the M samples `taken` (a uniform sample without replacement), and its
+/// coefficient β ([`coefficient`]): v_i = β for a sample without a run, β + (N/M)·(w_j − β)
+/// for run sample j (w_j relative to the runs' mean, r_j = w_j − 1; at β = 1, 1 + (N/M)·r_j).
+/// Σ v_i g(θ_i)/N is the emulated mean of g, β·ḡ, plus the runs' (1/M) Σ (w_j − β) g(θ_j):
+/// unbiased for the exact posterior's E[g]·(Z_emu/Z) for every g at any fixed β, with a
+/// variance that shrinks with the emulator's error r (and with 1 − β) rather than with the
+/// posterior's spread; every v ≥ 0. `None` when no run has a positive weight.
+pub(super) fn difference_weights(n: usize, taken: &[u32], ln_w: &[f64]) -> Option<(Vec<f64>, f64)> {
+    let r = relative_weights(ln_w)?;
+    let beta = coefficient(n, &r);
+    let scale = n as f64 / taken.len() as f64;
+    let mut v = vec![beta; n];
+    for (&i, rj) in taken.iter().zip(&r) {
+        // At β = 1 the plain difference estimator's arithmetic, as before β existed.
+        v[i as usize] = if beta == 1.0 { 1.0 + scale * rj } else { (beta + scale * (1.0 + rj - beta)).max(0.0) };
+    }
+    Some((v, beta))
 }
 
 /// How well a sized correction knows its answer after the exact runs at M of the N final
@@ -344,13 +381,25 @@ pub(super) struct Precision {
     pub worst: f64,
     /// Which quantity: `None` for ln Z, else (parameter index, "mean" | "sd" | "5 % quantile" …).
     pub what: Option<(usize, &'static str)>,
-    /// Whether some difference-estimator weight is negative.
-    pub negative_weights: bool,
-    /// The runs M at which every weight of these runs would be ≥ 0 (M ≥ −N·r_j for every j).
+    /// The difference estimator's coefficient β ([`coefficient`]): below 1 where the plain
+    /// one would give some sample a negative weight.
+    pub beta: f64,
+    /// The runs M at which every weight of these runs would be ≥ 0 with β = 1 (M ≥ −N·r_j
+    /// for every j).
     pub runs_for_positive: usize,
 }
 
 impl Precision {
+    /// The runs the correction needs for `target` if its terms' spread stays as measured
+    /// over these `m` (a standard error ∝ 1/√M): m when it is reached already.
+    pub fn runs_for(&self, m: usize, target: f64) -> usize {
+        if self.worst <= target {
+            return m;
+        }
+        let runs = m as f64 * (self.worst / target).powi(2);
+        if runs.is_finite() { runs.ceil() as usize } else { usize::MAX }
+    }
+
     /// The quantity, named.
     pub fn what_for(&self, names: &[String]) -> String {
         match self.what {
@@ -360,17 +409,20 @@ impl Precision {
     }
 }
 
-/// The precision of the correction terms (the standard error of (1/M) Σ_j r_j g(θ_j), with
-/// the finite-population factor 1 − M/N, for g the centred parameter over its sd, its
-/// square, the indicator below each of the 5, 50 and 95 % quantiles, and 1 for ln Z). The
-/// parameters' means, sds and quantiles are the N emulated samples'.
+/// The precision of the correction terms (the standard error of (1/M) Σ_j (w_j − β) g(θ_j),
+/// with the finite-population factor 1 − M/N, for g the centred parameter over its sd, its
+/// square and the indicator below each of the 5, 50 and 95 % quantiles; of (1/M) Σ_j r_j for
+/// ln Z, whose correction ln mean w has no β). The parameters' means, sds and quantiles are
+/// the N emulated samples'.
 pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Precision {
     let n = samples.len();
     let m = taken.len();
     let Some(r) = relative_weights(ln_w) else {
-        return Precision { worst: f64::INFINITY, what: None, negative_weights: true, runs_for_positive: usize::MAX };
+        return Precision { worst: f64::INFINITY, what: None, beta: 0.0, runs_for_positive: usize::MAX };
     };
-    let negative_weights = r.iter().any(|rj| 1.0 + n as f64 / m as f64 * rj < 0.0);
+    let beta = coefficient(n, &r);
+    // The moments' correction factors w_j − β (= r_j at β = 1, as before β existed).
+    let c: Vec<f64> = if beta == 1.0 { r.clone() } else { r.iter().map(|rj| 1.0 + rj - beta).collect() };
     let runs_for_positive = r.iter().map(|rj| (-(n as f64) * rj).ceil().max(0.0) as usize).max().unwrap_or(0);
     let fpc = (1.0 - m as f64 / n as f64).max(0.0);
     let se = |x: &mut dyn Iterator<Item = f64>| -> f64 {
@@ -396,13 +448,13 @@ pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Pr
         let mut sorted = col.clone();
         sorted.sort_unstable_by(f64::total_cmp);
         let mut terms: Vec<(&'static str, f64)> = vec![
-            ("mean", se(&mut (0..m).map(|j| r[j] * z(j)))),
-            ("sd", 0.5 * se(&mut (0..m).map(|j| r[j] * z(j) * z(j)))),
+            ("mean", se(&mut (0..m).map(|j| c[j] * z(j)))),
+            ("sd", 0.5 * se(&mut (0..m).map(|j| c[j] * z(j) * z(j)))),
         ];
         for (label, p) in [("5 % quantile", 0.05), ("median", 0.5), ("95 % quantile", 0.95)] {
             let q = sorted[((p * (n - 1) as f64).round() as usize).min(n - 1)];
             let below = |j: usize| if samples[taken[j] as usize][k] <= q { 1.0 } else { 0.0 };
-            terms.push((label, se(&mut (0..m).map(|j| r[j] * below(j)))));
+            terms.push((label, se(&mut (0..m).map(|j| c[j] * below(j)))));
         }
         for (label, e) in terms {
             // A NaN is the worst.
@@ -412,7 +464,7 @@ pub(super) fn precision(samples: &[Vec<f64>], taken: &[u32], ln_w: &[f64]) -> Pr
             }
         }
     }
-    Precision { worst, what, negative_weights, runs_for_positive }
+    Precision { worst, what, beta, runs_for_positive }
 }
 
 /// Systematic resampling of `n` draws ∝ exp(ln_w); counts per index.
@@ -447,15 +499,24 @@ mod tests {
 
     #[test]
     fn difference_weights_add_the_measured_correction_to_every_sample() {
-        assert_eq!(difference_weights(4, &[1, 2], &[-3.0, -3.0]), Some(vec![1.0; 4]));
+        assert_eq!(difference_weights(4, &[1, 2], &[-3.0, -3.0]), Some((vec![1.0; 4], 1.0)));
         // w = (1.1, 0.9): r = ±0.1, N/M = 5: 1.5 and 0.5 at the run samples, 1 elsewhere.
-        let v = difference_weights(10, &[3, 7], &[1.1f64.ln(), 0.9f64.ln()]).unwrap();
+        let (v, beta) = difference_weights(10, &[3, 7], &[1.1f64.ln(), 0.9f64.ln()]).unwrap();
         let expect = [1.0, 1.0, 1.0, 1.5, 1.0, 1.0, 1.0, 0.5, 1.0, 1.0];
         for (a, b) in v.iter().zip(expect) {
             assert!((a - b).abs() < 1e-12, "{v:?}");
         }
-        // w = (2, 1): r = ±1/3, 1 − 5/3 < 0: no distribution.
-        assert_eq!(difference_weights(10, &[3, 7], &[2f64.ln(), 0.0]), None);
+        assert_eq!(beta, 1.0);
+        // w = (2, 1)/1.5: r = ±1/3, and 1 − 5/3 < 0 at β = 1; β = (2/3)/(1 − 1/5) = 5/6 makes
+        // the low sample's weight 0: 5/6 elsewhere, 5/6 + 5·(4/3 − 5/6) = 10/3 at the high one.
+        let (v, beta) = difference_weights(10, &[3, 7], &[2f64.ln(), 0.0]).unwrap();
+        assert!((beta - 5.0 / 6.0).abs() < 1e-12, "{beta}");
+        let expect =
+            [5.0 / 6.0, 5.0 / 6.0, 5.0 / 6.0, 10.0 / 3.0, 5.0 / 6.0, 5.0 / 6.0, 5.0 / 6.0, 0.0, 5.0 / 6.0, 5.0 / 6.0];
+        for (a, b) in v.iter().zip(expect) {
+            assert!((a - b).abs() < 1e-12, "{v:?}");
+        }
+        assert!((v.iter().sum::<f64>() - 10.0).abs() < 1e-12);
         assert_eq!(difference_weights(10, &[3, 7], &[f64::NEG_INFINITY; 2]), None);
     }
 
@@ -482,7 +543,7 @@ mod tests {
             }
             let taken = &idx[..m];
             let ln_w: Vec<f64> = taken.iter().map(|&i| ln_w_all[i as usize]).collect();
-            let v = difference_weights(n, taken, &ln_w).unwrap();
+            let (v, _) = difference_weights(n, taken, &ln_w).unwrap();
             d.push(v.iter().zip(&theta).map(|(v, t)| v * t).sum::<f64>() / v.iter().sum::<f64>());
             let ws: f64 = taken.iter().map(|&i| w_all[i as usize]).sum();
             f.push(taken.iter().map(|&i| w_all[i as usize] * theta[i as usize]).sum::<f64>() / ws);
@@ -500,14 +561,57 @@ mod tests {
             &(0..m as u32).collect::<Vec<_>>(),
             &ln_w_all[..m],
         );
-        assert!(!p.negative_weights && p.worst > 0.0 && p.worst < 0.05, "{p:?}");
+        assert!(p.beta == 1.0 && p.worst > 0.0 && p.worst < 0.05, "{p:?}");
+    }
+
+    /// The same population with an emulator that overestimates L by half at 2 % of the
+    /// samples (w = 0.5 there, far below 1 − M/N = 0.9): a subset that holds one needs β < 1.
+    /// Over 2000 subsets the estimator stays unbiased within 4 of its standard errors (the
+    /// data-chosen β costs an O(1/N) bias, far below that), every weight is ≥ 0, and its
+    /// variance lies between the plain difference estimator's at the good samples and the
+    /// subset alone's.
+    #[test]
+    fn the_coefficient_keeps_every_weight_positive_and_the_estimator_unbiased() {
+        let mut rng = stream(8, 0, 0);
+        let (n, m, reps) = (400usize, 40usize, 2000usize);
+        let theta: Vec<f64> =
+            (0..n).map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)).collect();
+        let ln_w_all: Vec<f64> =
+            theta.iter().enumerate().map(|(i, t)| if i % 50 == 0 { 0.5f64.ln() } else { 0.02 * t }).collect();
+        let w_all: Vec<f64> = ln_w_all.iter().map(|l| l.exp()).collect();
+        let exact = theta.iter().zip(&w_all).map(|(t, w)| t * w).sum::<f64>() / w_all.iter().sum::<f64>();
+        let (mut d, mut f, mut shrunk) = (Vec::new(), Vec::new(), 0);
+        for _ in 0..reps {
+            let taken = permutation_prefix(n, m, &mut rng);
+            let ln_w: Vec<f64> = taken.iter().map(|&i| ln_w_all[i as usize]).collect();
+            let (v, beta) = difference_weights(n, &taken, &ln_w).unwrap();
+            assert!(v.iter().all(|x| *x >= 0.0), "{v:?}");
+            assert!((v.iter().sum::<f64>() - n as f64).abs() < 1e-9);
+            shrunk += usize::from(beta < 1.0);
+            assert_eq!(
+                beta < 1.0,
+                precision(&theta.iter().map(|t| vec![*t]).collect::<Vec<_>>(), &taken, &ln_w).beta < 1.0
+            );
+            d.push(v.iter().zip(&theta).map(|(v, t)| v * t).sum::<f64>() / v.iter().sum::<f64>());
+            let ws: f64 = taken.iter().map(|&i| w_all[i as usize]).sum();
+            f.push(taken.iter().map(|&i| w_all[i as usize] * theta[i as usize]).sum::<f64>() / ws);
+        }
+        let stats = |x: &[f64]| {
+            let mean = x.iter().sum::<f64>() / x.len() as f64;
+            (mean, x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (x.len() - 1) as f64)
+        };
+        let ((dm, dv), (_, fv)) = (stats(&d), stats(&f));
+        // P(a subset of 40 holds none of the 8 bad samples) ≈ (1 − 0.02)^40 ≈ 0.44.
+        assert!(shrunk > reps / 3 && shrunk < 3 * reps / 4, "{shrunk} of {reps} subsets needed β < 1");
+        assert!((dm - exact).abs() <= 4.0 * (dv / reps as f64).sqrt(), "bias: {dm} against {exact}, sd {}", dv.sqrt());
+        assert!(dv < 0.5 * fv, "estimator variance {dv:.2e}, subset alone {fv:.2e}");
     }
 
     #[test]
     fn precision_is_exact_without_an_emulator_error_and_shrinks_to_zero_at_every_sample() {
         let samples: Vec<Vec<f64>> = (0..50).map(|i| vec![i as f64, (i * i % 7) as f64]).collect();
         let p = precision(&samples, &(0..10).collect::<Vec<_>>(), &[0.25; 10]);
-        assert_eq!((p.worst, p.negative_weights), (0.0, false));
+        assert_eq!((p.worst, p.beta), (0.0, 1.0));
         let ln_w: Vec<f64> = (0..50).map(|i| 0.01 * (i % 5) as f64).collect();
         let some = precision(&samples, &(0..10).collect::<Vec<_>>(), &ln_w[..10]);
         let more = precision(&samples, &(0..40).collect::<Vec<_>>(), &ln_w[..40]);
@@ -516,30 +620,36 @@ mod tests {
         assert_eq!(all.worst, 0.0, "every sample run: nothing left to estimate");
         assert!(some.what_for(&["a".into(), "b".into()]).contains("of `"));
         let dead = precision(&samples, &[0, 1], &[f64::NEG_INFINITY; 2]);
-        assert!(dead.worst.is_infinite() && dead.negative_weights);
+        assert!(dead.worst.is_infinite() && dead.beta == 0.0);
     }
 
     /// One run sample where the emulator overestimates L by 10 % among exact ones (N = 2000):
-    /// its weight is negative until M ≈ N·0.1 = 200. At M = 48 the precision estimates this
-    /// (a little low: w̄ moves towards 1 as the exact runs are added), and the difference
-    /// weights agree on either side.
+    /// the plain difference weight is negative until M ≈ N·0.1 = 200, so until then β < 1
+    /// (and that sample's weight is 0), and the precision of the means carries (1 − β)/√M.
     #[test]
-    fn the_runs_for_positive_weights_are_those_where_the_weights_turn_positive() {
+    fn the_runs_for_positive_weights_are_those_where_the_coefficient_reaches_one() {
         let n = 2000;
         let samples: Vec<Vec<f64>> = (0..n).map(|i| vec![i as f64]).collect();
         let ln_w = |m: usize| -> Vec<f64> { (0..m).map(|j| if j == 0 { 0.9f64.ln() } else { 0.0 }).collect() };
         let taken = |m: usize| -> Vec<u32> { (0..m as u32).map(|j| 7 * j).collect() };
         let p = precision(&samples, &taken(48), &ln_w(48));
-        assert!(p.negative_weights, "{p:?}");
         // r = 0.9/w̄ − 1 with w̄ = (47 + 0.9)/48: −N·r = 2000·(1 − 0.9·48/47.9).
         let expect = (2000.0_f64 * (1.0 - 0.9 * 48.0 / 47.9)).ceil() as usize;
         assert_eq!(p.runs_for_positive, expect);
         assert!((190..=200).contains(&expect), "{expect}");
-        assert!(difference_weights(n, &taken(48), &ln_w(48)).is_none());
-        assert!(difference_weights(n, &taken(199), &ln_w(199)).is_none());
+        let beta = (0.9 * 48.0 / 47.9) / (1.0 - 48.0 / 2000.0);
+        assert!((p.beta - beta).abs() < 1e-12 && beta < 1.0, "{p:?}");
+        // The runs' terms carry (1 − β)·g: the 5 % quantile's indicator (15 of these 48 runs
+        // below it, sd 0.47) gives about 0.47·(1 − β)/√48 = 0.0051, where β = 1 would leave
+        // only the one r ≈ −0.1, about 0.1/48 = 0.002.
+        assert!(p.worst > 0.4 * (1.0 - beta) / 48f64.sqrt() && p.what == Some((0, "5 % quantile")), "{p:?}");
+        assert!(p.runs_for(48, p.worst / 2.0) >= 4 * 48 && p.runs_for(48, 1.0) == 48);
+        let (v, b) = difference_weights(n, &taken(48), &ln_w(48)).unwrap();
+        assert_eq!((v[0], b), (0.0, p.beta));
+        assert!(difference_weights(n, &taken(199), &ln_w(199)).unwrap().1 < 1.0);
         let p = precision(&samples, &taken(201), &ln_w(201));
-        assert!(!p.negative_weights && p.runs_for_positive <= 201, "{p:?}");
-        assert!(difference_weights(n, &taken(201), &ln_w(201)).is_some());
+        assert!(p.beta == 1.0 && p.runs_for_positive <= 201, "{p:?}");
+        assert_eq!(difference_weights(n, &taken(201), &ln_w(201)).unwrap().1, 1.0);
     }
 
     #[test]

@@ -24,13 +24,14 @@
 //!    final samples drawn without replacement (distinct model parameters once), weights
 //!    w = L_exact/L_emulator; ln Z = Σ ln S + ln mean w. `correction = "sized"` (the
 //!    default): the runs come in batches until the difference estimator's correction of
-//!    every reported quantity is known to `correction_precision` with every weight ≥ 0, and
-//!    the posterior is every final sample weighted by it (`correction.rs`). `fixed`: the
+//!    every reported quantity is known to `correction_precision`, and the posterior is every
+//!    final sample weighted by it, its coefficient β keeping every weight ≥ 0
+//!    (`correction.rs`). `fixed`: the
 //!    model runs at `correction_samples` final samples, and the posterior is these samples
 //!    resampled ∝ w (systematic resampling, in sample order).
 //!    If the weights' effective sample size is below `min_correction_ess` of the runs, or
-//!    a sized correction's weights would need more than `correction_min` further runs to be
-//!    all ≥ 0, their exact runs join the training set and the last stage is repeated on the
+//!    a sized correction needs β < 1 and more than `correction_min` further runs for its
+//!    precision, their exact runs join the training set and the last stage is repeated on the
 //!    better emulator, at most `max_refinements` times; then a run whose correction still
 //!    has fewer than `MIN_CORRECTION_ESS` effective samples fails instead of answering.
 //!
@@ -180,6 +181,14 @@ impl Sampler for SurrogateTmcmc {
         let mut base = self.tmcmc.finish(post, &st.tmcmc, &tmcmc_stages, &[])?;
         let emu_ev = evidence_of(&st.tmcmc);
         let mut warnings = self.tmcmc.warnings(&st.tmcmc, &tmcmc_stages);
+        if st.train_x.len() >= self.options.max_training_runs {
+            warnings.push(format!(
+                "the emulator's training used all `surrogate.max_training_runs` = {}: where its error bound stayed \
+                 above `surrogate.tolerance`, only the exact correction keeps the answer exact (at more runs, or a \
+                 lower ESS); for a model this hard to emulate, plain TMCMC (no [sampler.surrogate]) may cost less",
+                self.options.max_training_runs
+            ));
+        }
         let (posterior, log_evidence, correction) = match &st.correction {
             None => {
                 warnings.push(
@@ -189,7 +198,7 @@ impl Sampler for SurrogateTmcmc {
                 (base.posterior.clone(), emu_ev, None)
             }
             Some(c) => {
-                let (set, ev, summary) = self.corrected(st, c, emu_ev, &mut warnings);
+                let (set, ev, summary) = self.corrected(st, c, post.names(), emu_ev, &mut warnings);
                 (set, ev, Some(summary))
             }
         };

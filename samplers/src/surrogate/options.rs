@@ -39,8 +39,8 @@ pub struct SurrogateOptions {
     /// Least effective sample size of the correction weights, as a fraction of
     /// `correction_samples`, accepted without refining the emulator.
     pub min_correction_ess: f64,
-    /// Most refinements after a poor correction (low ESS, or a sized correction's weights far
-    /// from all ≥ 0) before the run accepts, runs on, or refuses.
+    /// Most refinements after a poor correction (low ESS, or a sized correction whose
+    /// coefficient β < 1 leaves it needing many more runs) before the run accepts or refuses.
     pub max_refinements: usize,
     /// The correlation function: "matern52" or "gaussian".
     pub kernel: Kernel,
@@ -53,7 +53,7 @@ impl Default for SurrogateOptions {
     fn default() -> Self {
         SurrogateOptions {
             initial_runs: None,
-            tolerance: 0.1,
+            tolerance: 0.5,
             quantile: 0.95,
             batch: 8,
             max_training_runs: 1000,

@@ -162,10 +162,14 @@ pub struct CorrectionSummary {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub precision: Option<f64>,
     /// A sized correction: whether the posterior is every final sample weighted by the
-    /// difference estimator (`false`: its weights were not all positive, and it is the
-    /// exact samples resampled ∝ w); absent for a fixed one.
+    /// difference estimator (`false`: no run had a positive weight, and it is the exact
+    /// samples resampled ∝ w); absent for a fixed one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weighted_all: Option<bool>,
+    /// A sized correction whose plain difference estimator would give some sample a negative
+    /// weight: its coefficient β < 1 (docs/surrogate.md); absent at β = 1 and for a fixed one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coefficient: Option<f64>,
 }
 
 /// The exact correction moves no sample and its ln S is ln mean w, not a stage's: it
