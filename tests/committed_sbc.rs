@@ -1,5 +1,6 @@
-//! The committed SBC directories (results/sbc/e1_reduced and e1_reduced_sized, 200
-//! replicates each of the reduced E1 problem with the fixed and the sized correction,
+//! The committed SBC directories (results/sbc/e1_reduced, e1_reduced_sized and
+//! e1_reduced_t05, 200 replicates each of the reduced E1 problem with the fixed correction,
+//! the sized one before its coefficient β and today's defaults,
 //! docs/results.md (d)) read back through `pisces::run_dir::sbc`: every replicate
 //! file is found and accepted under its manifest's fingerprint, and calibrating them with
 //! `pisces_harness::sbc` gives back the committed `calibration.json` and `ranks.csv` byte
@@ -20,6 +21,11 @@ fn the_committed_sbc_reads_back_and_recalibrates_to_its_files() {
 #[test]
 fn the_committed_sized_sbc_reads_back_and_recalibrates_to_its_files() {
     recalibrates("results/sbc/e1_reduced_sized", false);
+}
+
+#[test]
+fn the_committed_sbc_of_todays_defaults_reads_back_and_recalibrates_to_its_files() {
+    recalibrates("results/sbc/e1_reduced_t05", false);
 }
 
 fn recalibrates(name: &str, format_1: bool) {

@@ -188,7 +188,11 @@ impl SurrogateTmcmc {
                 taken.len(),
                 p.worst,
                 p.what_for(post.names()),
-                if p.beta < 1.0 { format!(", coefficient β = {:.3}", p.beta) } else { String::new() },
+                if p.beta < 1.0 {
+                    format!(", coefficient β = {:.3} (1 from about {} runs)", p.beta, p.runs_for_positive)
+                } else {
+                    String::new()
+                },
                 so.correction_batch.min(max - taken.len())
             ));
         }
