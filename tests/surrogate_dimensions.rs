@@ -12,8 +12,8 @@
 //!   chain (rejecting those outside the box; Monte Carlo error ≤ 0.002 sd, far inside the
 //!   harness's tolerances), ln Z = ln P(box) − (d − 1) ln 8 exactly.
 //!
-//! For d = 2, 4, 6, 8 each runs the surrogate sampler (`tolerance = 0.1`, N = 2000, the
-//! default sized correction) and plain TMCMC with the paper's kernel (the cheapest plain
+//! For d = 2, 4, 6, 8 each runs the surrogate sampler (every `[sampler.surrogate]` default:
+//! the sized correction, `tolerance = 0.5`; N = 2000) and plain TMCMC with the paper's kernel (the cheapest plain
 //! setting), and the harness checks the surrogate's moments and ln Z. The models cost
 //! nothing, so the surrogate's wall time is what the emulator costs (fits, predictions and
 //! the TMCMC on them); its predictions are counted.
@@ -152,7 +152,7 @@ fn sampler(text: &str) -> Box<dyn SamplerConfig> {
 fn row(family: &str, d: usize, post: &Posterior, reference: &Reference) -> bool {
     let mut none = |_: usize, _: &SampleSet, _: &StepRecord| Ok(());
     let t = std::time::Instant::now();
-    let r = sampler("[surrogate]\ntolerance = 0.1\n").run(post, None, &Silent, &mut none).unwrap();
+    let r = sampler("[surrogate]\n").run(post, None, &Silent, &mut none).unwrap();
     let wall = t.elapsed().as_secs_f64();
     let plain = sampler("kernel = \"paper\"\n").run(post, None, &Silent, &mut none).unwrap();
     let report = check(&format!("{family} {d}-D"), &r, reference, &Tolerances::for_sampler(&r));
@@ -161,9 +161,10 @@ fn row(family: &str, d: usize, post: &Posterior, reference: &Reference) -> bool 
     let c = d_.correction.as_ref().expect("a correction");
     let exact = d_.exact_runs;
     println!(
-        "| {family} | {d} | {} + {} = {exact} | {} | {:.1} % | {wall:.1} s | {:.0} | {:.1} µs | {:.0} % | {:.3} | {} |",
+        "| {family} | {d} | {} + {} = {exact} | {} | {} | {:.1} % | {wall:.1} s | {:.0} | {:.1} µs | {:.0} % | {:.3} | {} |",
         d_.training_runs,
         c.model_runs,
+        d_.refinements,
         plain.counts.evaluations,
         100.0 * exact as f64 / plain.counts.evaluations as f64,
         d_.emulator_calls as f64 / 1000.0,
@@ -179,7 +180,7 @@ fn row(family: &str, d: usize, post: &Posterior, reference: &Reference) -> bool 
 #[ignore = "minutes of emulator fitting; docs/surrogate.md (How many parameters)"]
 fn surrogate_cost_against_dimension() {
     println!(
-        "| problem | d | exact runs (training + correction) | plain TMCMC (paper kernel) | ratio | wall | emulator calls (thousands) | wall per call | correction ESS | ln Z − exact | harness |"
+        "| problem | d | exact runs (training + correction) | refinements | plain TMCMC (paper kernel) | ratio | wall | emulator calls (thousands) | wall per call | correction ESS | ln Z − exact | harness |"
     );
     let mut failed = Vec::new();
     for d in [2, 4, 6, 8] {
