@@ -37,6 +37,9 @@ cmp "$out/swimmer_ar1.json" "$ex/data/swimmer_ar1.json"
 # (docs/evidence.md, "Funnels") and when `decorrelation` was 0.2 (0.25 since 2026-12-22); to
 # continue or re-summarise them there, add `--set sampler.lookahead_acceptance=0 --set
 # sampler.decorrelation=0.2` to these three runs (and the decorrelation one to the two below).
+# All five were made with the surrogate's fixed correction and its training tolerance of 0.1
+# (the defaults until 2026-12-24: docs/surrogate.md); add `--set
+# 'sampler.surrogate.correction="fixed"' --set sampler.surrogate.tolerance=0.1` to all five too.
 for class in stokes brinkman stiffening; do
   "$pisces" run "$ex/$class.toml" --out "$out/$class" --resume
 done
