@@ -402,6 +402,7 @@ fn committed_e1_01_runs_match_quadrature() {
             "results/smc_style/e1_01",
             "results/plain/e1_01",
             "results/sized/e1_01",
+            "results/sized_t05/e1_01",
         ],
         &["results/paper_kernel/e1_01"],
     );
@@ -423,9 +424,11 @@ fn committed_e3_01_runs_match_quadrature() {
 }
 
 /// Full-scale E2 1 % (α, K_C and s): the current default kernel (`results/lookahead_check/e2_01`)
-/// passes; the run made before the look-ahead proposals (`results/adaptive/e2_01`, whose ln Z
-/// is 1.95 below it with the same posterior) fails on ln Z, and the paper's kernel
-/// (`results/paper_kernel/e2_01`: K_C's mean 4 s.e. off, α's variance 5 s.e. wide) on moments.
+/// passes, and so do the sized corrections (`results/sized/e2_01`, and with today's defaults
+/// `results/sized_t05/e2_01`); the run made before the look-ahead proposals
+/// (`results/adaptive/e2_01`, whose ln Z is 1.95 below it with the same posterior) fails on
+/// ln Z, and the paper's kernel (`results/paper_kernel/e2_01`: K_C's mean 4 s.e. off, α's
+/// variance 5 s.e. wide) on moments.
 #[test]
 #[ignore = "290 exact runs at T = 20: about 18 min; docs/results.md (c)"]
 fn committed_e2_01_runs_match_quadrature() {
@@ -433,7 +436,7 @@ fn committed_e2_01_runs_match_quadrature() {
         "e2_01",
         &[(0.0, 2.0), (0.0, 16.0)],
         (13, 11),
-        &["results/lookahead_check/e2_01"],
+        &["results/lookahead_check/e2_01", "results/sized/e2_01", "results/sized_t05/e2_01"],
         &["results/adaptive/e2_01", "results/paper_kernel/e2_01"],
     );
 }

@@ -524,66 +524,24 @@ mod tests {
         assert_eq!(difference_weights(10, &[3, 7], &[f64::NEG_INFINITY; 2]), None);
     }
 
-    /// A population of N = 400 "emulated" samples θ_i ~ N(0, 1) whose exact weights tilt
-    /// them, w = exp(0.02 θ) (an emulator slightly off): over 2000 random subsets of M = 40,
-    /// the difference estimator of the exact mean is unbiased within its Monte Carlo error
-    /// (4 se) and has a variance far below the self-normalised estimator over the subset
-    /// alone (the fixed correction's), which spreads with the posterior's sd.
-    #[test]
-    fn the_difference_estimator_is_unbiased_and_tighter_than_the_subset_alone() {
-        let mut rng = stream(7, 0, 0);
-        let (n, m, reps) = (400usize, 40usize, 2000usize);
+    /// Over `reps` random subsets of M = 40 of N = 400 "emulated" samples θ_i ~ N(0, 1) with
+    /// exact log-weights `ln_w(i, θ_i)`: the exact posterior mean, the difference estimator's
+    /// mean and variance, the subset-alone (fixed correction's) variance, and how many subsets
+    /// needed β < 1 (every weight checked ≥ 0, summing to N); and the precision with the
+    /// first 40 samples run.
+    fn over_subsets(
+        seed: u64,
+        reps: usize,
+        ln_w: impl Fn(usize, f64) -> f64,
+    ) -> (f64, f64, f64, f64, usize, Precision) {
+        let mut rng = stream(seed, 0, 0);
+        let (n, m) = (400usize, 40usize);
         let theta: Vec<f64> =
             (0..n).map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)).collect();
-        let ln_w_all: Vec<f64> = theta.iter().map(|t| 0.02 * t).collect();
+        let ln_w_all: Vec<f64> = theta.iter().enumerate().map(|(i, t)| ln_w(i, *t)).collect();
         let w_all: Vec<f64> = ln_w_all.iter().map(|l| l.exp()).collect();
         let exact = theta.iter().zip(&w_all).map(|(t, w)| t * w).sum::<f64>() / w_all.iter().sum::<f64>();
-        let (mut d, mut f) = (Vec::new(), Vec::new());
-        for _ in 0..reps {
-            let mut idx: Vec<u32> = (0..n as u32).collect();
-            for i in 0..m {
-                let j = i + (rng.random::<f64>() * (n - i) as f64) as usize;
-                idx.swap(i, j.min(n - 1));
-            }
-            let taken = &idx[..m];
-            let ln_w: Vec<f64> = taken.iter().map(|&i| ln_w_all[i as usize]).collect();
-            let (v, _) = difference_weights(n, taken, &ln_w).unwrap();
-            d.push(v.iter().zip(&theta).map(|(v, t)| v * t).sum::<f64>() / v.iter().sum::<f64>());
-            let ws: f64 = taken.iter().map(|&i| w_all[i as usize]).sum();
-            f.push(taken.iter().map(|&i| w_all[i as usize] * theta[i as usize]).sum::<f64>() / ws);
-        }
-        let stats = |x: &[f64]| {
-            let mean = x.iter().sum::<f64>() / x.len() as f64;
-            (mean, x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (x.len() - 1) as f64)
-        };
-        let ((dm, dv), (_, fv)) = (stats(&d), stats(&f));
-        assert!((dm - exact).abs() <= 4.0 * (dv / reps as f64).sqrt(), "bias: {dm} against {exact}, sd {}", dv.sqrt());
-        assert!(dv < 0.05 * fv, "difference estimator variance {dv:.2e}, subset alone {fv:.2e}");
-        // The precision measure sees the same: small, and nothing negative at this tilt.
-        let p = precision(
-            &theta.iter().map(|t| vec![*t]).collect::<Vec<_>>(),
-            &(0..m as u32).collect::<Vec<_>>(),
-            &ln_w_all[..m],
-        );
-        assert!(p.beta == 1.0 && p.worst > 0.0 && p.worst < 0.05, "{p:?}");
-    }
-
-    /// The same population with an emulator that overestimates L by half at 2 % of the
-    /// samples (w = 0.5 there, far below 1 − M/N = 0.9): a subset that holds one needs β < 1.
-    /// Over 2000 subsets the estimator stays unbiased within 4 of its standard errors (the
-    /// data-chosen β costs an O(1/N) bias, far below that), every weight is ≥ 0, and its
-    /// variance lies between the plain difference estimator's at the good samples and the
-    /// subset alone's.
-    #[test]
-    fn the_coefficient_keeps_every_weight_positive_and_the_estimator_unbiased() {
-        let mut rng = stream(8, 0, 0);
-        let (n, m, reps) = (400usize, 40usize, 2000usize);
-        let theta: Vec<f64> =
-            (0..n).map(|_| rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut rng)).collect();
-        let ln_w_all: Vec<f64> =
-            theta.iter().enumerate().map(|(i, t)| if i % 50 == 0 { 0.5f64.ln() } else { 0.02 * t }).collect();
-        let w_all: Vec<f64> = ln_w_all.iter().map(|l| l.exp()).collect();
-        let exact = theta.iter().zip(&w_all).map(|(t, w)| t * w).sum::<f64>() / w_all.iter().sum::<f64>();
+        let column: Vec<Vec<f64>> = theta.iter().map(|t| vec![*t]).collect();
         let (mut d, mut f, mut shrunk) = (Vec::new(), Vec::new(), 0);
         for _ in 0..reps {
             let taken = permutation_prefix(n, m, &mut rng);
@@ -591,11 +549,8 @@ mod tests {
             let (v, beta) = difference_weights(n, &taken, &ln_w).unwrap();
             assert!(v.iter().all(|x| *x >= 0.0), "{v:?}");
             assert!((v.iter().sum::<f64>() - n as f64).abs() < 1e-9);
+            assert_eq!(beta, precision(&column, &taken, &ln_w).beta);
             shrunk += usize::from(beta < 1.0);
-            assert_eq!(
-                beta < 1.0,
-                precision(&theta.iter().map(|t| vec![*t]).collect::<Vec<_>>(), &taken, &ln_w).beta < 1.0
-            );
             d.push(v.iter().zip(&theta).map(|(v, t)| v * t).sum::<f64>() / v.iter().sum::<f64>());
             let ws: f64 = taken.iter().map(|&i| w_all[i as usize]).sum();
             f.push(taken.iter().map(|&i| w_all[i as usize] * theta[i as usize]).sum::<f64>() / ws);
@@ -605,7 +560,37 @@ mod tests {
             (mean, x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (x.len() - 1) as f64)
         };
         let ((dm, dv), (_, fv)) = (stats(&d), stats(&f));
-        // P(a subset of 40 holds none of the 8 bad samples) ≈ (1 − 0.02)^40 ≈ 0.44.
+        let first: Vec<u32> = (0..m as u32).collect();
+        (exact, dm, dv, fv, shrunk, precision(&column, &first, &ln_w_all[..m]))
+    }
+
+    /// Exact weights that tilt the samples, w = exp(0.02 θ) (an emulator slightly off): the
+    /// difference estimator of the exact mean is unbiased within its Monte Carlo error (4 se
+    /// over 2000 subsets) with β = 1 throughout, and has a variance far below the
+    /// self-normalised estimator over the subset alone (the fixed correction's), which
+    /// spreads with the posterior's sd.
+    #[test]
+    fn the_difference_estimator_is_unbiased_and_tighter_than_the_subset_alone() {
+        let reps = 2000;
+        let (exact, dm, dv, fv, shrunk, p) = over_subsets(7, reps, |_, t| 0.02 * t);
+        assert_eq!(shrunk, 0);
+        assert!((dm - exact).abs() <= 4.0 * (dv / reps as f64).sqrt(), "bias: {dm} against {exact}, sd {}", dv.sqrt());
+        assert!(dv < 0.05 * fv, "difference estimator variance {dv:.2e}, subset alone {fv:.2e}");
+        // The precision measure sees the same over the first 40 samples: small, β = 1.
+        assert!(p.beta == 1.0 && p.worst > 0.0 && p.worst < 0.05, "{p:?}");
+    }
+
+    /// An emulator that overestimates L by half at 2 % of the samples (w = 0.5 there, far
+    /// below 1 − M/N = 0.9): a subset that holds one needs β < 1 (about 55 % of them: none of
+    /// the 8 is drawn with probability ≈ 0.98^40 ≈ 0.45). Over 2000 subsets the estimator
+    /// stays unbiased within 4 of its standard errors (the data-chosen β costs a bias of order
+    /// (1 − β)/N, far below that), every weight is ≥ 0, and its variance stays below half the
+    /// subset alone's.
+    #[test]
+    fn the_coefficient_keeps_every_weight_positive_and_the_estimator_unbiased() {
+        let reps = 2000;
+        let (exact, dm, dv, fv, shrunk, _) =
+            over_subsets(8, reps, |i, t| if i % 50 == 0 { 0.5f64.ln() } else { 0.02 * t });
         assert!(shrunk > reps / 3 && shrunk < 3 * reps / 4, "{shrunk} of {reps} subsets needed β < 1");
         assert!((dm - exact).abs() <= 4.0 * (dv / reps as f64).sqrt(), "bias: {dm} against {exact}, sd {}", dv.sqrt());
         assert!(dv < 0.5 * fv, "estimator variance {dv:.2e}, subset alone {fv:.2e}");
