@@ -315,8 +315,8 @@ mod tests {
     #[test]
     fn the_fingerprint_text_leaves_out_only_what_older_runs_did_not_write() {
         use pisces_samplers::surrogate::{CorrectionMode, SurrogateOptions};
-        let dir = std::env::temp_dir().join(format!("pisces-cfg-fp-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         let p = write(&dir, "a.toml", "[model]\ntype = \"x\"\n");
         let c = LoadedConfig::load(&p, &[]).unwrap();
         let texts = |options: SurrogateOptions| {
@@ -338,13 +338,12 @@ mod tests {
         assert!(written.contains("correction = \"sized\"") && fingerprinted.contains("correction = \"sized\""));
         let (_, fingerprinted) = texts(SurrogateOptions { correction_batch: 32, ..Default::default() });
         assert!(fingerprinted.contains("correction_batch = 32"), "{fingerprinted}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn messages_name_file_and_field() {
-        let dir = std::env::temp_dir().join(format!("pisces-cfg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let scratch = tempfile::tempdir().unwrap();
+        let dir = scratch.path().to_path_buf();
         let p = write(&dir, "a.toml", "[prior.x]\ntype = \"uniform\"\nlo = 1\nhigh = 2\n");
         let c = LoadedConfig::load(&p, &[]).unwrap();
         let e = format!("{:#}", c.problem_config().unwrap_err());
@@ -360,7 +359,6 @@ mod tests {
         assert_eq!(c.base_dir, super::super::output::absolute(&dir.join("sub")));
         let text = c.text_for(&dir.join("runs/x"), &[]);
         assert!(text.contains("base_dir = \"../../sub\""), "{text}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// What an MPI worker does: build the problem from the files rank 0 read, in a
