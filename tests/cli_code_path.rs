@@ -1,6 +1,7 @@
-//! `pisces simulate --code-path`: every path this CPU has writes the same bytes, the
-//! summary names the path that ran, and a path the CPU lacks (or an unknown one) is
-//! refused with exit code 2.
+//! `pisces simulate --code-path` and `pisces run --code-path`: every path this CPU has
+//! writes the same bytes, the summary (simulate) or timing.json (run) names the path that
+//! ran, a run killed on one path resumes on another to the same files, and a path the CPU
+//! lacks (or an unknown one) is refused with exit code 2.
 
 mod cli_common;
 use cli_common::*;
@@ -47,4 +48,90 @@ fn every_code_path_writes_the_same_bytes_and_a_missing_one_is_refused() {
     assert!(ran.contains(&"scalar"));
     let o = simulate(dir.path(), "sse9");
     assert_eq!(o.status.code(), Some(2), "an unknown path:\n{}", stderr(&o));
+}
+
+/// A small swimmer problem (one swimmer, T = 0.2, α inferred, surrogate TMCMC: 58 exact
+/// runs) in `dir`, with its data synthesized by `pisces synth`.
+fn write_swimmer_problem(dir: &std::path::Path) {
+    let cfg = "[model]\ntype = \"swimmer\"\ninfer = [\"alpha\"]\nswimmers = 1\nobserve = \"head_velocity\"\n\
+               K_C = 8.0\nT = 0.2\ndt = 1e-4\ndt_obs = 0.05\n\n\
+               [model.fluid]\ntype = \"brinkmanlet\"\nalpha = 1.0\ndelta = 0.045\n\n\
+               [noise]\ntype = \"gaussian_known\"\nsigma = 0.002\n\n[data]\nfile = \"data.json\"\n\n\
+               [prior.alpha]\ntype = \"uniform\"\nlow = 0.0\nhigh = 2.0\n\n\
+               [sampler]\ntype = \"tmcmc\"\nsamples = 200\nseed = 3\n\n[sampler.surrogate]\n";
+    std::fs::write(dir.join("swimmer.toml"), cfg).unwrap();
+    assert_ok(&run_in(dir, &["synth", "swimmer.toml", "--noise", "0.002", "--seed", "5", "--out", "data.json"]));
+}
+
+/// The code paths timing.json records, one per invocation.
+fn recorded_paths(run: &std::path::Path) -> Vec<String> {
+    let t = read_json(&run.join("timing.json"));
+    t["invocations"].as_array().unwrap().iter().map(|i| i["code_path"].as_str().unwrap().to_string()).collect()
+}
+
+/// `pisces run --code-path`: a run on the scalar path (the one every CPU has, and the
+/// slowest), killed in its exact correction with some of that step's runs in its journal,
+/// resumed on `auto` (which answers those runs from the journal and makes the rest on the
+/// fastest path), gives the files of a run on `auto` alone; timing.json says which path
+/// each invocation ran. On a CPU with AVX2 or AVX-512 the resumed step thus mixes two paths.
+#[test]
+fn a_run_killed_on_one_path_resumes_on_another_to_the_same_files() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_swimmer_problem(d);
+    assert_ok(&run_in(d, &["run", "swimmer.toml", "--out", "ref", "-q"]));
+    let auto = recorded_paths(&d.join("ref"));
+    assert_eq!(auto.len(), 1);
+    assert!(PATHS.contains(&auto[0].as_str()), "{auto:?}");
+
+    let mut child = spawn_in(d, &["run", "swimmer.toml", "--out", "cut", "--code-path", "scalar", "--threads", "1"]);
+    // The last step (the exact correction) is the long one: wait for the stage file of the
+    // step before it and for several runs in the journal (a header of 8 + 16 + 64 bytes,
+    // then at least 41 bytes a run), then kill the run.
+    let journal = d.join("cut/checkpoint.runs");
+    let size = |p: &std::path::Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    wait_until(
+        &mut child,
+        deadline,
+        || d.join("cut/stages/stage_002.csv").exists() && size(&journal) > 88 + 8 * 41,
+        "the run ended before its correction had journaled runs",
+        "no journal records appeared",
+    );
+    child.kill().unwrap(); // SIGKILL
+    assert!(!child.wait().unwrap().success());
+    assert!(!d.join("cut/summary.json").exists(), "the killed run had finished");
+    let o = run_in(d, &["run", "swimmer.toml", "--out", "cut", "--resume"]);
+    assert_ok(&o);
+    assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));
+    assert_same_results(&d.join("ref"), &d.join("cut"));
+    assert_eq!(recorded_paths(&d.join("cut")), ["scalar".to_string(), auto[0].clone()]);
+
+    // Every path this CPU has, from the start: the same files; one it lacks is refused.
+    for path in PATHS {
+        let out = format!("on_{path}");
+        let o = run_in(d, &["run", "swimmer.toml", "--out", &out, "-q", "--code-path", path]);
+        if !path.parse::<pisces_models::swimmer::kernel::CodePath>().unwrap().available() {
+            eprintln!("this CPU lacks the {path} path: refused, as it should be");
+            assert_refused(&o, &["run", "--code-path", path], &["--code-path", path]);
+            continue;
+        }
+        assert_ok(&o);
+        assert_same_results(&d.join("ref"), &d.join(&out));
+        assert_eq!(recorded_paths(&d.join(&out)), [path]);
+    }
+    let o = run_in(d, &["run", "swimmer.toml", "--out", "x", "-q", "--code-path", "sse9"]);
+    assert_refused(&o, &["run", "--code-path", "sse9"], &["--code-path sse9", "unknown code path"]);
+}
+
+/// A model with one implementation (here the linear-Gaussian model) takes only `--code-path auto`.
+#[test]
+fn a_model_with_one_implementation_refuses_another_code_path() {
+    let dir = tempdir();
+    let d = dir.path();
+    write_slow_problem(d, 50);
+    let o = run_in(d, &["run", "slow.toml", "--out", "x", "-q", "--code-path", "avx2"]);
+    assert_refused(&o, &["run", "--code-path", "avx2"], &["--code-path avx2", "one implementation"]);
+    assert!(!d.join("x").exists(), "a refused run leaves no run directory");
+    assert_ok(&run_in(d, &["run", "slow.toml", "--out", "y", "-q", "--code-path", "auto"]));
 }

@@ -53,10 +53,19 @@ impl ProblemConfig {
                 if self.noise.is_some() || self.data.is_some() {
                     return Err(Error::config("target", "an analytic [target] takes no [noise] or [data]"));
                 }
+                if let Some(p) = ctx.code_path() {
+                    return Err(Error::config(
+                        "code_path",
+                        format!("`{p}`: an analytic [target] has one implementation (only `auto`)"),
+                    ));
+                }
                 Ok((t.build(ctx)?, None))
             }
             (None, Some(m)) => {
-                let model = m.build(ctx)?;
+                let mut model = m.build(ctx)?;
+                if let Some(p) = ctx.code_path() {
+                    model.select_code_path(p)?;
+                }
                 let noise = self
                     .noise
                     .as_ref()

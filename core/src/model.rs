@@ -98,12 +98,26 @@ pub trait ForwardModel: Send + Sync + Debug {
     fn code_path(&self) -> Option<&'static str> {
         None
     }
+    /// Run on the implementation `name` of those [`code_path`](Self::code_path) names
+    /// (`auto`: the fastest this machine has), for tests and benchmarks; an unknown name or
+    /// one this machine lacks is a config error (field `code_path`). A model with one
+    /// implementation accepts only `auto`.
+    fn select_code_path(&mut self, name: &str) -> Result<(), ModelError> {
+        match name {
+            "auto" => Ok(()),
+            _ => Err(ModelError::Config {
+                field: "code_path".into(),
+                reason: format!("`{name}`: this model has one implementation (only `auto`)"),
+            }),
+        }
+    }
 }
 
 /// Where relative paths in a configuration are resolved, and where the files it names
 /// come from: the disk, or a set of files shipped from another process (an MPI rank
 /// building the same problem as rank 0 without a shared file system). Every file read
-/// through the context is recorded, so that the caller can ship them.
+/// through the context is recorded, so that the caller can ship them. It also names the
+/// [code path](ForwardModel::select_code_path) the model is to run on, if not `auto`.
 #[derive(Debug, Clone, Default)]
 pub struct BuildContext {
     pub base_dir: PathBuf,
@@ -111,6 +125,8 @@ pub struct BuildContext {
     shipped: Arc<BTreeMap<PathBuf, Vec<u8>>>,
     /// Every file read so far, by resolved path.
     read: Arc<Mutex<BTreeMap<PathBuf, Vec<u8>>>>,
+    /// The model's code path (`None`: `auto`).
+    code_path: Option<String>,
 }
 
 impl BuildContext {
@@ -126,6 +142,16 @@ impl BuildContext {
     /// there, else from the disk.
     pub fn with_files(base_dir: impl Into<PathBuf>, files: BTreeMap<PathBuf, Vec<u8>>) -> Self {
         BuildContext { base_dir: base_dir.into(), shipped: Arc::new(files), ..Default::default() }
+    }
+    /// The same context, building the model on code path `name` (`None` or `auto`: the
+    /// fastest this machine has).
+    pub fn with_code_path(mut self, name: Option<String>) -> Self {
+        self.code_path = name.filter(|n| n != "auto");
+        self
+    }
+    /// The code path the model is to run on (`None`: `auto`).
+    pub fn code_path(&self) -> Option<&str> {
+        self.code_path.as_deref()
     }
     /// Resolve a path written in the configuration.
     pub fn resolve(&self, p: &Path) -> PathBuf {

@@ -50,6 +50,13 @@ pub struct Args {
     /// Show no progress (only the summary table on stdout and errors on stderr).
     #[arg(long, short)]
     pub quiet: bool,
+    /// The model's code path: `auto` (the fastest this CPU has) or, for the swimmer,
+    /// `scalar`, `avx2` or `avx512`. Every path gives the same bits (docs/performance.md),
+    /// so it is not part of the resume fingerprint: a run may be resumed on another path.
+    /// A path this CPU or model lacks is an error (exit code 2). For tests and benchmarks;
+    /// timing.json records the path of every invocation.
+    #[arg(long, value_name = "PATH", default_value = "auto")]
+    pub code_path: String,
 }
 
 /// Where `pisces run` evaluates the likelihood: this process's threads (the default), or
@@ -69,12 +76,15 @@ pub struct Backend<'a> {
 struct Recipe {
     file: PathBuf,
     table: String,
+    /// `--code-path` (`None`: auto).
+    code_path: Option<String>,
 }
 
 #[cfg(feature = "mpi")]
-fn recipe(config: &LoadedConfig) -> anyhow::Result<Vec<u8>> {
+fn recipe(config: &LoadedConfig, context: &pisces_core::BuildContext) -> anyhow::Result<Vec<u8>> {
     let table = toml::to_string(&config.table).map_err(|e| anyhow::anyhow!("cannot encode the configuration: {e}"))?;
-    serde_json::to_vec(&Recipe { file: config.file.clone(), table })
+    let code_path = context.code_path().map(String::from);
+    serde_json::to_vec(&Recipe { file: config.file.clone(), table, code_path })
         .map_err(|e| anyhow::anyhow!("cannot encode the configuration: {e}"))
 }
 
@@ -86,7 +96,8 @@ pub(super) fn build_shipped(recipe: &[u8], ctx: &pisces_core::BuildContext) -> R
         serde_json::from_slice(recipe).map_err(|e| format!("cannot read the shipped configuration: {e}"))?;
     let table: toml::Table = r.table.parse().map_err(|e| format!("cannot read the shipped configuration: {e}"))?;
     let cfg = LoadedConfig { file: r.file, table, base_dir: ctx.base_dir.clone() };
-    let problem = cfg.build_problem_in(ctx).map_err(|e| super::error_text(&e))?;
+    let ctx = ctx.clone().with_code_path(r.code_path);
+    let problem = cfg.build_problem_in(&ctx).map_err(|e| super::error_text(&e))?;
     Ok(problem.posterior)
 }
 
@@ -138,7 +149,7 @@ fn prepare(args: &Args) -> anyhow::Result<Prepared> {
     let mut evidence: EvidenceConfig = cfg.section("evidence")?.unwrap_or_default();
     evidence.bridge |= args.bridge;
 
-    let context = cfg.context();
+    let context = cfg.context().with_code_path(Some(args.code_path.clone()));
     let code = super::code::announce(&cfg, &context)?;
     let problem = cfg.build_problem_in(&context)?;
     check_memory(&file, sampler.as_ref(), problem.posterior.dim())?;
@@ -498,7 +509,7 @@ pub fn run(args: Args, backend: &Backend) -> anyhow::Result<()> {
     let mut traffic = None;
     #[cfg(feature = "mpi")]
     if let Some(s) = backend.mpi {
-        let attached = recipe(&p.config)
+        let attached = recipe(&p.config, &p.context)
             .and_then(|r| Ok(s.attach(&r, &p.context, &mut p.problem.posterior)?))
             .context("cannot start the MPI workers")?;
         (worker_threads, traffic) = (attached.worker_threads, Some(attached.traffic));

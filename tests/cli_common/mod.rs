@@ -46,7 +46,6 @@ pub fn assert_ok(o: &Output) {
     assert!(o.status.success(), "pisces failed ({:?}):\n{}\n{}", o.status.code(), stdout(o), stderr(o));
 }
 
-/// The repository root.
 /// Expect exit code 2 (a configuration or input problem), no panic, and every needle in
 /// the message.
 pub fn assert_refused(o: &Output, args: &[&str], needles: &[&str]) {
@@ -58,6 +57,7 @@ pub fn assert_refused(o: &Output, args: &[&str], needles: &[&str]) {
     }
 }
 
+/// The repository root.
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }

@@ -268,22 +268,38 @@ impl Brinkmanlet {
     /// True when every pair distance of the points is inside the table (or a NaN is there,
     /// which then propagates through the fast path).
     fn in_table(&self, xs: &[&[f64]], ys: &[&[f64]]) -> bool {
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for x in xs {
-            for &v in x.iter() {
-                x0 = x0.min(v);
-                x1 = x1.max(v);
-            }
-        }
-        for y in ys {
-            for &v in y.iter() {
-                y0 = y0.min(v);
-                y1 = y1.max(v);
-            }
-        }
+        let ([x0, x1], [y0, y1]) = (bounds(xs), bounds(ys));
         let d2 = (x1 - x0) * (x1 - x0) + (y1 - y0) * (y1 - y0);
         !(d2 >= 0.999 * self.table.s_max())
     }
+}
+
+/// The least and greatest number in the slices (NaNs ignored, as `f64::min` and `max` do;
+/// ±∞ when there is none). Eight independent lanes of compare-and-select, so the compiler
+/// vectorises it to `minpd`/`maxpd` (one serial `f64::min` chain, with its NaN handling, was
+/// 6 % of a swimmer step). Min and max of a set do not depend on the order they are taken
+/// in, so the numbers are those of one chain (at most a zero's sign may differ, which
+/// cannot change the box's extent).
+fn bounds(slices: &[&[f64]]) -> [f64; 2] {
+    const L: usize = 8;
+    let (mut lo, mut hi) = ([f64::INFINITY; L], [f64::NEG_INFINITY; L]);
+    // `v < lo` is false for a NaN v, so a NaN is skipped, and lo and hi never hold one.
+    let mut take = |l: usize, v: f64| {
+        lo[l] = if v < lo[l] { v } else { lo[l] };
+        hi[l] = if v > hi[l] { v } else { hi[l] };
+    };
+    for s in slices {
+        let mut chunks = s.chunks_exact(L);
+        for c in &mut chunks {
+            for (l, &v) in c.iter().enumerate() {
+                take(l, v);
+            }
+        }
+        for (l, &v) in chunks.remainder().iter().enumerate() {
+            take(l, v);
+        }
+    }
+    [lo.into_iter().fold(f64::INFINITY, f64::min), hi.into_iter().fold(f64::NEG_INFINITY, f64::max)]
 }
 
 impl FluidKernel for Brinkmanlet {
@@ -384,5 +400,39 @@ impl FluidKernel for Brinkmanlet {
                 }
             }
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bounds;
+
+    /// The eight-lane bounds are those of one `min`/`max` chain, NaNs and infinities included.
+    #[test]
+    fn bounds_are_those_of_one_chain() {
+        let chain = |slices: &[&[f64]]| {
+            let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+            for v in slices.iter().flat_map(|s| s.iter()) {
+                (lo, hi) = (lo.min(*v), hi.max(*v));
+            }
+            [lo, hi]
+        };
+        let mut seed = 7u64;
+        let mut next = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10.0
+        };
+        for n in [0usize, 1, 7, 8, 9, 17, 74, 148] {
+            let a: Vec<f64> = (0..n).map(|_| next()).collect();
+            let b: Vec<f64> = (0..n / 2 + 3).map(|_| next()).collect();
+            let [lo, hi] = bounds(&[&a, &b]);
+            assert_eq!([lo.to_bits(), hi.to_bits()], chain(&[&a, &b]).map(f64::to_bits), "n = {n}");
+            assert!(lo < hi);
+        }
+        let odd = [f64::NAN, 3.0, f64::NAN, -1.0, 0.0, f64::NAN, 2.0, 5.0, f64::NAN, -4.0];
+        assert_eq!(bounds(&[&odd]), [-4.0, 5.0]);
+        assert_eq!(bounds(&[&[f64::NAN; 9]]), [f64::INFINITY, f64::NEG_INFINITY]);
+        assert_eq!(bounds(&[&[1.0, f64::NEG_INFINITY, 2.0]]), [f64::NEG_INFINITY, 2.0]);
+        assert_eq!(bounds(&[]), [f64::INFINITY, f64::NEG_INFINITY]);
     }
 }

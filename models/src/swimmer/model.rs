@@ -601,6 +601,11 @@ impl ForwardModel for SwimmerModel {
     fn code_path(&self) -> Option<&'static str> {
         Some(self.code_path_name)
     }
+    /// `auto`, `scalar`, `avx2` or `avx512` ([`SwimmerModel::set_code_path`]).
+    fn select_code_path(&mut self, name: &str) -> Result<(), ModelError> {
+        let path: CodePath = name.parse().map_err(|reason| ModelError::config("code_path", reason))?;
+        self.set_code_path(path)
+    }
 
     fn layout(&self) -> OutputLayout {
         let per = self.observable.channels();
