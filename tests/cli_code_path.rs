@@ -89,18 +89,12 @@ fn a_run_killed_on_one_path_resumes_on_another_to_the_same_files() {
     // step before it and for several runs in the journal (a header of 8 + 16 + 64 bytes,
     // then at least 41 bytes a run), then kill the run.
     let journal = d.join("cut/checkpoint.runs");
-    let size = |p: &std::path::Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
-    wait_until(
+    kill_when(
         &mut child,
-        deadline,
-        || d.join("cut/stages/stage_002.csv").exists() && size(&journal) > 88 + 8 * 41,
+        &d.join("cut"),
+        || d.join("cut/stages/stage_002.csv").exists() && file_size(&journal) > 88 + 8 * 41,
         "the run ended before its correction had journaled runs",
-        "no journal records appeared",
     );
-    child.kill().unwrap(); // SIGKILL
-    assert!(!child.wait().unwrap().success());
-    assert!(!d.join("cut/summary.json").exists(), "the killed run had finished");
     let o = run_in(d, &["run", "swimmer.toml", "--out", "cut", "--resume"]);
     assert_ok(&o);
     assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));

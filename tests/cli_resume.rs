@@ -57,18 +57,12 @@ fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
     // Wait for stage 1's files and for records in the journal (its header is 8 + 16 + 64
     // bytes, a record of a 3-parameter point 57), then kill the run in the middle of a stage.
     let journal = d.join("cut/checkpoint.runs");
-    let deadline = Instant::now() + Duration::from_secs(300);
-    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-    wait_until(
+    kill_when(
         &mut child,
-        deadline,
-        || d.join("cut/stages/stage_001.csv").exists() && size(&journal) > 88 + 5 * 57,
+        &d.join("cut"),
+        || d.join("cut/stages/stage_001.csv").exists() && file_size(&journal) > 88 + 5 * 57,
         "the run ended before its journal held a stage's runs",
-        "no journal records appeared",
     );
-    child.kill().unwrap(); // SIGKILL
-    assert!(!child.wait().unwrap().success());
-    assert!(!d.join("cut/summary.json").exists(), "the killed run had finished");
     let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
     assert_ok(&o);
     assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));

@@ -33,6 +33,21 @@ pub fn wait_until(child: &mut Child, deadline: Instant, ready: impl Fn() -> bool
     }
 }
 
+/// Wait (at most 300 s) until `ready`, then SIGKILL `child`, the `pisces run` into `out`,
+/// and check that it had not finished (`ended`: the message if it exits first).
+pub fn kill_when(child: &mut Child, out: &Path, ready: impl Fn() -> bool, ended: &str) {
+    let deadline = Instant::now() + Duration::from_secs(300);
+    wait_until(child, deadline, ready, ended, "the run did not get there in 300 s");
+    child.kill().unwrap(); // SIGKILL
+    assert!(!child.wait().unwrap().success());
+    assert!(!out.join("summary.json").exists(), "the killed run had finished");
+}
+
+/// The size of a file in bytes (0 while it does not exist).
+pub fn file_size(p: &Path) -> u64 {
+    std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)
+}
+
 pub fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
