@@ -87,18 +87,15 @@ fn a_run_killed_on_one_path_resumes_on_another_to_the_same_files() {
     let mut child = spawn_in(d, &["run", "swimmer.toml", "--out", "cut", "--code-path", "scalar", "--threads", "1"]);
     // The last step (the exact correction) is the long one: wait for the stage file of the
     // step before it and for several runs in the journal (a header of 8 + 16 + 64 bytes,
-    // then at least 41 bytes a run), then kill the run.
-    let journal = d.join("cut/checkpoint.runs");
-    kill_when(
+    // then at least 41 bytes a run), then kill the run and resume it on `auto`.
+    kill_in_step_and_resume(
+        d,
         &mut child,
-        &d.join("cut"),
-        || d.join("cut/stages/stage_002.csv").exists() && file_size(&journal) > 88 + 8 * 41,
+        "stages/stage_002.csv",
+        88 + 8 * 41,
+        &["run", "swimmer.toml", "--out", "cut", "--resume"],
         "the run ended before its correction had journaled runs",
     );
-    let o = run_in(d, &["run", "swimmer.toml", "--out", "cut", "--resume"]);
-    assert_ok(&o);
-    assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));
-    assert_same_results(&d.join("ref"), &d.join("cut"));
     assert_eq!(recorded_paths(&d.join("cut")), ["scalar".to_string(), auto[0].clone()]);
 
     // Every path this CPU has, from the start: the same files; one it lacks is refused.

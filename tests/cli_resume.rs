@@ -56,18 +56,14 @@ fn run_killed_mid_stage_resumes_from_its_journal_to_identical_files() {
     let mut child = spawn_in(d, &args("cut"));
     // Wait for stage 1's files and for records in the journal (its header is 8 + 16 + 64
     // bytes, a record of a 3-parameter point 57), then kill the run in the middle of a stage.
-    let journal = d.join("cut/checkpoint.runs");
-    kill_when(
+    kill_in_step_and_resume(
+        d,
         &mut child,
-        &d.join("cut"),
-        || d.join("cut/stages/stage_001.csv").exists() && file_size(&journal) > 88 + 5 * 57,
+        "stages/stage_001.csv",
+        88 + 5 * 57,
+        &["run", "slow.toml", "--out", "cut", "--resume"],
         "the run ended before its journal held a stage's runs",
     );
-    let o = run_in(d, &["run", "slow.toml", "--out", "cut", "--resume"]);
-    assert_ok(&o);
-    assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));
-    assert_same_results(&d.join("ref"), &d.join("cut"));
-    assert!(!journal.exists(), "a finished run leaves no run journal");
 }
 
 /// A run killed in its first step, before any checkpoint, has its time in timing.json

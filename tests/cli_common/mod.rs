@@ -33,14 +33,31 @@ pub fn wait_until(child: &mut Child, deadline: Instant, ready: impl Fn() -> bool
     }
 }
 
-/// Wait (at most 300 s) until `ready`, then SIGKILL `child`, the `pisces run` into `out`,
-/// and check that it had not finished (`ended`: the message if it exits first).
-pub fn kill_when(child: &mut Child, out: &Path, ready: impl Fn() -> bool, ended: &str) {
+/// The journal test of a resume: wait (at most 300 s) until the `pisces run` `child` into
+/// `d`/cut has written `stage` (e.g. `stages/stage_001.csv`) and its run journal holds more
+/// than `journal_bytes`, SIGKILL it (`ended`: the message if it finishes first), run
+/// `pisces resume_args` in `d`, and check that it resumed from the journal to the files of
+/// `d`/ref and left no journal.
+pub fn kill_in_step_and_resume(
+    d: &Path,
+    child: &mut Child,
+    stage: &str,
+    journal_bytes: u64,
+    resume_args: &[&str],
+    ended: &str,
+) {
+    let (cut, journal) = (d.join("cut"), d.join("cut/checkpoint.runs"));
     let deadline = Instant::now() + Duration::from_secs(300);
+    let ready = || cut.join(stage).exists() && file_size(&journal) > journal_bytes;
     wait_until(child, deadline, ready, ended, "the run did not get there in 300 s");
     child.kill().unwrap(); // SIGKILL
     assert!(!child.wait().unwrap().success());
-    assert!(!out.join("summary.json").exists(), "the killed run had finished");
+    assert!(!cut.join("summary.json").exists(), "the killed run had finished");
+    let o = run_in(d, resume_args);
+    assert_ok(&o);
+    assert!(stderr(&o).contains("the run journal holds"), "{}", stderr(&o));
+    assert_same_results(&d.join("ref"), &cut);
+    assert!(!journal.exists(), "a finished run leaves no run journal");
 }
 
 /// The size of a file in bytes (0 while it does not exist).
