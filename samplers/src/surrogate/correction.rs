@@ -50,7 +50,8 @@ impl SurrogateTmcmc {
         if !so.correct {
             st.done = true;
         } else {
-            let (c, runs, outs, refine) = self.correct(post, &st, progress);
+            let (c, runs, outs, refine_for) = self.correct(post, &st, progress);
+            let refine = refine_for.is_some();
             let m = c.indices.len() as f64;
             let frac = c.ess / m;
             diag.ln_s = c.ln_mean_w;
@@ -72,10 +73,12 @@ impl SurrogateTmcmc {
             if accept || st.refinements >= so.max_refinements {
                 progress.end(&what);
             } else {
-                let why = if refine {
-                    "the emulator is far off at some samples (β < 1) and the precision needs many more runs"
-                } else {
-                    "the effective sample size is below `min_correction_ess`"
+                let why = match refine_for {
+                    Some((beta, needed)) => format!(
+                        "the emulator is far off at some samples (coefficient β = {beta:.3}) and the precision \
+                         needs about {needed} runs"
+                    ),
+                    None => "the effective sample size is below `min_correction_ess`".to_string(),
                 };
                 progress.end(&format!(
                     "{what}: refused ({why}); the emulator learns from these runs and the last stage is repeated"
@@ -112,7 +115,8 @@ impl SurrogateTmcmc {
     }
 
     /// The exact correction at the final samples, with the model parameters of its exact
-    /// runs and their outputs, and whether it asks for a refinement. The samples are a random
+    /// runs and their outputs, and whether it asks for a refinement (then with its
+    /// coefficient β and the runs its precision projects). The samples are a random
     /// permutation's first ones: all `correction_samples` at once (`fixed`), or batch after
     /// batch until [`precision`] meets `correction_precision` (`sized`); a longer prefix
     /// extends a shorter one, and each batch runs in ascending sample order. A sized
@@ -123,7 +127,7 @@ impl SurrogateTmcmc {
         post: &Posterior,
         st: &SurrogateState,
         progress: &dyn Progress,
-    ) -> (Correction, Vec<Vec<f64>>, Outputs, bool) {
+    ) -> (Correction, Vec<Vec<f64>>, Outputs, Option<(f64, usize)>) {
         let so = &self.options;
         let samples = &st.tmcmc.samples;
         let n = samples.len();
@@ -136,7 +140,7 @@ impl SurrogateTmcmc {
         let mut outs: Outputs = Vec::new();
         // (sample index, exact ln L, ln w) of the samples taken so far, batch by batch.
         let mut taken: Vec<(u32, f64, f64)> = Vec::new();
-        let mut refine = false;
+        let mut refine = None;
         loop {
             let next = match so.correction {
                 CorrectionMode::Fixed => max,
@@ -176,10 +180,13 @@ impl SurrogateTmcmc {
             // Weights that need β < 1 (the emulator far off at some run sample) and more than
             // a new correction's first batch of further runs for the precision: learning from
             // these runs and repeating the last stage costs less.
-            refine = p.beta < 1.0
-                && st.refinements < so.max_refinements
-                && p.runs_for(taken.len(), so.correction_precision).min(max) > taken.len() + so.correction_min;
-            if taken.len() >= max || p.worst <= so.correction_precision || refine {
+            if p.beta < 1.0 && st.refinements < so.max_refinements {
+                let needed = p.runs_for(taken.len(), so.correction_precision).min(max);
+                if needed > taken.len() + so.correction_min {
+                    refine = Some((p.beta, needed));
+                }
+            }
+            if taken.len() >= max || p.worst <= so.correction_precision || refine.is_some() {
                 break;
             }
             progress.end(&format!(
