@@ -75,7 +75,7 @@ impl SurrogateTmcmc {
             } else {
                 let why = match refine_for {
                     Some((beta, needed)) => format!(
-                        "the emulator is far off at some samples (coefficient β = {beta:.3}) and the precision \
+                        "the emulator is far off at some samples, coefficient β = {beta:.3}, and the precision \
                          needs about {needed} runs"
                     ),
                     None => "the effective sample size is below `min_correction_ess`".to_string(),
