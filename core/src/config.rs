@@ -54,17 +54,18 @@ impl ProblemConfig {
                     return Err(Error::config("target", "an analytic [target] takes no [noise] or [data]"));
                 }
                 if let Some(p) = ctx.code_path() {
-                    return Err(Error::config(
-                        "code_path",
-                        format!("`{p}`: an analytic [target] has one implementation (only `auto`)"),
-                    ));
+                    let reason = format!("`{p}`: an analytic [target] has one implementation (only `auto`)");
+                    return Err(Error::CodePath { path: p.into(), reason });
                 }
                 Ok((t.build(ctx)?, None))
             }
             (None, Some(m)) => {
                 let mut model = m.build(ctx)?;
                 if let Some(p) = ctx.code_path() {
-                    model.select_code_path(p)?;
+                    model.select_code_path(p).map_err(|e| match e {
+                        crate::ModelError::Config { reason, .. } => Error::CodePath { path: p.into(), reason },
+                        other => Error::Model(other),
+                    })?;
                 }
                 let noise = self
                     .noise

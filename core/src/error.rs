@@ -14,6 +14,9 @@ pub enum Error {
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    /// The model cannot run on the requested code path ([`BuildContext::with_code_path`](crate::BuildContext::with_code_path)).
+    #[error("code path `{path}`: {reason}")]
+    CodePath { path: String, reason: String },
     /// The model rejected its configuration or failed.
     #[error(transparent)]
     Model(#[from] crate::ModelError),

@@ -185,11 +185,7 @@ impl LoadedConfig {
         let section = if pc.target.is_some() { "target" } else { "model" };
         let data_file = pc.data.as_ref().map(|d| ctx.resolve(&d.file));
         let problem = pc.build(ctx).map_err(|e| match e {
-            Error::Model(pisces_core::ModelError::Config { field, reason }) | Error::Config { field, reason }
-                if field == "code_path" && ctx.code_path().is_some() =>
-            {
-                bad_input(format!("--code-path {}: {reason}", ctx.code_path().unwrap_or_default()))
-            }
+            Error::CodePath { path, reason } => bad_input(format!("--code-path {path}: {reason}")),
             Error::Model(pisces_core::ModelError::Config { field, reason }) => {
                 bad_input(format!("{}: `{section}.{field}`: {reason}", self.file.display()))
             }

@@ -51,14 +51,13 @@ impl SurrogateTmcmc {
             st.done = true;
         } else {
             let (c, runs, outs, refine_for) = self.correct(post, &st, progress);
-            let refine = refine_for.is_some();
             let m = c.indices.len() as f64;
             let frac = c.ess / m;
             diag.ln_s = c.ln_mean_w;
             diag.log_evidence += c.ln_mean_w;
             diag.correction_ess = Some(c.ess);
             diag.correction_ess_fraction = Some(frac);
-            let accept = !refine
+            let accept = refine_for.is_none()
                 && (frac >= so.min_correction_ess
                     || (st.refinements >= so.max_refinements && c.ess >= MIN_CORRECTION_ESS));
             let what = format!(
